@@ -1,0 +1,35 @@
+# nanoswarm — the only commands a newcomer needs: `make demo` and `make test`.
+PYTHON ?= python3
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test bench lint clean
+
+install: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v '^WARNING' || true
+	@$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[bridge,dev]' 2>&1 | grep -v '^WARNING' || true
+	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest" 
+	@touch $(STAMP)
+
+# The paper's mission: three UAVs exploring two adjacent rooms for 180 s.
+demo: $(STAMP)
+	$(BIN)/nanoswarm run --world two_rooms --agents 3 --duration 180 --speed 0 --out runs/demo $(DEMO_ARGS)
+
+test: $(STAMP)
+	$(BIN)/nanoswarm --version
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+
+bench: $(STAMP)
+	$(BIN)/python -m bench.run
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+	$(BIN)/mypy
+
+clean:
+	rm -rf $(VENV) runs bench/results.json .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,237 @@
+"""SE(2) transforms between agents' map frames, and the chain that composes them.
+
+A transform is a ``(3,)`` float array ``(x, y, theta)`` [m, m, rad], ``theta`` wrapped to
+(−π, π]. ``T_a<-b`` maps coordinates in frame ``b`` into frame ``a``:
+``p_a = R(theta) p_b + (x, y)``. Composition follows the arrows:
+``compose(T_a<-b, T_b<-c) == T_a<-c`` and ``invert(T_a<-b) == T_b<-a``.
+
+The paper chains the ICP transforms of predetermined neighbours so that every agent can
+express every other agent's pose in its own map. :class:`TransformChain` generalises this to a
+graph: an agent holds the transforms it computed itself (ICP against the points it heard)
+and the transforms it heard others broadcast; :meth:`TransformChain.resolve` composes along
+the cheapest known path (fewest hops, then freshest and lowest-residual edges), so that a
+missing or expired link is bridged by any other path. Pure: no I/O, no clock of its own
+(ticks are passed in).
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def wrap_angle(theta: ArrayLike) -> FloatArray:
+    """Angles [rad] wrapped to (−π, π] (element-wise; returns an array, 0-d for a scalar)."""
+    a = np.asarray(theta, dtype=np.float64)
+    w: FloatArray = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    return w
+
+
+def se2(x: float, y: float, theta: float) -> FloatArray:
+    """The transform ``(x, y, theta)`` [m, m, rad] as a ``(3,)`` array, theta wrapped."""
+    return np.array([x, y, float(wrap_angle(theta))], dtype=np.float64)
+
+
+def identity() -> FloatArray:
+    """The identity transform."""
+    return np.zeros(3, dtype=np.float64)
+
+
+def as_tuple(T: ArrayLike) -> tuple[float, float, float]:
+    """``(x, y, theta)`` as plain floats."""
+    t = np.asarray(T, dtype=np.float64).reshape(3)
+    return float(t[0]), float(t[1]), float(t[2])
+
+
+def rotation(theta: float) -> FloatArray:
+    """The 2×2 rotation matrix R(theta)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]], dtype=np.float64)
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """``a ∘ b``: apply ``b`` first, then ``a`` (``T_x<-y ∘ T_y<-z = T_x<-z``)."""
+    ta = np.asarray(a, dtype=np.float64).reshape(3)
+    tb = np.asarray(b, dtype=np.float64).reshape(3)
+    xy = rotation(ta[2]) @ tb[:2] + ta[:2]
+    return np.array([xy[0], xy[1], float(wrap_angle(ta[2] + tb[2]))], dtype=np.float64)
+
+
+def invert(a: ArrayLike) -> FloatArray:
+    """The inverse transform (``T_a<-b`` → ``T_b<-a``)."""
+    t = np.asarray(a, dtype=np.float64).reshape(3)
+    xy = -(rotation(-t[2]) @ t[:2])
+    return np.array([xy[0], xy[1], float(wrap_angle(-t[2]))], dtype=np.float64)
+
+
+def between(a: ArrayLike, b: ArrayLike) -> FloatArray:
+    """``invert(a) ∘ b``: with ``a``, ``b`` poses in one frame, ``b`` expressed in ``a``'s frame."""
+    return compose(invert(a), b)
+
+
+def apply_points(T: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Points ``(N, 2)`` [m] mapped through ``T`` (``p' = R p + t``), vectorised."""
+    t = np.asarray(T, dtype=np.float64).reshape(3)
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    out: FloatArray = p @ rotation(t[2]).T + t[:2]
+    return out
+
+
+def apply_poses(T: ArrayLike, poses: ArrayLike) -> FloatArray:
+    """Poses ``(N, 3)`` or ``(3,)`` (x, y, heading) re-expressed through ``T``; same shape back."""
+    t = np.asarray(T, dtype=np.float64).reshape(3)
+    q = np.asarray(poses, dtype=np.float64)
+    flat = q.reshape(-1, 3)
+    out = np.empty_like(flat)
+    out[:, :2] = apply_points(t, flat[:, :2])
+    out[:, 2] = wrap_angle(flat[:, 2] + t[2])
+    res: FloatArray = out.reshape(q.shape)
+    return res
+
+
+def transform_error(estimate: ArrayLike, truth: ArrayLike) -> tuple[float, float]:
+    """Translation error [m] and absolute rotation error [rad] of ``estimate`` against ``truth``.
+
+    Both errors are those of ``invert(truth) ∘ estimate`` in the target frame's units: the
+    translation part is ``|t_est − t_true|`` and the rotation part the wrapped angle difference.
+    """
+    e = np.asarray(estimate, dtype=np.float64).reshape(3)
+    t = np.asarray(truth, dtype=np.float64).reshape(3)
+    return float(np.hypot(*(e[:2] - t[:2]))), float(abs(wrap_angle(e[2] - t[2])))
+
+
+@dataclass(frozen=True)
+class Edge:
+    """A known transform ``T_to<-frm`` between two agents' map frames.
+
+    Attributes:
+        to: id of the target frame.
+        frm: id of the source frame.
+        T: ``(3,)`` ``T_to<-frm`` [m, m, rad].
+        tick: tick at which it was computed (freshness).
+        residual_m: ICP residual [m]; lower is better.
+    """
+
+    to: int
+    frm: int
+    T: FloatArray
+    tick: int
+    residual_m: float = 0.0
+
+
+class TransformChain:
+    """The transforms one agent knows, as an undirected graph over agent ids.
+
+    Each ordered pair ``(to, frm)`` keeps its newest edge (a newer tick replaces an older one;
+    at equal ticks the lower residual wins). The two directions of a pair are separate entries
+    (agent i computes ``T_i<-j``, agent j computes ``T_j<-i``) and the search may use either,
+    inverted as needed. Edge cost is ``hop_cost + residual_m / residual_scale_m +
+    age / age_scale_ticks``; :meth:`resolve` returns the composition along the cheapest path
+    (Dijkstra; for a handful of agents the cost is negligible).
+    """
+
+    def __init__(
+        self,
+        owner: int,
+        max_age_ticks: int | None = None,
+        hop_cost: float = 1.0,
+        residual_scale_m: float = 0.05,
+        age_scale_ticks: float = 600.0,
+    ) -> None:
+        self.owner = owner
+        self.max_age_ticks = max_age_ticks
+        self.hop_cost = hop_cost
+        self.residual_scale_m = residual_scale_m
+        self.age_scale_ticks = age_scale_ticks
+        self._edges: dict[tuple[int, int], Edge] = {}
+
+    def add(self, to: int, frm: int, T: ArrayLike, tick: int, residual_m: float = 0.0) -> bool:
+        """Record ``T_to<-frm``; returns whether it was kept (not older/worse than the held one)."""
+        if to == frm:
+            return False
+        t = np.asarray(T, dtype=np.float64).reshape(3).copy()
+        t[2] = float(wrap_angle(t[2]))
+        new = Edge(to, frm, t, int(tick), float(residual_m))
+        old = self._edges.get((to, frm))
+        if old is not None and (
+            old.tick > new.tick or (old.tick == new.tick and old.residual_m < new.residual_m)
+        ):
+            return False
+        self._edges[(to, frm)] = new
+        return True
+
+    def remove(self, to: int, frm: int) -> None:
+        """Forget ``T_to<-frm`` (not its reverse)."""
+        self._edges.pop((to, frm), None)
+
+    def forget_agent(self, agent: int) -> None:
+        """Forget every edge touching ``agent`` (e.g. it died)."""
+        for key in [k for k in self._edges if agent in k]:
+            del self._edges[key]
+
+    def expire(self, now: int) -> int:
+        """Drop edges older than ``max_age_ticks`` at tick ``now``; returns how many were dropped."""
+        if self.max_age_ticks is None:
+            return 0
+        old = [k for k, e in self._edges.items() if now - e.tick > self.max_age_ticks]
+        for k in old:
+            del self._edges[k]
+        return len(old)
+
+    def edges(self) -> list[Edge]:
+        """All held edges (e.g. to broadcast), sorted by (to, frm)."""
+        return [self._edges[k] for k in sorted(self._edges)]
+
+    def direct(self, to: int, frm: int) -> Edge | None:
+        """The held edge ``T_to<-frm`` itself, if any."""
+        return self._edges.get((to, frm))
+
+    def _cost(self, e: Edge, now: int | None) -> float:
+        age = 0 if now is None else max(0, now - e.tick)
+        return self.hop_cost + e.residual_m / self.residual_scale_m + age / self.age_scale_ticks
+
+    def _adjacency(self, now: int | None) -> dict[int, list[tuple[int, float, FloatArray]]]:
+        """For each node a: (b, cost, T_a<-b) using each edge in both directions."""
+        adj: dict[int, list[tuple[int, float, FloatArray]]] = {}
+        for e in self._edges.values():
+            if now is not None and self.max_age_ticks is not None:
+                if now - e.tick > self.max_age_ticks:
+                    continue
+            c = self._cost(e, now)
+            adj.setdefault(e.to, []).append((e.frm, c, e.T))
+            adj.setdefault(e.frm, []).append((e.to, c, invert(e.T)))
+        return adj
+
+    def resolve_all(self, i: int, now: int | None = None) -> dict[int, FloatArray]:
+        """``{j: T_i<-j}`` for every agent j reachable from i (including ``i: identity``)."""
+        adj = self._adjacency(now)
+        best: dict[int, float] = {i: 0.0}
+        out: dict[int, FloatArray] = {}
+        heap: list[tuple[float, int, int, FloatArray]] = [(0.0, 0, i, identity())]
+        counter = 1
+        while heap:
+            cost, _, node, T_i_node = heapq.heappop(heap)
+            if node in out:
+                continue
+            out[node] = T_i_node
+            for nb, c, T_node_nb in adj.get(node, []):
+                nc = cost + c
+                if nb not in out and nc < best.get(nb, np.inf):
+                    best[nb] = nc
+                    heapq.heappush(heap, (nc, counter, nb, compose(T_i_node, T_node_nb)))
+                    counter += 1
+        return out
+
+    def resolve(self, i: int, j: int, now: int | None = None) -> FloatArray | None:
+        """``T_i<-j`` composed along the cheapest known path, or ``None`` when unreachable."""
+        return self.resolve_all(i, now).get(j)
+
+    def reachable(self, i: int, now: int | None = None) -> Iterable[int]:
+        """Agent ids whose frames ``i`` can express in its own (``i`` itself excluded)."""
+        return sorted(k for k in self.resolve_all(i, now) if k != i)

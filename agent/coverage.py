@@ -1,0 +1,217 @@
+"""The camera coverage map m: when each cell was last inside some camera footprint.
+
+The map is a ``uint8`` grid on the SLAM map's grid (``m[row, col]``, default 100 × 100 cells
+of 0.10 m). Cell (r, c) has its centre at x = (c − size/2 + 0.5)·cell_m,
+y = (r − size/2 + 0.5)·cell_m in the agent's map frame [m], origin at the map centre.
+A value 0 means never seen; k ∈ 1…255 is the coverage time step k = ⌊t/Δt⌋ at which the
+cell was last seen (the paper's landscape of time-stamps, "The camera coverage map").
+
+The camera footprint (paper, "Model") of a pose (x, y, θ) is the rectangle centred at
+x_c = x + r_c [cos θ, sin θ], extent w along v1 = [cos θ, sin θ] and l along
+v2 = [−sin θ, cos θ]. `footprint_mask` tests all cells of the rectangle's bounding box in one
+numpy expression (projections onto v1 and v2); the optional occlusion test samples every
+ray from the UAV to a footprint cell at once as an (cells × samples) index array.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+BoolGrid = NDArray[np.bool_]
+U8Grid = NDArray[np.uint8]
+FloatArray = NDArray[np.float64]
+
+K_MIN = 1
+K_MAX = 255
+
+
+def new_coverage_map(size: int = 100) -> U8Grid:
+    """An all-unseen coverage map of ``size × size`` cells."""
+    return np.zeros((size, size), dtype=np.uint8)
+
+
+def time_step(t_s: float, dt_s: float) -> int:
+    """The coverage time step k = ⌊t/Δt⌋ clipped to 1…255.
+
+    Args:
+        t_s: mission time [s], ≥ 0.
+        dt_s: time step length Δt [s], > 0.
+    """
+    if dt_s <= 0.0:
+        raise ValueError(f"dt_s must be positive, got {dt_s}")
+    return int(min(max(math.floor(t_s / dt_s), K_MIN), K_MAX))
+
+
+def cell_centres(size: int, cell_m: float) -> tuple[FloatArray, FloatArray]:
+    """Centres [m] of the grid's columns (x) and rows (y), each of shape ``(size,)``."""
+    c = (np.arange(size, dtype=np.float64) - size / 2 + 0.5) * cell_m
+    return c, c.copy()
+
+
+def xy_to_cell(xy: Sequence[float] | FloatArray, size: int, cell_m: float) -> tuple[int, int]:
+    """The (row, col) of the cell containing map-frame point ``xy`` [m] (may lie outside)."""
+    col = math.floor(float(xy[0]) / cell_m + size / 2)
+    row = math.floor(float(xy[1]) / cell_m + size / 2)
+    return row, col
+
+
+def cell_to_xy(row: int, col: int, size: int, cell_m: float) -> tuple[float, float]:
+    """Map-frame centre [m] of cell (row, col)."""
+    return ((col - size / 2 + 0.5) * cell_m, (row - size / 2 + 0.5) * cell_m)
+
+
+def footprint_mask(
+    size: int,
+    cell_m: float,
+    pose: Sequence[float] | FloatArray,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+    *,
+    occlusion_grid: U8Grid | None = None,
+    occupied_threshold: int = 90,
+) -> BoolGrid:
+    """Cells whose centre lies in the camera footprint of ``pose``.
+
+    Args:
+        size: map side [cells]; cell_m: cell side [m].
+        pose: (x [m], y [m], θ [rad]) in the map frame.
+        r_c, w, l: camera offset and footprint extents [m] (see module docstring).
+        occlusion_grid: optional SLAM grid (0 occupied … 255 free); when given, only cells
+            whose straight line from the UAV position (x, y) crosses no cell of value
+            ≤ ``occupied_threshold`` are kept (the target cell itself may be occupied: a wall
+            is seen, not what is behind it).
+
+    Returns:
+        ``(size, size)`` bool grid.
+    """
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    xc, yc = x + r_c * c, y + r_c * s
+    half_diag = 0.5 * math.hypot(w, l)
+    mask = np.zeros((size, size), dtype=bool)
+    # Bounding box of the rectangle in cell indices, clipped to the map.
+    c0 = max(math.floor((xc - half_diag) / cell_m + size / 2), 0)
+    c1 = min(math.floor((xc + half_diag) / cell_m + size / 2) + 1, size)
+    r0 = max(math.floor((yc - half_diag) / cell_m + size / 2), 0)
+    r1 = min(math.floor((yc + half_diag) / cell_m + size / 2) + 1, size)
+    if c0 >= c1 or r0 >= r1:
+        return mask
+    dx = (np.arange(c0, c1, dtype=np.float64) - size / 2 + 0.5) * cell_m - xc  # (C,)
+    dy = (np.arange(r0, r1, dtype=np.float64) - size / 2 + 0.5) * cell_m - yc  # (R,)
+    a1 = dx[None, :] * c + dy[:, None] * s  # projection on v1
+    a2 = -dx[None, :] * s + dy[:, None] * c  # projection on v2
+    eps = 1e-9
+    mask[r0:r1, c0:c1] = (np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps)
+    if occlusion_grid is not None:
+        mask &= visible_cells(occlusion_grid, cell_m, (x, y), mask, occupied_threshold)
+    return mask
+
+
+def in_footprint(
+    point_xy: Sequence[float] | FloatArray,
+    pose: Sequence[float] | FloatArray,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+) -> bool:
+    """Whether map-frame point ``point_xy`` [m] lies in the camera footprint of ``pose``."""
+    th = float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    dx = float(point_xy[0]) - (float(pose[0]) + r_c * c)
+    dy = float(point_xy[1]) - (float(pose[1]) + r_c * s)
+    return abs(dx * c + dy * s) <= 0.5 * w and abs(-dx * s + dy * c) <= 0.5 * l
+
+
+def visible_cells(
+    grid: U8Grid,
+    cell_m: float,
+    origin_xy: Sequence[float] | FloatArray,
+    mask: BoolGrid,
+    occupied_threshold: int,
+) -> BoolGrid:
+    """Subset of ``mask`` in line of sight from ``origin_xy`` [m] through the SLAM ``grid``.
+
+    A ray from the origin to a cell centre is blocked when a sample strictly before the
+    target cell (and outside the origin's own cell) falls in a cell of value
+    ≤ ``occupied_threshold``. All rays are sampled at
+    once at a quarter-cell spacing ((cells, samples) index arrays).
+    """
+    size = grid.shape[0]
+    rows, cols = np.nonzero(mask)
+    out = np.zeros_like(mask)
+    if rows.size == 0:
+        return out
+    ox, oy = float(origin_xy[0]), float(origin_xy[1])
+    tx = (cols - size / 2 + 0.5) * cell_m
+    ty = (rows - size / 2 + 0.5) * cell_m
+    dist = np.hypot(tx - ox, ty - oy)
+    n = max(math.ceil(float(dist.max()) / (0.25 * cell_m)), 1)
+    f = np.arange(n, dtype=np.float64) / n  # (S,) in [0, 1)
+    px = ox + f[None, :] * (tx - ox)[:, None]
+    py = oy + f[None, :] * (ty - oy)[:, None]
+    pc = np.floor(px / cell_m + size / 2).astype(np.intp)
+    pr = np.floor(py / cell_m + size / 2).astype(np.intp)
+    inside = (pc >= 0) & (pc < size) & (pr >= 0) & (pr < size)
+    # Samples in the target cell itself or in the origin's cell never block.
+    own = (pr == rows[:, None]) & (pc == cols[:, None])
+    o_r, o_c = math.floor(oy / cell_m + size / 2), math.floor(ox / cell_m + size / 2)
+    own |= (pr == o_r) & (pc == o_c)
+    occ = np.zeros(pc.shape, dtype=bool)
+    occ[inside] = grid[pr[inside], pc[inside]] <= occupied_threshold
+    blocked = (occ & ~own).any(axis=1)
+    out[rows[~blocked], cols[~blocked]] = True
+    return out
+
+
+def stamp(m: U8Grid, mask: BoolGrid, k: int) -> None:
+    """Write time step ``k`` (1…255) into ``m`` wherever ``mask`` holds (in place)."""
+    m[mask] = np.uint8(min(max(int(k), K_MIN), K_MAX))
+
+
+def stamp_poses(
+    m: U8Grid,
+    poses: FloatArray,
+    k: int,
+    cell_m: float,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+    *,
+    occlusion_grid: U8Grid | None = None,
+    occupied_threshold: int = 90,
+) -> None:
+    """Stamp the footprints of several poses ``(K, 3)`` (x, y, θ), already in this map frame.
+
+    Used for the agent itself (K = 1) and for the other agents, whose received poses the
+    caller has carried into this agent's frame through the transform chain.
+    """
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    for pose in poses:
+        stamp(
+            m,
+            footprint_mask(
+                m.shape[0],
+                cell_m,
+                pose,
+                r_c,
+                w,
+                l,
+                occlusion_grid=occlusion_grid,
+                occupied_threshold=occupied_threshold,
+            ),
+            k,
+        )
+
+
+def coverage_fraction(m: U8Grid, region: BoolGrid | None = None) -> float:
+    """Share of cells with m > 0 (the paper's coverage), optionally within ``region``."""
+    seen = m > 0
+    if region is None:
+        return float(seen.mean())
+    n = int(region.sum())
+    return float((seen & region).sum() / n) if n else 0.0

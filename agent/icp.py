@@ -1,0 +1,598 @@
+"""Sparse obstacle points and ICP map alignment between two agents' SLAM maps.
+
+Frames and units. A map is a square ``(size, size)`` uint8 grid (0 occupied, 255 free,
+127 unknown) indexed ``grid[row, col]``; the map frame has its origin at the map centre,
+``x`` along columns and ``y`` along rows, in metres: cell ``(r, c)`` has its centre at
+``((c - size/2 + 0.5) * cell_m, (r - size/2 + 0.5) * cell_m)``. Point sets are ``(K, 2)``
+float arrays [m] in such a frame. A transform ``T = (x, y, theta)`` [m, m, rad] maps points
+``p`` of P's frame into Q's frame as ``R(theta) p + (x, y)`` (see :mod:`agent.chain`).
+
+Contents:
+
+* :func:`extract_points` — the paper's sparse point extraction (walk the map, keep an
+  obstacle cell when no kept point lies within the spacing).
+* :func:`icp_point_to_point` — the paper's ICP, as written: nearest neighbours, outliers
+  beyond a tolerance ignored, the closed-form 2-D step ``theta = atan2(H12 - H21, H11 + H22)``
+  of the cross-variance ``H``, iterated to convergence.
+* :func:`align` — what the swarm uses. Two agents' points are *different samples* of the same
+  walls (each a few dozen cells, 0.3–0.5 m apart, quantised to the map cells), so a point of P
+  rarely has a true partner in Q and point-to-point ICP converges to a biased or wrong
+  transform. ``align`` (1) models Q as short wall pieces (a normal per point from its
+  neighbours, corners kept as points), (2) scores a whole grid of rotation × translation
+  hypotheses around the initial guess in one vectorised lookup into a smoothed distance field
+  of those wall pieces, (3) refines the best few peaks by robust point-to-line Gauss–Newton
+  ICP (Cauchy weights, shrinking match gate), and (4) accepts the result only when the inlier
+  count, overlap, residual, geometric conditioning and uniqueness all say it is right.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+FloatArray = NDArray[np.float64]
+
+# --------------------------------------------------------------------------------------------
+# Map cells <-> points
+# --------------------------------------------------------------------------------------------
+
+
+def cells_to_points(rows: ArrayLike, cols: ArrayLike, size: int, cell_m: float) -> FloatArray:
+    """Centres [m] of cells ``(rows, cols)`` of a ``size × size`` map, as ``(K, 2)`` (x, y)."""
+    r = np.asarray(rows, dtype=np.float64).reshape(-1)
+    c = np.asarray(cols, dtype=np.float64).reshape(-1)
+    half = size / 2.0
+    out: FloatArray = np.stack([(c - half + 0.5) * cell_m, (r - half + 0.5) * cell_m], axis=1)
+    return out
+
+
+def points_to_cells(
+    points: ArrayLike, size: int, cell_m: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Cell ``(rows, cols)`` containing each point [m], and whether it lies inside the map."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    c = np.floor(p[:, 0] / cell_m + size / 2.0).astype(np.int64)
+    r = np.floor(p[:, 1] / cell_m + size / 2.0).astype(np.int64)
+    inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+    return r, c, inside
+
+
+def points_to_indices(points: ArrayLike, size: int, cell_m: float) -> NDArray[np.int64]:
+    """Flat cell indices ``row * size + col`` of points inside the map (others dropped)."""
+    r, c, inside = points_to_cells(points, size, cell_m)
+    idx: NDArray[np.int64] = (r * size + c)[inside]
+    return idx
+
+
+def indices_to_points(indices: ArrayLike, size: int, cell_m: float) -> FloatArray:
+    """Centres [m] of flat cell indices ``row * size + col`` (the radio's point encoding)."""
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    return cells_to_points(idx // size, idx % size, size, cell_m)
+
+
+# --------------------------------------------------------------------------------------------
+# Sparse point extraction (the paper)
+# --------------------------------------------------------------------------------------------
+
+
+def _greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> list[int]:
+    """Raster-order greedy selection: first occupied cell not within ``radius`` of a kept one.
+
+    Equivalent to the paper's sequential walk; instead of testing every cell against every
+    kept point it keeps a "covered" mask and stamps a disk into it per kept point, so the cost
+    is one ``argmax`` over the map per kept point.
+    """
+    size_r, size_c = occ.shape
+    k = int(np.ceil(radius_cells))
+    dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
+    disk = (dr * dr + dc * dc) < radius_cells * radius_cells  # strictly within: too close
+    avail = occ.copy()
+    flat = avail.reshape(-1)
+    kept: list[int] = []
+    start = 0
+    while len(kept) < limit:
+        rest = flat[start:]
+        nxt = int(np.argmax(rest))
+        if not rest[nxt]:
+            break
+        idx = start + nxt
+        kept.append(idx)
+        start = idx  # every earlier cell is covered or free already
+        r, c = divmod(idx, size_c)
+        r0, r1 = max(r - k, 0), min(r + k + 1, size_r)
+        c0, c1 = max(c - k, 0), min(c + k + 1, size_c)
+        sub = disk[r0 - r + k : r1 - r + k, c0 - c + k : c1 - c + k]
+        avail[r0:r1, c0:c1] &= ~sub
+    return kept
+
+
+def extract_points(
+    grid: NDArray[np.uint8],
+    cell_m: float,
+    spacing_m: float,
+    occupied_below: int = 64,
+    max_points: int = 64,
+    growth: float = 1.25,
+) -> FloatArray:
+    """The paper's sparse obstacle points of a map, ``(K, 2)`` [m] in the map frame.
+
+    Walks the map in raster order (rows, then columns) and keeps an obstacle cell
+    (``grid < occupied_below``) when no kept point lies within ``spacing_m`` of its centre, so
+    every two kept points are at least ``spacing_m`` apart. When that yields more than
+    ``max_points`` (the map has grown), the spacing is multiplied by ``growth`` and the walk
+    repeated, so the points stay evenly spread over the whole mapped area instead of being
+    truncated to its first rows.
+
+    Args:
+        grid: ``(size, size)`` uint8 map, square, 0 = occupied.
+        cell_m: cell side [m].
+        spacing_m: minimum distance between kept points [m].
+        occupied_below: cells with a value below this are obstacles.
+        max_points: at most this many points are returned.
+        growth: spacing factor per retry when the budget is exceeded (> 1).
+    """
+    g = np.asarray(grid)
+    if g.ndim != 2 or g.shape[0] != g.shape[1]:
+        raise ValueError(f"grid must be square 2-D, got shape {g.shape}")
+    if spacing_m <= 0 or cell_m <= 0 or max_points < 1 or growth <= 1.0:
+        raise ValueError("spacing_m, cell_m must be > 0, max_points >= 1, growth > 1")
+    occ = g < occupied_below
+    spacing = float(spacing_m)
+    while True:
+        kept = _greedy_cover(occ, spacing / cell_m, max_points + 1)
+        if len(kept) <= max_points:
+            break
+        spacing *= growth
+    idx = np.asarray(kept, dtype=np.int64)
+    size = g.shape[0]
+    return cells_to_points(idx // size, idx % size, size, cell_m)
+
+
+# --------------------------------------------------------------------------------------------
+# The paper's point-to-point ICP
+# --------------------------------------------------------------------------------------------
+
+
+def _rot(theta: float) -> FloatArray:
+    c, s = np.cos(theta), np.sin(theta)
+    return np.array([[c, -s], [s, c]], dtype=np.float64)
+
+
+def _wrap(theta: float) -> float:
+    return float(np.pi - np.mod(np.pi - theta, 2.0 * np.pi))
+
+
+def _transform(P: FloatArray, T: FloatArray) -> FloatArray:
+    out: FloatArray = P @ _rot(T[2]).T + T[:2]
+    return out
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """Result of aligning P to Q.
+
+    Attributes:
+        T: ``(3,)`` (x [m], y [m], theta [rad]) mapping P's frame into Q's frame.
+        residual_m: RMS distance [m] of the inliers to Q's model (point-to-line where Q's
+            point lies on a wall, point-to-point at corners; plain point distance for
+            :func:`icp_point_to_point`).
+        overlap: fraction of P's points that are inliers.
+        inliers: number of inlier points of P.
+        accepted: whether the alignment passed the acceptance rule.
+        reason: ``"ok"`` or why it was rejected.
+        iterations: ICP iterations of the returned solution.
+        hypotheses: number of hypotheses refined.
+        conditioning: smallest eigenvalue of the inliers' translational information matrix
+            per inlier (0: translation along a wall unobservable; 0.5: walls in all
+            directions).
+        runner_up_overlap: overlap of the best refined hypothesis distinct from ``T`` (0 when
+            none); close to ``overlap`` means the match is ambiguous.
+    """
+
+    T: FloatArray
+    residual_m: float
+    overlap: float
+    inliers: int
+    accepted: bool
+    reason: str = "ok"
+    iterations: int = 0
+    hypotheses: int = 1
+    conditioning: float = 0.0
+    runner_up_overlap: float = 0.0
+    extra: dict[str, float] = field(default_factory=dict)
+
+
+def icp_point_to_point(
+    P: ArrayLike,
+    Q: ArrayLike,
+    init: ArrayLike = (0.0, 0.0, 0.0),
+    max_dist: float = 0.5,
+    iters: int = 50,
+    tol: float = 1e-5,
+    min_matches: int = 3,
+) -> Alignment:
+    """The paper's ICP: align P to Q by nearest neighbours and the closed-form 2-D step.
+
+    Each iteration: transform P by the current estimate; match each point to its nearest
+    neighbour in Q; ignore matches farther than ``max_dist`` [m] (outliers of this iteration);
+    from the matched pairs' centroids ``p̄``, ``q̄`` and centred matrices ``P'``, ``Q'`` form
+    ``H = P' Q'ᵀ``; the step is ``θ = atan2(H12 − H21, H11 + H22)``, ``t = q̄ − R(θ) p̄``,
+    composed onto the estimate. Stops when the step is below ``tol`` (metres and radians) or
+    after ``iters`` iterations. ``accepted`` only says that at least ``min_matches`` matched.
+    """
+    P_ = np.asarray(P, dtype=np.float64).reshape(-1, 2)
+    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    T = np.asarray(init, dtype=np.float64).reshape(3).copy()
+    if len(P_) == 0 or len(Q_) == 0:
+        return Alignment(T, np.inf, 0.0, 0, False, "empty")
+    tree = cKDTree(Q_)
+    it = 0
+    d = np.full(len(P_), np.inf)
+    for it in range(1, iters + 1):  # noqa: B007 - the count is reported
+        X = _transform(P_, T)
+        d, j = tree.query(X, k=1, distance_upper_bound=max_dist)
+        m = np.isfinite(d)
+        if m.sum() < min_matches:
+            return Alignment(T, np.inf, float(m.mean()), int(m.sum()), False, "few matches", it)
+        p, q = X[m], Q_[j[m]]
+        pb, qb = p.mean(axis=0), q.mean(axis=0)
+        H = (p - pb).T @ (q - qb)  # Σ p' q'ᵀ
+        th = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
+        R = _rot(th)
+        t = qb - R @ pb
+        T = np.array([*(R @ T[:2] + t), _wrap(T[2] + th)])
+        if abs(th) < tol and float(np.hypot(*t)) < tol:
+            break
+    X = _transform(P_, T)
+    d, _ = tree.query(X, k=1, distance_upper_bound=max_dist)
+    m = np.isfinite(d)
+    n = int(m.sum())
+    res = float(np.sqrt(np.mean(d[m] ** 2))) if n else np.inf
+    return Alignment(T, res, n / len(P_), n, n >= min_matches, "ok", it)
+
+
+# --------------------------------------------------------------------------------------------
+# Robust alignment (beyond the paper)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WallModel:
+    """Q as a polyline: its points joined to their nearest neighbours by short wall segments.
+
+    Attributes:
+        points: ``(N, 2)`` Q [m].
+        segments: ``(M, 4)`` ``[ax, ay, bx, by]`` [m]; an isolated point is a zero-length one.
+        normals: ``(M, 2)`` unit normals of the segments (arbitrary for zero-length ones).
+        spacing_m: median nearest-neighbour distance of Q [m].
+    """
+
+    points: FloatArray
+    segments: FloatArray
+    normals: FloatArray
+    spacing_m: float
+
+
+def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> WallModel:
+    """Join each point of Q to its ``neighbours`` nearest within ``max_link`` × median spacing.
+
+    Sparse points extracted from a map lie about one spacing apart along each wall, so a wall
+    becomes a chain of segments and a corner a vertex shared by two of them; a gap (a door, the
+    edge of what was seen) is longer than the link limit and stays open. Points with no
+    neighbour in reach become zero-length segments (matched point-to-point).
+    """
+    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    n = len(Q_)
+    if n < 2:
+        seg = np.concatenate([Q_, Q_], axis=1)
+        return WallModel(Q_, seg, np.tile([0.0, 1.0], (n, 1)), 0.0)
+    kk = min(neighbours + 1, n)
+    d, j = cKDTree(Q_).query(Q_, k=kk)
+    spacing = float(np.median(d[:, 1]))
+    src = np.repeat(np.arange(n), kk - 1)
+    dst = j[:, 1:].reshape(-1)
+    ok = d[:, 1:].reshape(-1) <= max_link * spacing
+    pairs = np.unique(np.sort(np.stack([src[ok], dst[ok]], axis=1), axis=1), axis=0)
+    lonely = np.setdiff1d(np.arange(n), pairs.reshape(-1))
+    pairs = np.concatenate([pairs, np.stack([lonely, lonely], axis=1)])
+    seg = np.concatenate([Q_[pairs[:, 0]], Q_[pairs[:, 1]]], axis=1)
+    dv = seg[:, 2:] - seg[:, :2]
+    ln = np.hypot(dv[:, 0], dv[:, 1])
+    safe = np.where(ln > 0, ln, 1.0)
+    normals = np.stack([-dv[:, 1] / safe, dv[:, 0] / safe], axis=1)
+    normals[ln == 0] = (0.0, 1.0)
+    return WallModel(Q_, seg, normals, spacing)
+
+
+def _closest(
+    X: FloatArray, model: WallModel
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
+    """For each point of X: the closest point on Q's polyline, the distance [m], whether it
+    falls inside a segment (not at a vertex), and the segment index. Vectorised over the
+    ``(len(X), M)`` point-segment pairs."""
+    a = model.segments[:, :2]
+    dv = model.segments[:, 2:] - a
+    L2 = (dv * dv).sum(axis=1)
+    w = X[:, None, :] - a[None, :, :]
+    u = np.clip((w * dv[None]).sum(axis=2) / np.maximum(L2, 1e-12), 0.0, 1.0)
+    c = a[None] + u[..., None] * dv[None]
+    e = X[:, None, :] - c
+    d2 = (e * e).sum(axis=2)
+    k = np.argmin(d2, axis=1)
+    r = np.arange(len(X))
+    uk = u[r, k]
+    inside = (uk > 1e-9) & (uk < 1.0 - 1e-9) & (L2[k] > 0)
+    cp: FloatArray = c[r, k]
+    dist: FloatArray = np.sqrt(d2[r, k])
+    return cp, dist, inside, k
+
+
+def _weights(model: WallModel, inside: NDArray[np.bool_], k: NDArray[np.int64]) -> FloatArray:
+    """Residual weights: ``n nᵀ`` inside a segment (slides along the wall), ``I`` at a vertex."""
+    n = model.normals[k]
+    W: FloatArray = np.where(
+        inside[:, None, None], n[:, :, None] * n[:, None, :], np.eye(2)[None, :, :]
+    )
+    return W
+
+
+def _score_field(
+    model: WallModel, res_m: float, sigma_m: float, margin_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """Smoothed likelihood field of Q's polyline: ``exp(-d²/2σ²)`` on a ``res_m`` grid.
+
+    The segments are drawn densely, ``d`` is their Euclidean distance transform. Returns the
+    field (row = y, col = x) and the ``(x, y)`` of its cell (0, 0) centre.
+    """
+    seg = model.segments
+    n_s = max(2, int(np.ceil(np.hypot(*(seg[:, 2:] - seg[:, :2]).T).max() / res_m)) + 1)
+    u = np.linspace(0.0, 1.0, n_s)
+    pts = (seg[:, None, :2] + u[None, :, None] * (seg[:, None, 2:] - seg[:, None, :2])).reshape(
+        -1, 2
+    )
+    lo = model.points.min(axis=0) - margin_m
+    hi = model.points.max(axis=0) + margin_m
+    shape = np.ceil((hi - lo) / res_m).astype(int) + 1
+    ij = np.round((pts - lo) / res_m).astype(int)
+    free = np.ones((shape[1], shape[0]), dtype=bool)
+    free[ij[:, 1], ij[:, 0]] = False
+    d = ndimage.distance_transform_edt(free) * res_m
+    S: FloatArray = np.exp(-0.5 * (d / sigma_m) ** 2)
+    return S, lo
+
+
+def _coarse_search(
+    P: FloatArray,
+    model: WallModel,
+    init: FloatArray,
+    search_xy_m: float,
+    search_theta: float,
+    xy_step_m: float,
+    theta_step: float,
+    sigma_m: float,
+    n_best: int,
+) -> list[FloatArray]:
+    """Best ``n_best`` local maxima of the mean field score over a rotation × translation grid.
+
+    Vectorised: for every rotation the rotated P is binned once to field cells; every
+    translation of the grid is an integer shift of those cells (the translation step is a
+    whole number of field cells), so the whole ``(n_rot, n_x, n_y)`` score volume is one
+    gather-and-sum over ``(n_rot, n_x, n_y, K)`` indices.
+    """
+    res = xy_step_m / max(1, round(xy_step_m / 0.05))
+    shift = round(xy_step_m / res)
+    S, lo = _score_field(model, res, sigma_m, margin_m=search_xy_m + 4 * sigma_m)
+    S = np.pad(S, 1)  # zero border: out-of-field points land here after clipping
+    lo = lo - res
+    n_t = int(round(search_theta / theta_step))
+    thetas = init[2] + theta_step * np.arange(-n_t, n_t + 1)
+    n_s = int(round(search_xy_m / xy_step_m))
+    steps = np.arange(-n_s, n_s + 1)
+    c, s = np.cos(thetas), np.sin(thetas)
+    X = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + init[0]  # (R, K)
+    Y = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + init[1]
+    ci = np.round((X - lo[0]) / res).astype(np.int64)
+    ri = np.round((Y - lo[1]) / res).astype(np.int64)
+    cols = ci[:, None, None, :] + shift * steps[None, :, None, None]  # (R, nx, 1, K)
+    rows = ri[:, None, None, :] + shift * steps[None, None, :, None]  # (R, 1, ny, K)
+    cols = np.clip(cols, 0, S.shape[1] - 1)
+    rows = np.clip(rows, 0, S.shape[0] - 1)
+    vol = S[rows, cols].sum(axis=3)  # (R, nx, ny)
+    peaks = (vol == ndimage.maximum_filter(vol, size=3, mode="nearest")) & (vol > 0)
+    idx = np.flatnonzero(peaks)
+    order = idx[np.argsort(-vol.reshape(-1)[idx], kind="stable")][:n_best]
+    out = []
+    for f in order:
+        a, b, e = np.unravel_index(f, vol.shape)
+        out.append(
+            np.array(
+                [
+                    init[0] + steps[b] * xy_step_m,
+                    init[1] + steps[e] * xy_step_m,
+                    _wrap(float(thetas[a])),
+                ]
+            )
+        )
+    return out
+
+
+def _refine(
+    P: FloatArray,
+    model: WallModel,
+    T0: FloatArray,
+    gates_m: tuple[float, ...],
+    cauchy_m: float,
+    iters: int,
+    tol: float,
+) -> tuple[FloatArray, int]:
+    """Robust point-to-line Gauss–Newton ICP from ``T0``; returns ``(T, iterations)``.
+
+    Each transformed point ``x = R p + t`` is matched to its closest point ``c`` on Q's
+    polyline (within the current gate); the residual ``e = x − c`` costs ``ρ(eᵀ W e)`` with
+    ``W = n nᵀ`` inside a segment (point-to-line) and ``I`` at a vertex (point-to-point), ``ρ``
+    Cauchy with scale ``cauchy_m``. The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over
+    all matches at once (``einsum``) and the step composed on the left. The gate shrinks
+    through ``gates_m``, one stage per gate, each run to convergence.
+    """
+    T = T0.copy()
+    total = 0
+    for gate in gates_m:
+        for _ in range(iters):
+            total += 1
+            X = _transform(P, T)
+            c, dist, inside, k = _closest(X, model)
+            m = dist <= gate
+            if m.sum() < 3:
+                break
+            x = X[m]
+            e = x - c[m]
+            W = _weights(model, inside[m], k[m])
+            We = np.einsum("nij,nj->ni", W, e)
+            r2 = np.einsum("ni,ni->n", e, We)
+            w = 1.0 / (1.0 + r2 / (cauchy_m * cauchy_m))
+            J = np.zeros((len(x), 2, 3))
+            J[:, 0, 0] = 1.0
+            J[:, 1, 1] = 1.0
+            J[:, 0, 2] = -x[:, 1]
+            J[:, 1, 2] = x[:, 0]
+            H = np.einsum("n,nji,njl,nlk->ik", w, J, W, J)
+            g = np.einsum("n,nji,nj->i", w, J, We)
+            H[np.diag_indices(3)] += 1e-6 * len(x)
+            try:
+                delta = -np.linalg.solve(H, g)
+            except np.linalg.LinAlgError:
+                break
+            R = _rot(float(delta[2]))
+            T = np.array([*(R @ T[:2] + delta[:2]), _wrap(T[2] + float(delta[2]))])
+            if np.abs(delta).max() < tol:
+                break
+    return T, total
+
+
+@dataclass(frozen=True)
+class _Score:
+    inliers: int
+    residual_m: float
+    conditioning: float
+
+
+def _evaluate(P: FloatArray, model: WallModel, T: FloatArray, inlier_m: float) -> _Score:
+    """Inliers of P under T (within ``inlier_m`` of Q's polyline), their RMS distance, and the
+    smallest eigenvalue of their mean translational weight (``Σ W / n``)."""
+    X = _transform(P, T)
+    _, dist, inside, k = _closest(X, model)
+    ok = dist <= inlier_m
+    n = int(ok.sum())
+    if n == 0:
+        return _Score(0, np.inf, 0.0)
+    Ht = _weights(model, inside[ok], k[ok]).sum(axis=0) / n
+    cond = float(np.linalg.eigvalsh(Ht)[0])
+    return _Score(n, float(np.sqrt(np.mean(dist[ok] ** 2))), cond)
+
+
+def align(
+    P: ArrayLike,
+    Q: ArrayLike,
+    init: ArrayLike = (0.0, 0.0, 0.0),
+    search_xy_m: float = 1.2,
+    search_theta: float = np.deg2rad(36.0),
+    xy_step_m: float = 0.1,
+    theta_step: float = np.deg2rad(2.0),
+    sigma_m: float = 0.08,
+    n_hypotheses: int = 5,
+    gates_m: tuple[float, ...] = (0.6, 0.35),
+    cauchy_m: float = 0.05,
+    iters: int = 30,
+    tol: float = 1e-5,
+    inlier_m: float = 0.06,
+    min_inliers: int = 12,
+    min_overlap: float = 0.5,
+    max_residual_m: float = 0.04,
+    min_conditioning: float = 0.08,
+    max_runner_up: float = 0.85,
+    distinct_m: float = 0.2,
+    distinct_rad: float = np.deg2rad(4.0),
+) -> Alignment:
+    """Align the sparse points P (another agent's map frame) to Q (this agent's map frame).
+
+    Steps: (1) Q's wall model (:func:`wall_model`); (2) unless both search ranges are 0,
+    a coarse search over ``init ± search_xy_m`` (step ``xy_step_m``) × ``init ± search_theta``
+    (step ``theta_step``) scored on Q's smoothed distance field (``sigma_m``), keeping the
+    ``n_hypotheses`` best local maxima, plus ``init`` itself; (3) each refined by robust
+    point-to-line ICP (:func:`_refine`); (4) the refined solution with the most inliers (ties:
+    lower residual) is returned.
+
+    Acceptance rule (all must hold; ``reason`` names the first that fails):
+
+    * ``inliers ≥ min_inliers`` — an inlier is a point of P whose nearest Q point is within
+      ``gate_m`` and whose point-to-line (corner: point-to-point) distance is ≤ ``inlier_m``;
+    * ``overlap = inliers / len(P) ≥ min_overlap``;
+    * ``residual_m`` (RMS over inliers) ``≤ max_residual_m``;
+    * ``conditioning ≥ min_conditioning``: the inliers' walls constrain translation in every
+      direction (a single corridor does not);
+    * ``runner_up_overlap ≤ max_runner_up × overlap``: no distinct solution (more than
+      ``distinct_m`` or ``distinct_rad`` away) explains P nearly as well.
+
+    Args:
+        P: ``(K, 2)`` points [m] to move. Q: ``(N, 2)`` reference points [m] (sparse points
+            of this agent, or denser: all its obstacle cells make the normals better).
+        init: initial guess ``(x, y, theta)`` of ``T`` mapping P's frame into Q's.
+    Returns:
+        :class:`Alignment` (``T`` maps P's frame into Q's frame).
+    """
+    P_ = np.asarray(P, dtype=np.float64).reshape(-1, 2)
+    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    T0 = np.asarray(init, dtype=np.float64).reshape(3).copy()
+    if len(P_) < 3 or len(Q_) < 3:
+        return Alignment(T0, np.inf, 0.0, 0, False, "too few points")
+    model = wall_model(Q_)
+    starts = [T0]
+    if search_xy_m > 0 or search_theta > 0:
+        starts += _coarse_search(
+            P_, model, T0, search_xy_m, search_theta, xy_step_m, theta_step, sigma_m,
+            n_hypotheses,
+        )
+    sols: list[tuple[FloatArray, int, _Score]] = []
+    for s in starts:
+        T, n_it = _refine(P_, model, s, gates_m, cauchy_m, iters, tol)
+        sols.append((T, n_it, _evaluate(P_, model, T, inlier_m)))
+    order = sorted(range(len(sols)), key=lambda i: (-sols[i][2].inliers, sols[i][2].residual_m))
+    T, n_it, sc = sols[order[0]]
+    runner = 0
+    for i in order[1:]:
+        Ti = sols[i][0]
+        if (
+            np.hypot(*(Ti[:2] - T[:2])) > distinct_m
+            or abs(_wrap(float(Ti[2] - T[2]))) > distinct_rad
+        ):
+            runner = max(runner, sols[i][2].inliers)
+    K = len(P_)
+    overlap = sc.inliers / K
+    runner_up = runner / K
+    reason = "ok"
+    if sc.inliers < min_inliers:
+        reason = "few inliers"
+    elif overlap < min_overlap:
+        reason = "low overlap"
+    elif sc.residual_m > max_residual_m:
+        reason = "high residual"
+    elif sc.conditioning < min_conditioning:
+        reason = "degenerate geometry"
+    elif runner_up > max_runner_up * overlap:
+        reason = "ambiguous"
+    return Alignment(
+        T=T,
+        residual_m=sc.residual_m,
+        overlap=overlap,
+        inliers=sc.inliers,
+        accepted=reason == "ok",
+        reason=reason,
+        iterations=n_it,
+        hypotheses=len(starts),
+        conditioning=sc.conditioning,
+        runner_up_overlap=runner_up,
+    )

@@ -1,0 +1,91 @@
+"""The agent process: one UAV's onboard software as its own OS process.
+
+It subscribes only to its own sensor frames (it cannot reach truth), answers each with a
+setpoint, and publishes telemetry for the monitor. It stops when the world's liveliness
+token goes away, on SIGTERM/SIGINT, or after ``IDLE_TIMEOUT_S`` without a frame.
+Malformed frames are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import threading
+
+import zenoh
+
+from agent.onboard import Onboard
+from protocol import keys
+from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.messages import MessageError, SensorFrame, decode_as
+from protocol.zconfig import open_client
+
+IDLE_TIMEOUT_S = 30.0
+
+
+def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threading.Event) -> int:
+    frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
+    world_gone = threading.Event()
+
+    def on_frame(sample: zenoh.Sample) -> None:
+        frames.put(sample.payload.to_bytes())
+
+    def on_world(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            world_gone.set()
+
+    block = zenoh.CongestionControl.BLOCK
+    sub = session.declare_subscriber(keys.sensor(run, uav), on_frame)
+    wsub = session.liveliness().declare_subscriber(keys.alive(run, "world", 0), on_world)
+    sp_pub = session.declare_publisher(keys.setpoint(run, uav), congestion_control=block)
+    tel_pub = session.declare_publisher(keys.telemetry(run, uav), congestion_control=block)
+    token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
+    onboard = Onboard(uav, seed)
+    rejected = 0
+    idle = 0.0
+    try:
+        while not stop.is_set() and not world_gone.is_set() and idle < IDLE_TIMEOUT_S:
+            try:
+                data = frames.get(timeout=0.25)
+            except queue.Empty:
+                idle += 0.25
+                continue
+            idle = 0.0
+            try:
+                frame = decode_as(data, SensorFrame)
+            except MessageError:
+                rejected += 1
+                continue
+            if frame.uav != uav:
+                rejected += 1
+                continue
+            sp, tel = onboard.tick(frame)
+            sp_pub.put(sp.encode())
+            tel_pub.put(tel.encode())
+    finally:
+        token.undeclare()
+        sub.undeclare()
+        wsub.undeclare()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nanoswarm agent", description="one UAV's onboard software")
+    p.add_argument("--connect", required=True)
+    p.add_argument("--run", required=True)
+    p.add_argument("--id", type=int, required=True)
+    p.add_argument("--seed", type=int, default=0)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    die_with_parent()
+    stop = stop_on_signals()
+    with open_client(args.connect) as session:
+        return run_agent(session, args.run, args.id, args.seed, stop)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

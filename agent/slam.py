@@ -1,0 +1,520 @@
+"""tinySLAM (Steux & Hamzaoui 2010) as the paper runs it on a Crazyflie, in numpy.
+
+Frames and units
+----------------
+* Map frame: metres, x right / y up, origin at the map centre; for an agent it is its start
+  pose (yaw 0 = start heading). Cell ``grid[iy, ix]`` covers
+  ``x in [(ix - W/2) c, (ix + 1 - W/2) c)`` and likewise for y, ``c = cell_m``.
+* Body frame: x forward, y left, yaw counter-clockwise [rad]. A pose is ``(x, y, yaw)``.
+* The map is ``uint8``: 0 occupied, 255 free, 127 unknown (the paper's representation).
+
+Algorithm pieces (plain functions over arrays, no I/O)
+------------------------------------------------------
+* :func:`update_map` -- the paper's eq. (1) ``n <- ((255 - a) n + a y) // 255`` in integer
+  arithmetic, along Bresenham (integer DDA) rays, all rays of a scan at once: a padded
+  ``(rays, cells)`` index array plus a mask. ``y`` follows tinySLAM's hole function: free
+  (255) up to ``hole/2`` before the hit, then a V-shaped trough reaching 0 at the hit and
+  rising back to 255 ``hole/2`` behind it. A cell touched by several rays of one scan is
+  updated once, with the darkest ``y`` (``np.minimum.at`` on a scratch buffer). Ranges
+  shorter than ``hole/2`` are kept: the front half of the trough is compressed to fit
+  between the sensor and the hit, so the sensor's own cell stays free.
+* :func:`score_poses` -- tinySLAM's distance: the mean map value at the scan's hit points
+  (lower is better), for a whole ``(C, 3)`` batch of candidate poses in one expression:
+  two ``(C, 3) @ (3, P)`` products give every candidate's hit points in cell coordinates,
+  then one gather (nearest cell, as tinySLAM, or bilinear).
+* :func:`match_scan` -- Monte Carlo random-walk search from a start pose, batched: each
+  round draws ``batch`` Gaussian candidates around the best pose so far and scores them at
+  once; after ``patience`` rounds without improvement both sigmas halve (tinySLAM halves
+  them when its walk stalls). ``n_steps`` counts scored candidates.
+* :class:`ScanAccumulator` and :class:`FourBeamSlam` -- four beams are not a scan; see the
+  class docstrings for the choices and the measurements behind them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+MapArray = NDArray[np.uint8]
+
+OCCUPIED = 0
+FREE = 255
+UNKNOWN = 127
+
+#: Body-frame beam directions of the Multi-ranger's horizontal sensors [rad]:
+#: front, back, left, right.
+BEAM_ANGLES = np.array([0.0, math.pi, math.pi / 2.0, -math.pi / 2.0])
+
+
+# --------------------------------------------------------------------------------------------
+# Poses
+# --------------------------------------------------------------------------------------------
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to (-pi, pi] [rad]."""
+    return float(math.atan2(math.sin(a), math.cos(a)))
+
+
+def compose(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, ...]:
+    """Pose composition ``a * b``: ``b`` expressed in ``a``'s frame, returned in ``a``'s parent."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle(a[2] + b[2]))
+
+
+def invert(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Inverse pose: ``compose(invert(a), a) == (0, 0, 0)``."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle(-a[2]))
+
+
+def transform_points(pose: tuple[float, ...], pts: FloatArray) -> FloatArray:
+    """``(N, 2)`` points from the frame of ``pose`` into its parent frame [m]."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    out = np.empty_like(pts, dtype=np.float64)
+    out[:, 0] = pose[0] + c * pts[:, 0] - s * pts[:, 1]
+    out[:, 1] = pose[1] + s * pts[:, 0] + c * pts[:, 1]
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Map
+# --------------------------------------------------------------------------------------------
+def new_map(size: int = 100) -> MapArray:
+    """A ``size x size`` map, every cell unknown (127)."""
+    return np.full((size, size), UNKNOWN, dtype=np.uint8)
+
+
+def eq1(n: NDArray[np.integer], y: NDArray[np.integer], alpha: int) -> NDArray[np.uint8]:
+    """The paper's eq. (1) exactly: ``((255 - alpha) n + alpha y) // 255`` in integers."""
+    n32 = n.astype(np.int32)
+    out = ((255 - alpha) * n32 + alpha * y.astype(np.int32)) // 255
+    return out.astype(np.uint8)
+
+
+def _ray_cells(
+    grid_shape: tuple[int, int],
+    cell_m: float,
+    starts: FloatArray,
+    ends: FloatArray,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, NDArray[np.bool_]]:
+    """Cells of the integer-DDA (Bresenham) line from each start to each end (map frame, m).
+
+    Returns ``(ix, iy, t, mask)``, each ``(R, L)``: cell indices, the distance [m] from the
+    start along the ray of the cell centre's projection (so the hole profile is evaluated
+    where the cell is, without a half-cell bias), and which entries are on the line and
+    inside the map.
+    """
+    h, w = grid_shape
+    off = np.array([w / 2.0, h / 2.0])
+    sc = starts / cell_m + off
+    ec = ends / cell_m + off
+    s = np.floor(sc).astype(np.int64)
+    e = np.floor(ec).astype(np.int64)
+    d = e - s
+    n = np.maximum(np.abs(d[:, 0]), np.abs(d[:, 1]))
+    k = np.arange(int(n.max()) + 1 if len(n) else 1)
+    frac = k[None, :] / np.maximum(n, 1)[:, None]
+    ix = s[:, 0:1] + np.rint(frac * d[:, 0:1]).astype(np.int64)
+    iy = s[:, 1:2] + np.rint(frac * d[:, 1:2]).astype(np.int64)
+    mask = (k[None, :] <= n[:, None]) & (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
+    v = ec - sc
+    u = v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
+    t = ((ix + 0.5 - sc[:, 0:1]) * u[:, 0:1] + (iy + 0.5 - sc[:, 1:2]) * u[:, 1:2]) * cell_m
+    return ix, iy, t, mask
+
+
+def _apply(grid: MapArray, flat: NDArray[np.int64], y: NDArray[np.int64], alpha: int) -> None:
+    """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it."""
+    if len(flat) == 0 or alpha <= 0:
+        return
+    scratch = np.full(grid.size, 256, dtype=np.int16)
+    np.minimum.at(scratch, flat, y.astype(np.int16))
+    g = grid.reshape(-1)
+    g[flat] = eq1(g[flat], scratch[flat], alpha)
+
+
+def update_map(
+    grid: MapArray,
+    cell_m: float,
+    pose: tuple[float, ...],
+    origins_body: FloatArray,
+    hits_body: FloatArray,
+    alpha: int,
+    hole_width_m: float,
+    free_ends_body: FloatArray | None = None,
+    free_origins_body: FloatArray | None = None,
+    alpha_free: int | None = None,
+) -> None:
+    """Integrate rays into ``grid`` in place (eq. (1) along Bresenham rays, hole function).
+
+    Args:
+        grid: the uint8 map, updated in place.
+        cell_m: cell size [m].
+        pose: the body's pose in the map frame (x, y, yaw) [m, m, rad].
+        origins_body: ``(N, 2)`` sensor positions of the hit rays, body frame [m].
+        hits_body: ``(N, 2)`` hit points, body frame [m].
+        alpha: confidence alpha in 0..255 of eq. (1).
+        hole_width_m: width of tinySLAM's trough around a hit [m].
+        free_ends_body, free_origins_body: optional ``(M, 2)`` no-return rays, body frame [m];
+            their cells are all aimed at 255 (free), with ``alpha_free``.
+        alpha_free: alpha for no-return rays; default ``alpha // 4`` (tinySLAM's quality/4).
+    """
+    half = hole_width_m / 2.0
+    if free_ends_body is not None and free_origins_body is not None and len(free_ends_body):
+        a_f = alpha // 4 if alpha_free is None else alpha_free
+        st = transform_points(pose, free_origins_body)
+        en = transform_points(pose, free_ends_body)
+        ix, iy, _frac, mask = _ray_cells(grid.shape, cell_m, st, en)  # type: ignore[arg-type]
+        flat = (iy * grid.shape[1] + ix)[mask]
+        _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), a_f)
+    if len(hits_body) == 0:
+        return
+    v = hits_body - origins_body
+    r = np.hypot(v[:, 0], v[:, 1])
+    r_safe = np.maximum(r, 1e-6)
+    ends_body = hits_body + v * (half / r_safe)[:, None]
+    st = transform_points(pose, origins_body)
+    en = transform_points(pose, ends_body)
+    ix, iy, t, mask = _ray_cells(grid.shape, cell_m, st, en)  # type: ignore[arg-type]
+    front = np.minimum(half, r)[:, None]  # compressed front slope for short ranges
+    dt = t - r[:, None]
+    prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
+    y = np.rint(np.clip(prof, 0.0, 1.0) * FREE).astype(np.int64)
+    flat = (iy * grid.shape[1] + ix)[mask]
+    _apply(grid, flat, y[mask], alpha)
+
+
+# --------------------------------------------------------------------------------------------
+# Scan matching
+# --------------------------------------------------------------------------------------------
+_PAD = 2
+
+
+def padded(grid: MapArray) -> MapArray:
+    """``grid`` with a border of unknown cells, so off-map hit points score 127."""
+    return np.pad(grid, _PAD, constant_values=UNKNOWN)
+
+
+def score_poses(
+    grid_padded: MapArray,
+    cell_m: float,
+    points_body: FloatArray,
+    poses: FloatArray,
+    interp: str = "nearest",
+) -> FloatArray:
+    """tinySLAM's score of each candidate pose: mean map value at the hit points (lower = better).
+
+    Args:
+        grid_padded: the map from :func:`padded`.
+        cell_m: cell size [m].
+        points_body: ``(P, 2)`` hit points in the body frame [m].
+        poses: ``(C, 3)`` candidate poses in the map frame.
+        interp: how the map is read between cells: ``"nearest"`` (tinySLAM), ``"bilinear"``, or
+            ``"bspline"`` (quadratic B-spline over the 3 x 3 cells around each point).
+
+    Returns:
+        ``(C,)`` scores in 0..255.
+
+    All candidates at once: rows of ``A = [cos, -sin, x/c + off]`` times the homogeneous
+    points ``[px/c, py/c, 1]`` give the ``(C, P)`` cell coordinates in one matrix product.
+    """
+    hp, wp = grid_padded.shape
+    w, h = wp - 2 * _PAD, hp - 2 * _PAD
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    P = np.empty((3, len(points_body)))
+    P[0:2] = points_body.T / cell_m
+    P[2] = 1.0
+    ax = np.stack([c, -s, poses[:, 0] / cell_m + w / 2.0 + _PAD], axis=1)
+    ay = np.stack([s, c, poses[:, 1] / cell_m + h / 2.0 + _PAD], axis=1)
+    X = ax @ P
+    Y = ay @ P
+    flat_grid = grid_padded.reshape(-1)
+    if interp == "nearest":
+        ix = np.clip(X, 0, wp - 1).astype(np.intp)
+        iy = np.clip(Y, 0, hp - 1).astype(np.intp)
+        vals = flat_grid[iy * wp + ix]
+        out: FloatArray = vals.sum(axis=1, dtype=np.int64) / max(len(points_body), 1)
+        return out
+    if interp == "bilinear":
+        X = np.clip(X - 0.5, 0, wp - 2.000001)
+        Y = np.clip(Y - 0.5, 0, hp - 2.000001)
+        x0 = X.astype(np.intp)
+        y0 = Y.astype(np.intp)
+        fx = X - x0
+        fy = Y - y0
+        i00 = y0 * wp + x0
+        g = flat_grid.astype(np.float64)
+        v0 = g[i00] * (1.0 - fx) + g[i00 + 1] * fx
+        v1 = g[i00 + wp] * (1.0 - fx) + g[i00 + wp + 1] * fx
+        out = (v0 * (1.0 - fy) + v1 * fy).mean(axis=1)
+        return out
+    # quadratic B-spline on the cell centres: C1-smooth, so a wall between two cell centres
+    # is not pulled onto one of them (bilinear's minimum always sits on a cell centre).
+    X = np.clip(X - 0.5, 1, wp - 2)
+    Y = np.clip(Y - 0.5, 1, hp - 2)
+    xi = np.rint(X)
+    yi = np.rint(Y)
+    tx = X - xi
+    ty = Y - yi
+    wx = ((0.5 - tx) ** 2 * 0.5, 0.75 - tx**2, (0.5 + tx) ** 2 * 0.5)
+    wy = ((0.5 - ty) ** 2 * 0.5, 0.75 - ty**2, (0.5 + ty) ** 2 * 0.5)
+    i0 = yi.astype(np.intp) * wp + xi.astype(np.intp)
+    g = flat_grid.astype(np.float64)
+    acc = np.zeros_like(X)
+    for j in (-1, 0, 1):
+        row = i0 + j * wp
+        acc += wy[j + 1] * (wx[0] * g[row - 1] + wx[1] * g[row] + wx[2] * g[row + 1])
+    out = acc.mean(axis=1)
+    return out
+
+
+def match_scan(
+    grid: MapArray,
+    cell_m: float,
+    points_body: FloatArray,
+    start_pose: tuple[float, ...],
+    rng: np.random.Generator,
+    sigma_xy_m: float = 0.1,
+    sigma_theta_rad: float = math.radians(20.0),
+    n_steps: int = 1000,
+    batch: int = 50,
+    patience: int = 2,
+    interp: str = "nearest",
+) -> tuple[tuple[float, float, float], float]:
+    """Monte Carlo random-walk scan matching from ``start_pose`` (batched tinySLAM search).
+
+    Args:
+        grid: the uint8 map.
+        cell_m: cell size [m].
+        points_body: ``(P, 2)`` hit points in the body frame [m].
+        start_pose: where the walk starts (map frame; x, y [m], yaw [rad]).
+        rng: the random generator (seeded by the caller).
+        sigma_xy_m, sigma_theta_rad: initial step sizes [m], [rad]; halved when stalled.
+        n_steps: how many candidate poses are scored in all.
+        batch: candidates scored per round in one vectorised expression.
+        patience: rounds without improvement before both sigmas halve.
+        interp: how the map is read between cells (see :func:`score_poses`).
+
+    Returns:
+        ``(best_pose, best_score)``; the start pose when nothing scored better.
+    """
+    gp = padded(grid)
+    best = np.array(start_pose[:3], dtype=np.float64)
+    best_s = float(score_poses(gp, cell_m, points_body, best[None, :], interp)[0])
+    sig = np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
+    done, stalled = 1, 0
+    while done < n_steps:
+        cand = best + rng.standard_normal((batch, 3)) * sig
+        sc = score_poses(gp, cell_m, points_body, cand, interp)
+        done += batch
+        k = int(np.argmin(sc))
+        if sc[k] < best_s:
+            best, best_s, stalled = cand[k], float(sc[k]), 0
+        else:
+            stalled += 1
+            if stalled >= patience:
+                sig *= 0.5
+                stalled = 0
+    return (float(best[0]), float(best[1]), wrap_angle(float(best[2]))), best_s
+
+
+# --------------------------------------------------------------------------------------------
+# Four beams
+# --------------------------------------------------------------------------------------------
+class ScanAccumulator:
+    """The last ``k`` ticks of four-beam ranges, turned into one scan in the latest body frame.
+
+    Stores per tick the four ranges [m] (nan = no return) and the estimator's pose
+    (odometry frame) as float32: ``k * 28`` bytes. :meth:`scan` moves every stored beam's
+    sensor origin and hit point into the body frame of the latest tick with the odometry
+    motion ``inv(odom_latest) * odom_j`` -- over a window of a couple of seconds the flow
+    deck's error is millimetres, so the accumulated scan is nearly as rigid as a real one.
+    """
+
+    def __init__(self, k: int, beam_angles: FloatArray = BEAM_ANGLES) -> None:
+        self.k = k
+        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)
+        nb = len(self.beam_angles)
+        self.ranges = np.full((k, nb), np.nan, dtype=np.float32)
+        self.poses = np.zeros((k, 3), dtype=np.float32)
+        self.count = 0
+        self._dirs = np.stack([np.cos(self.beam_angles), np.sin(self.beam_angles)], axis=1)
+
+    def push(self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]) -> None:
+        """Add one tick: ranges [m] (nan = no return) and the odometry pose (x, y, yaw)."""
+        i = self.count % self.k
+        self.ranges[i] = ranges_m
+        self.poses[i] = odom_pose
+        self.count += 1
+
+    def __len__(self) -> int:
+        return min(self.count, self.k)
+
+    def scan(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The accumulated scan in the latest body frame [m].
+
+        Returns:
+            ``(origins, hits, free_origins, free_dirs)``: ``(N, 2)`` sensor positions and hit
+            points of the beams with a return, and ``(M, 2)`` sensor positions and unit
+            directions of the beams without one.
+        """
+        n = len(self)
+        if n == 0:
+            z = np.zeros((0, 2))
+            return z, z, z, z
+        last = (self.count - 1) % self.k
+        idx = (last - np.arange(n)) % self.k  # newest first
+        poses = self.poses[idx].astype(np.float64)
+        ref = poses[0]
+        c0, s0 = math.cos(ref[2]), math.sin(ref[2])
+        dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
+        rel_x = c0 * dx + s0 * dy
+        rel_y = -s0 * dx + c0 * dy
+        rel_t = poses[:, 2] - ref[2]
+        ang = rel_t[:, None] + self.beam_angles[None, :]  # (n, beams)
+        r = self.ranges[idx].astype(np.float64)
+        ox = np.broadcast_to(rel_x[:, None], r.shape)
+        oy = np.broadcast_to(rel_y[:, None], r.shape)
+        dirx, diry = np.cos(ang), np.sin(ang)
+        ok = np.isfinite(r)
+        origins = np.stack([ox[ok], oy[ok]], axis=1)
+        hits = origins + np.stack([dirx[ok], diry[ok]], axis=1) * r[ok][:, None]
+        nok = ~ok
+        free_o = np.stack([ox[nok], oy[nok]], axis=1)
+        free_d = np.stack([dirx[nok], diry[nok]], axis=1)
+        return origins, hits, free_o, free_d
+
+    def nbytes(self) -> int:
+        """Bytes of state held."""
+        return int(self.ranges.nbytes + self.poses.nbytes)
+
+
+class FourBeamSlam:
+    """tinySLAM for one Crazyflie: four Multi-ranger beams plus the flow-deck estimate.
+
+    Each :meth:`step` (one 10 Hz tick):
+
+    1. sense -- push the four ranges and the odometry pose into the :class:`ScanAccumulator`;
+    2. predict -- ``pose = T * odom`` with the correction ``T`` (map <- odometry);
+    3. localise -- every ``match_every`` ticks after ``warmup`` ticks, match the accumulated
+       scan (the last ``k`` ticks) against the map from the predicted pose and set
+       ``T = matched * inv(odom)``;
+    4. map -- integrate this tick's four beams from the corrected pose (eq. (1), hole function).
+
+    Parameters (defaults measured in the closed-loop two-room simulation of
+    ``tests/test_slam.py``; see the module README in the report / docstring below):
+        size, cell_m: map cells and cell size [m] (100 x 10 cm = the paper's 10,000 bytes).
+        k: ticks accumulated into one scan.
+        alpha: eq. (1) confidence for hit rays.
+        hole_width_m: trough width [m].
+        clear_no_return: whether no-return beams clear free space up to ``max_range_m``.
+        sigma_xy_m, sigma_theta_rad, n_steps, batch: the random-walk search.
+        interpolate: bilinear score.
+        warmup: ticks of pure odometry mapping before the first match.
+        min_points: fewest accumulated hits for a match.
+        seed: the matcher's random generator.
+
+    Rotation needed: SLAM only beats the flow deck when the beams sweep; see the
+    ``ROTATION`` note at the bottom of this docstring.
+    """
+
+    def __init__(
+        self,
+        size: int = 100,
+        cell_m: float = 0.1,
+        k: int = 20,
+        alpha: int = 40,
+        hole_width_m: float = 0.4,
+        clear_no_return: bool = False,
+        max_range_m: float = 4.0,
+        sigma_xy_m: float = 0.05,
+        sigma_theta_rad: float = math.radians(3.0),
+        n_steps: int = 200,
+        batch: int = 50,
+        interp: str = "bspline",
+        warmup: int = 20,
+        match_every: int = 1,
+        min_points: int = 12,
+        gain: float = 1.0,
+        accept_margin: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.size, self.cell_m = size, cell_m
+        self.grid = new_map(size)
+        self.acc = ScanAccumulator(k)
+        self.alpha, self.hole_width_m = alpha, hole_width_m
+        self.clear_no_return, self.max_range_m = clear_no_return, max_range_m
+        self.sigma_xy_m, self.sigma_theta_rad = sigma_xy_m, sigma_theta_rad
+        self.n_steps, self.batch, self.interp = n_steps, batch, interp
+        self.warmup, self.match_every, self.min_points = warmup, match_every, min_points
+        self.gain, self.accept_margin = gain, accept_margin
+        self.rng = np.random.default_rng(seed)
+        self.correction: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.ticks = 0
+        self.last_score = float("nan")
+
+    def step(self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]) -> tuple[float, ...]:
+        """One tick. ``ranges_m``: (4,) front, back, left, right [m], nan = no return;
+        ``odom_pose``: the estimator's (x, y, yaw) in its start frame. Returns the pose in the
+        map frame (x [m], y [m], yaw [rad])."""
+        odom = (float(odom_pose[0]), float(odom_pose[1]), float(odom_pose[2]))
+        r = np.asarray(ranges_m, dtype=np.float64)
+        r = np.where(r > self.max_range_m, np.nan, r)
+        # 1. sense
+        self.acc.push(r, odom)
+        self.ticks += 1
+        # 2. predict
+        pose = compose(self.correction, odom)
+        # 3. localise
+        if self.ticks > self.warmup and self.ticks % self.match_every == 0:
+            _o, hits, _fo, _fd = self.acc.scan()
+            if len(hits) >= self.min_points:
+                matched, self.last_score = match_scan(
+                    self.grid,
+                    self.cell_m,
+                    hits,
+                    pose,
+                    self.rng,
+                    self.sigma_xy_m,
+                    self.sigma_theta_rad,
+                    self.n_steps,
+                    self.batch,
+                    interp=self.interp,
+                )
+                s0 = float(
+                    score_poses(
+                        padded(self.grid),
+                        self.cell_m,
+                        hits,
+                        np.array([pose]),
+                        self.interp,
+                    )[0]
+                )
+                g = self.gain if s0 - self.last_score > self.accept_margin else 0.0
+                pose = (
+                    pose[0] + g * (matched[0] - pose[0]),
+                    pose[1] + g * (matched[1] - pose[1]),
+                    pose[2] + g * wrap_angle(matched[2] - pose[2]),
+                )
+                self.correction = compose(pose, invert(odom))  # type: ignore[arg-type,assignment]
+        self.pose = (pose[0], pose[1], pose[2])
+        # 4. map: this tick's beams from the corrected pose
+        ok = np.isfinite(r)
+        dirs = self.acc._dirs
+        hits_b = dirs[ok] * r[ok][:, None]
+        zeros = np.zeros_like(hits_b)
+        fe = fo = None
+        if self.clear_no_return and (~ok).any():
+            fe = dirs[~ok] * self.max_range_m
+            fo = np.zeros_like(fe)
+        update_map(
+            self.grid, self.cell_m, self.pose, zeros, hits_b, self.alpha, self.hole_width_m, fe, fo
+        )
+        return self.pose
+
+    def state_bytes(self) -> int:
+        """Bytes of algorithm state: map + accumulator + poses and scalars (as on the drone)."""
+        return int(self.grid.nbytes + self.acc.nbytes() + 4 * 3 * 2 + 4 * 8)

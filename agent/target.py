@@ -1,0 +1,512 @@
+"""The next camera point, and how to get there through known free space.
+
+Grids are the SLAM map's ``uint8`` ``grid[row, col]`` (0 occupied, 255 free, 127 unknown) and
+the coverage map ``m`` on the same grid (see `agent.coverage` for the cell ↔ metre
+convention). Points are (x, y) [m] in the agent's map frame.
+
+Coupling to SLAM: a cell is a *candidate* camera point only when the SLAM map believes it
+free (value ≥ ``free_threshold``) and the UAV can reach it through known free space. The UAV
+flies in the *traversable* set: free cells farther than ``inflate_m`` from any cell the map
+believes occupied (value ≤ ``occupied_threshold``). Its *reachable* set is the 8-connected
+component of the traversable set that holds the UAV (``scipy.ndimage.label``). Candidates are
+the free cells of the UAV's 4-connected free component lying within ``inflate_m`` plus one
+cell of the reachable set, so cells along walls, which the camera sees from the reachable set,
+count too. Unknown space is never a candidate: the swarm moves into what it has mapped, and
+from there SLAM maps further.
+
+Path planning is Dijkstra on the 8-connected traversable grid (``scipy.sparse.csgraph``, the
+graph built from shifted index arrays), followed by line-of-sight string pulling. Line of
+sight samples a segment at a quarter-cell spacing against a bool mask.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+BoolGrid = NDArray[np.bool_]
+U8Grid = NDArray[np.uint8]
+FloatArray = NDArray[np.float64]
+XY = Sequence[float] | FloatArray
+
+_EIGHT = np.ones((3, 3), dtype=bool)
+_FOUR = ndimage.generate_binary_structure(2, 1)
+
+
+# --------------------------------------------------------------------------- masks
+
+
+def _cell_of(xy: XY, size: int, cell_m: float) -> tuple[int, int]:
+    return (
+        math.floor(float(xy[1]) / cell_m + size / 2),
+        math.floor(float(xy[0]) / cell_m + size / 2),
+    )
+
+
+def _xy_of(row: int, col: int, size: int, cell_m: float) -> tuple[float, float]:
+    return ((col - size / 2 + 0.5) * cell_m, (row - size / 2 + 0.5) * cell_m)
+
+
+def traversable_mask(
+    grid: U8Grid,
+    cell_m: float,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+) -> BoolGrid:
+    """Cells believed free and farther than ``inflate_m`` [m] from any believed-occupied cell.
+
+    Distances are centre-to-centre (Euclidean distance transform).
+    """
+    free = grid >= free_threshold
+    occ = grid <= occupied_threshold
+    if not occ.any():
+        return free
+    d = ndimage.distance_transform_edt(~occ) * cell_m
+    trav: BoolGrid = free & (d > inflate_m + 1e-9)
+    return trav
+
+
+def snap_to_mask(mask: BoolGrid, xy: XY, cell_m: float, snap_m: float) -> tuple[int, int] | None:
+    """The (row, col) of the ``mask`` cell nearest ``xy`` [m], if within ``snap_m`` [m]."""
+    size = mask.shape[0]
+    r, c = _cell_of(xy, size, cell_m)
+    if 0 <= r < size and 0 <= c < size and mask[r, c]:
+        return r, c
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return None
+    px = (cols - size / 2 + 0.5) * cell_m
+    py = (rows - size / 2 + 0.5) * cell_m
+    d = np.hypot(px - float(xy[0]), py - float(xy[1]))
+    i = int(np.argmin(d))
+    if d[i] > snap_m:
+        return None
+    return int(rows[i]), int(cols[i])
+
+
+def reachable_mask(
+    grid: U8Grid,
+    cell_m: float,
+    uav_xy: XY,
+    *,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+) -> BoolGrid:
+    """The 8-connected traversable component holding the UAV (snapped within ``snap_m``)."""
+    trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    seed = snap_to_mask(trav, uav_xy, cell_m, snap_m)
+    if seed is None:
+        return np.zeros_like(trav)
+    labels, _ = ndimage.label(trav, structure=_EIGHT)
+    out: BoolGrid = labels == labels[seed]
+    return out
+
+
+def candidate_mask(
+    grid: U8Grid,
+    cell_m: float,
+    uav_xy: XY,
+    *,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+    reachable: BoolGrid | None = None,
+) -> BoolGrid:
+    """Cells that may be chosen as camera points (see the module docstring).
+
+    ``reachable`` may pass a precomputed `reachable_mask` to save its cost.
+    """
+    if reachable is None:
+        reachable = reachable_mask(
+            grid,
+            cell_m,
+            uav_xy,
+            free_threshold=free_threshold,
+            occupied_threshold=occupied_threshold,
+            inflate_m=inflate_m,
+            snap_m=snap_m,
+        )
+    if not reachable.any():
+        return np.zeros_like(reachable)
+    free = grid >= free_threshold
+    labels, _ = ndimage.label(free, structure=_FOUR)
+    comps = np.unique(labels[reachable])
+    comps = comps[comps > 0]
+    d = ndimage.distance_transform_edt(~reachable) * cell_m
+    out: BoolGrid = free & np.isin(labels, comps) & (d <= inflate_m + cell_m + 1e-9)
+    return out
+
+
+# --------------------------------------------------------------------------- graph
+
+
+def _grid_graph(trav: BoolGrid, cell_m: float) -> csr_matrix:
+    """Sparse symmetric 8-neighbour graph on all cells; edges only between traversable cells.
+
+    Node id = row·size + col; edge weights are centre distances [m]. The edges come from four
+    shifted copies of the mask (E, S, SE, SW), so no Python loop over cells.
+    """
+    size_r, size_c = trav.shape
+    ids = np.arange(size_r * size_c).reshape(size_r, size_c)
+    src: list[NDArray[np.intp]] = []
+    dst: list[NDArray[np.intp]] = []
+    wts: list[FloatArray] = []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r0, r1 = 0, size_r - dr
+        c0, c1 = max(0, -dc), size_c - max(0, dc)
+        a = trav[r0:r1, c0:c1]
+        b = trav[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        ok = a & b
+        if dr and dc:  # no diagonal squeeze between two blocked cells
+            ok &= trav[r0:r1, c0 + dc : c1 + dc] & trav[r0 + dr : r1 + dr, c0:c1]
+        s = ids[r0:r1, c0:c1][ok]
+        t = ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
+        src += [s, t]
+        dst += [t, s]
+        wts += [np.full(s.size, math.hypot(dr, dc) * cell_m)] * 2
+    n = size_r * size_c
+    return csr_matrix(
+        (np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)
+    )
+
+
+def distance_field(
+    trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]
+) -> tuple[FloatArray, NDArray[np.int32]]:
+    """Shortest 8-connected path length [m] from ``start_rc`` to every traversable cell.
+
+    Returns the ``(rows, cols)`` distances (``inf`` where unreachable) and the flat
+    predecessor array of `scipy.sparse.csgraph.dijkstra` (−9999 for none).
+    """
+    g = _grid_graph(trav, cell_m)
+    start = start_rc[0] * trav.shape[1] + start_rc[1]
+    dist, pred = dijkstra(g, directed=False, indices=start, return_predecessors=True)
+    return dist.reshape(trav.shape), pred
+
+
+def geodesic_distance(
+    grid: U8Grid,
+    cell_m: float,
+    from_xy: XY,
+    *,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+) -> FloatArray:
+    """Distance [m] through traversable space from ``from_xy`` to every cell.
+
+    Cells outside the traversable set (e.g. along walls) get the distance of their nearest
+    reachable cell plus the straight offset to it; ``inf`` when nothing is reachable.
+    """
+    trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    seed = snap_to_mask(trav, from_xy, cell_m, snap_m)
+    if seed is None:
+        return np.full(grid.shape, np.inf)
+    dist, _ = distance_field(trav, cell_m, seed)
+    reach = np.isfinite(dist)
+    edt, idx = ndimage.distance_transform_edt(~reach, return_indices=True)
+    out: FloatArray = dist[idx[0], idx[1]] + edt * cell_m
+    return out
+
+
+# --------------------------------------------------------------------------- target
+
+
+def choose_target(
+    coverage: U8Grid,
+    grid: U8Grid,
+    cell_m: float,
+    t_step: int,
+    camera_xy: XY,
+    prev_target_xy: XY | None,
+    uav_xy: XY,
+    lam: float,
+    sigma1: float,
+    sigma2: float,
+    *,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+    geodesic: bool = False,
+    exclude: BoolGrid | None = None,
+) -> tuple[float, float] | None:
+    """The next desired camera point x_c,d: the stalest, nearest reachable free cell.
+
+    The paper (eq. "argmin", after Ganganath et al. 2016) writes
+    x_c,d = argmin_y (t − m_y)(λ + (1 − λ) f(y)) with
+    f(y) = exp(−σ1‖y − x_c‖ − σ2‖y − x'_c,d‖). Taken literally, the minimum of the age
+    t − m would pick the cell seen most recently. The original dynamic-coverage algorithm
+    seeks stale information close by, so this implements the intent: the **argmax** of
+    staleness × proximity, over candidate cells only (`candidate_mask`).
+
+    Args:
+        coverage: coverage map m (uint8 time steps, 0 = never seen).
+        grid: SLAM map on the same grid.
+        cell_m: cell side [m].
+        t_step: current coverage time step k (1…255); age = k − m, never-seen age = k.
+        camera_xy: current camera centre x_c [m].
+        prev_target_xy: previous camera point x'_c,d [m]; ``None``: use ``camera_xy``.
+        uav_xy: UAV position [m] (seeds reachability).
+        lam: λ ∈ [0, 1]; with λ = 1 only the age counts, so agents sharing maps agree.
+        sigma1, sigma2: proximity decays [1/m].
+        geodesic: measure σ1's distance from the UAV through traversable space instead of
+            the straight distance from the camera centre (keeps a room behind a wall "far").
+        exclude: optional bool grid of cells never to choose (e.g. given-up targets).
+
+    Returns:
+        The chosen cell's centre (x, y) [m], or ``None`` when there is no candidate.
+        Ties go to the first cell in row-major order (deterministic across agents).
+    """
+    size = grid.shape[0]
+    cand = candidate_mask(
+        grid,
+        cell_m,
+        uav_xy,
+        free_threshold=free_threshold,
+        occupied_threshold=occupied_threshold,
+        inflate_m=inflate_m,
+        snap_m=snap_m,
+    )
+    if exclude is not None:
+        cand &= ~exclude
+    if not cand.any():
+        return None
+    age = np.clip(int(t_step) - coverage.astype(np.int16), 0, None).astype(np.float64)
+    if lam >= 1.0:
+        score = age
+    else:
+        xs = (np.arange(size) - size / 2 + 0.5) * cell_m
+        gx, gy = xs[None, :], xs[:, None]
+        if geodesic:
+            d1 = geodesic_distance(
+                grid,
+                cell_m,
+                uav_xy,
+                free_threshold=free_threshold,
+                occupied_threshold=occupied_threshold,
+                inflate_m=inflate_m,
+                snap_m=snap_m,
+            )
+            d1 = np.where(np.isfinite(d1), d1, 1e6)
+        else:
+            d1 = np.hypot(gx - float(camera_xy[0]), gy - float(camera_xy[1]))
+        p = camera_xy if prev_target_xy is None else prev_target_xy
+        d2 = np.hypot(gx - float(p[0]), gy - float(p[1]))
+        f = np.exp(-sigma1 * d1 - sigma2 * d2)
+        score = age * (lam + (1.0 - lam) * f)
+    score = np.where(cand, score, -1.0)
+    i = int(np.argmax(score))
+    return _xy_of(i // size, i % size, size, cell_m)
+
+
+def needs_retarget(
+    target_xy: XY | None,
+    pose: Sequence[float] | FloatArray,
+    grid: U8Grid,
+    cell_m: float,
+    *,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+    elapsed_s: float = 0.0,
+    timeout_s: float = math.inf,
+    candidates: BoolGrid | None = None,
+) -> bool:
+    """Whether to choose a new camera point now.
+
+    True when there is no target, when it has entered the camera footprint of ``pose``
+    (the paper's rule), when it is no longer a candidate (the map now believes it occupied or
+    it became unreachable), or when ``elapsed_s`` since it was chosen exceeds ``timeout_s``.
+    ``candidates`` may pass a precomputed `candidate_mask`.
+    """
+    if target_xy is None or elapsed_s > timeout_s:
+        return True
+    th = float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    dx = float(target_xy[0]) - (float(pose[0]) + r_c * c)
+    dy = float(target_xy[1]) - (float(pose[1]) + r_c * s)
+    if abs(dx * c + dy * s) <= 0.5 * w and abs(-dx * s + dy * c) <= 0.5 * l:
+        return True
+    if candidates is None:
+        candidates = candidate_mask(
+            grid,
+            cell_m,
+            (float(pose[0]), float(pose[1])),
+            free_threshold=free_threshold,
+            occupied_threshold=occupied_threshold,
+            inflate_m=inflate_m,
+            snap_m=snap_m,
+        )
+    r, cc = _cell_of(target_xy, grid.shape[0], cell_m)
+    size = grid.shape[0]
+    return not (0 <= r < size and 0 <= cc < size and bool(candidates[r, cc]))
+
+
+# --------------------------------------------------------------------------- paths
+
+
+def visible_from(mask: BoolGrid, cell_m: float, p0: XY, points: FloatArray) -> NDArray[np.bool_]:
+    """Line of sight from ``p0`` to each of ``points`` ``(N, 2)`` [m] through ``mask``.
+
+    A segment is clear when every sample (quarter-cell spacing) lies in a ``True`` cell,
+    except samples in the start or end cell, which never block. Outside the map blocks.
+    All segments are sampled at once as an ``(N, samples)`` index array.
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    size = mask.shape[0]
+    x0, y0 = float(p0[0]), float(p0[1])
+    dist = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0)
+    n = max(math.ceil(float(dist.max()) / (0.25 * cell_m)), 1) + 1
+    f = np.linspace(0.0, 1.0, n)
+    px = x0 + f[None, :] * (pts[:, 0] - x0)[:, None]
+    py = y0 + f[None, :] * (pts[:, 1] - y0)[:, None]
+    pc = np.floor(px / cell_m + size / 2).astype(np.intp)
+    pr = np.floor(py / cell_m + size / 2).astype(np.intp)
+    inside = (pc >= 0) & (pc < size) & (pr >= 0) & (pr < size)
+    ok = np.zeros(pc.shape, dtype=bool)
+    ok[inside] = mask[pr[inside], pc[inside]]
+    r0, c0 = _cell_of((x0, y0), size, cell_m)
+    ends = ((pr == r0) & (pc == c0)) | ((pr == pr[:, -1:]) & (pc == pc[:, -1:]))
+    clear: NDArray[np.bool_] = (ok | ends).all(axis=1)
+    return clear
+
+
+def line_of_sight(mask: BoolGrid, cell_m: float, p0: XY, p1: XY) -> bool:
+    """Whether the segment ``p0 → p1`` [m] stays in ``mask`` (see `visible_from`)."""
+    return bool(visible_from(mask, cell_m, p0, np.asarray([p1], dtype=np.float64))[0])
+
+
+def _string_pull(path: FloatArray, mask: BoolGrid, cell_m: float) -> FloatArray:
+    """Keep only the vertices needed so consecutive kept vertices see each other."""
+    out = [path[0]]
+    i = 0
+    n = len(path)
+    while i < n - 1:
+        vis = visible_from(mask, cell_m, path[i], path[i + 1 :])
+        # the farthest visible vertex; the immediate neighbour is always kept as fallback
+        j = i + 1 + (int(np.nonzero(vis)[0].max()) if vis.any() else 0)
+        out.append(path[j])
+        i = j
+    return np.asarray(out)
+
+
+def plan_path(
+    grid: U8Grid,
+    start_xy: XY,
+    goal_xy: XY,
+    cell_m: float = 0.1,
+    *,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+    snap_m: float = 0.5,
+    simplify: bool = True,
+) -> FloatArray | None:
+    """Shortest path [m] through traversable space from ``start_xy`` to ``goal_xy``.
+
+    Start and goal are snapped onto the traversable set (within ``snap_m``); the path is
+    Dijkstra on the 8-connected grid, then string-pulled by line of sight when ``simplify``.
+
+    Returns:
+        ``(N, 2)`` waypoints, the first ``start_xy`` and the last ``goal_xy``; ``None`` when
+        start or goal cannot be snapped or no path joins them.
+    """
+    trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    s = snap_to_mask(trav, start_xy, cell_m, snap_m)
+    g = snap_to_mask(trav, goal_xy, cell_m, snap_m)
+    if s is None or g is None:
+        return None
+    size_c = trav.shape[1]
+    dist, pred = distance_field(trav, cell_m, s)
+    if not np.isfinite(dist[g]):
+        return None
+    chain = [g[0] * size_c + g[1]]
+    start_id = s[0] * size_c + s[1]
+    while chain[-1] != start_id:
+        chain.append(int(pred[chain[-1]]))
+    ids = np.asarray(chain[::-1])
+    size = trav.shape[0]
+    cells = np.stack(
+        [(ids % size_c - size / 2 + 0.5) * cell_m, (ids // size_c - size / 2 + 0.5) * cell_m],
+        axis=1,
+    )
+    path = np.vstack([np.asarray(start_xy, dtype=np.float64)[None, :2], cells])
+    path = np.vstack([path, np.asarray(goal_xy, dtype=np.float64)[None, :2]])
+    if simplify:
+        # the legs to the real start and goal may leave the traversable set: pull inside only
+        inner = _string_pull(path[1:-1], trav, cell_m)
+        path = np.vstack([path[:1], inner, path[-1:]])
+    return path
+
+
+def next_waypoint(path: FloatArray, mask: BoolGrid, cell_m: float, pos_xy: XY) -> FloatArray:
+    """The farthest vertex of ``path`` visible from ``pos_xy`` through ``mask``.
+
+    Falls back to the second vertex (the snapped start) when none is visible.
+    """
+    vis = visible_from(mask, cell_m, pos_xy, path[1:])
+    if vis.any():
+        out: FloatArray = path[1 + int(np.nonzero(vis)[0].max())]
+        return out
+    return path[min(1, len(path) - 1)]
+
+
+def steer_point(
+    grid: U8Grid,
+    cell_m: float,
+    uav_xy: XY,
+    target_xy: XY,
+    path: FloatArray | None,
+    *,
+    r_c: float,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    inflate_m: float = 0.2,
+) -> tuple[float, float]:
+    """The point to hand the control law as its desired camera point.
+
+    The target itself when it is in line of sight (the body's leg up to where the camera
+    would reach the target stays traversable, and the rest is not through a believed wall);
+    otherwise the farthest visible vertex W of ``path``, pushed r_c beyond W along the
+    body's bearing to W, so that the *body* (not the camera, which runs r_c ahead) passes
+    through W and sees the next vertex. Without a path, the target.
+    """
+    tx, ty = float(target_xy[0]), float(target_xy[1])
+    ux, uy = float(uav_xy[0]), float(uav_xy[1])
+    trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    d = math.hypot(tx - ux, ty - uy)
+    stop = max(d - r_c, 0.0)
+    sx, sy = (ux + (tx - ux) * stop / d, uy + (ty - uy) * stop / d) if d > 0 else (ux, uy)
+    clear = grid > occupied_threshold
+    if line_of_sight(trav, cell_m, (ux, uy), (sx, sy)) and line_of_sight(
+        clear, cell_m, (ux, uy), (tx, ty)
+    ):
+        return tx, ty
+    if path is None or len(path) < 2:
+        return tx, ty
+    wp = next_waypoint(path, trav, cell_m, (ux, uy))
+    if np.allclose(wp, path[-1]):
+        return tx, ty
+    bx, by = float(wp[0]) - ux, float(wp[1]) - uy
+    b = math.hypot(bx, by)
+    if b < 1e-9:
+        return float(wp[0]), float(wp[1])
+    return float(wp[0]) + r_c * bx / b, float(wp[1]) + r_c * by / b

@@ -1,0 +1,156 @@
+"""Benchmark of map alignment on the shared HouseExpo floor plans.
+
+Each trial builds two agents' maps of the same place independently: each agent starts at one
+of the plan's start positions with its own (random) map orientation, looks around from a few
+viewpoints near its start (360° of beams, 4 m range, 1 cm noise), draws the hits into its own
+100 × 100 map of 10 cm cells, and extracts its sparse points (0.35 m apart, at most 48). The
+true transform between the two map frames is known from the start poses; the initial guess is
+the truth offset by up to ±1 m in x and y and ±30° (uniform). Success: within 5 cm and 1° of
+the truth (for :func:`agent.icp.align` also accepted).
+
+The synthetic-map helpers here are repeated, deliberately self-contained, in
+``tests/test_icp.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.chain import compose, invert, se2, transform_error
+from agent.icp import align, cells_to_points, extract_points, icp_point_to_point, points_to_cells
+from world.geometry import cast_rays, distance_to_walls, segments_cross
+
+FloatArray = NDArray[np.float64]
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, 0.35, 48
+TRANS_TOL_M, ROT_TOL_RAD = 0.05, np.deg2rad(1.0)
+
+
+def load_plans(root: Path = SHARED) -> list[tuple[FloatArray, FloatArray]]:
+    """``(walls (M, 4), starts (S, 3) [m, m, deg])`` of every HouseExpo plan under ``root``."""
+    out = []
+    for f in sorted((root / "worlds" / "houseexpo").glob("*.json")):
+        d = json.loads(f.read_text())
+        out.append((np.asarray(d["walls"], float), np.asarray(d["starts"], float)))
+    return out
+
+
+def observe(
+    walls: FloatArray,
+    start_xy: FloatArray,
+    rng: np.random.Generator,
+    n_views: int = 6,
+    view_radius_m: float = 3.0,
+    n_rays: int = 240,
+    max_range_m: float = 4.0,
+    noise_m: float = 0.01,
+) -> FloatArray:
+    """World-frame wall hits [m] seen from the start and random viewpoints in sight of it."""
+    views = [np.asarray(start_xy, float)]
+    tries = 0
+    while len(views) < n_views and tries < 200:
+        tries += 1
+        v = start_xy + rng.uniform(-view_radius_m, view_radius_m, 2)
+        if distance_to_walls(walls, v[None])[0] < 0.3:
+            continue
+        if segments_cross(walls, start_xy[None], v[None])[0]:
+            continue
+        views.append(v)
+    hits = []
+    for v in views:
+        ang = rng.uniform(0, 2 * np.pi) + np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
+        r = cast_rays(walls, np.repeat(v[None], n_rays, 0), ang)
+        ok = r < max_range_m
+        rr = r[ok] + rng.normal(0, noise_m, ok.sum())
+        hits.append(v + rr[:, None] * np.stack([np.cos(ang[ok]), np.sin(ang[ok])], 1))
+    return np.concatenate(hits)
+
+
+def agent_map(walls: FloatArray, frame: FloatArray, rng: np.random.Generator) -> NDArray[np.uint8]:
+    """One agent's 100 × 100 map (0 = hit, 127 = unknown) in its map frame ``frame`` =
+    (x, y, yaw) in the world: its hits drawn into 10 cm cells, as a SLAM map would hold them."""
+    hits_w = observe(walls, frame[:2], rng)
+    c, s = np.cos(frame[2]), np.sin(frame[2])
+    hits_m = (hits_w - frame[:2]) @ np.array([[c, -s], [s, c]])
+    r, col, inside = points_to_cells(hits_m, SIZE, CELL_M)
+    grid = np.full((SIZE, SIZE), 127, np.uint8)
+    grid[r[inside], col[inside]] = 0
+    return grid
+
+
+def occupied(grid: NDArray[np.uint8]) -> FloatArray:
+    """Centres [m] of all occupied cells (the receiver's own map as a dense Q)."""
+    r, c = np.nonzero(grid < 64)
+    return cells_to_points(r, c, grid.shape[0], CELL_M)
+
+
+def make_pair(
+    walls: FloatArray, starts: FloatArray, rng: np.random.Generator
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``(P, Q, Q_dense, T_true)``: the sender's sparse points P, the receiver's sparse points
+    Q and all its occupied cells, and the true transform from P's frame into Q's."""
+    i, j = rng.choice(len(starts), 2, replace=False)
+    fa = se2(starts[i, 0], starts[i, 1], rng.uniform(-np.pi, np.pi))
+    fb = se2(starts[j, 0], starts[j, 1], rng.uniform(-np.pi, np.pi))
+    ga, gb = agent_map(walls, fa, rng), agent_map(walls, fb, rng)
+    P = extract_points(gb, CELL_M, SPACING_M, max_points=MAX_POINTS)
+    Q = extract_points(ga, CELL_M, SPACING_M, max_points=MAX_POINTS)
+    return P, Q, occupied(ga), compose(invert(fa), fb)
+
+
+def perturb(T: FloatArray, rng: np.random.Generator) -> FloatArray:
+    """``T`` offset by up to ±1 m in x and y and ±30° (uniform)."""
+    return T + np.array([*rng.uniform(-1.0, 1.0, 2), np.deg2rad(rng.uniform(-30, 30))])
+
+
+def _ok(T: FloatArray, truth: FloatArray) -> bool:
+    et, er = transform_error(T, truth)
+    return et <= TRANS_TOL_M and er <= ROT_TOL_RAD
+
+
+def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
+    """Success rates of :func:`align` and of the paper's ICP, and the time of one ICP."""
+    plans = load_plans()
+    if not plans:
+        return {}
+    rng = np.random.default_rng(seed)
+    ours = p2p = false_acc = 0
+    times_align = []
+    for k in range(trials):
+        walls, starts = plans[k % len(plans)]
+        P, Q, T = make_pair(walls, starts, rng)
+        init = perturb(T, rng)
+        t0 = time.perf_counter()
+        a = align(P, Q, init)
+        times_align.append(time.perf_counter() - t0)
+        good = _ok(a.T, T)
+        ours += int(a.accepted and good)
+        false_acc += int(a.accepted and not good)
+        p2p += int(_ok(icp_point_to_point(P, Q, init, max_dist=0.5).T, T))
+    # one ICP (no hypothesis search) on 48 points, from a small offset
+    walls, starts = plans[0]
+    P, Q, T = make_pair(walls, starts, rng)
+    P, Q = P[:48], Q[:48]
+    init = T + np.array([0.1, -0.1, 0.05])
+    times = []
+    for _ in range(50):
+        t0 = time.perf_counter()
+        align(P, Q, init, search_xy_m=0.0, search_theta=0.0)
+        times.append(time.perf_counter() - t0)
+    return {
+        "icp_48pts_ms_median": 1e3 * float(np.median(times)),
+        "icp_align_ms_median": 1e3 * float(np.median(times_align)),
+        "icp_success_rate": ours / trials,
+        "icp_false_accept_rate": false_acc / trials,
+        "icp_p2p_success_rate": p2p / trials,
+    }
+
+
+if __name__ == "__main__":
+    print(run())

@@ -1,0 +1,164 @@
+"""The ``nanoswarm`` command line.
+
+Subcommands: ``run`` (a whole mission), ``worlds`` (the built-in worlds), ``slam-log``
+(tinySLAM on a recorded laser log), and one per process role (``router``, ``world``,
+``agent``, ``monitor``) so that a run can be spread over several machines.
+Bad input exits with status 2 and a one-line message naming the input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from importlib import metadata
+from pathlib import Path
+from typing import NoReturn
+
+from world.worldfile import WorldError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (and status 2)."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
+
+
+class BadInput(ValueError):
+    pass
+
+
+def _positive_int(name: str, text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise BadInput(f"{name} {text!r}: not an integer") from None
+    if v <= 0:
+        raise BadInput(f"{name} {text}: must be positive")
+    return v
+
+
+def _number(name: str, text: str, lo: float, hi: float, lo_open: bool = False, hi_open: bool = True) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise BadInput(f"{name} {text!r}: not a number") from None
+    if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
+        lb = "(" if lo_open else "["
+        rb = ")" if hi_open else "]"
+        raise BadInput(f"{name} {text}: must be in {lb}{lo:g}, {hi:g}{rb}")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="nanoswarm", description="a swarm of nano-UAVs: tinySLAM, ICP, coverage")
+    p.add_argument("--version", action="version", version=f"nanoswarm {_version()}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="fly a mission: router, world, agents, monitor")
+    r.add_argument("--world", default="two_rooms", help="built-in world name or world file (.json)")
+    r.add_argument("--agents", default="3", help="number of UAVs (default 3)")
+    r.add_argument("--seed", default="0", help="random seed (default 0)")
+    r.add_argument("--duration", default="180", help="simulated seconds (default 180)")
+    r.add_argument("--speed", default="0", help="0 = lockstep, as fast as possible; X = X times real time")
+    r.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
+    r.add_argument("--loss", default="0", help="radio packet loss probability, 0 <= P < 1")
+    r.add_argument("--faults", default=None, help="fault schedule (JSON)")
+    r.add_argument("--viewer", action="store_true", help="open a live Rerun viewer")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+
+    sub.add_parser("worlds", help="list the built-in worlds")
+
+    s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
+    s.add_argument("file")
+    s.add_argument("--out", required=True)
+
+    for role in ("router", "world", "agent", "monitor"):
+        sub.add_parser(role, help=f"run the {role} process alone", add_help=False)
+    return p
+
+
+def _version() -> str:
+    try:
+        return metadata.version("nanoswarm")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    roles = {"router": "deploy.router", "world": "world.process", "agent": "agent.process",
+             "monitor": "deploy.monitor"}
+    if argv and argv[0] in roles:
+        import importlib
+
+        module = importlib.import_module(roles[argv[0]])
+        code: int = module.main(argv[1:])
+        return code
+    args = build_parser().parse_args(argv)
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "worlds":
+            return _worlds()
+        if args.command == "slam-log":
+            from deploy import slam_log
+
+            code = slam_log.main([args.file, "--out", args.out])
+            return code
+    except (BadInput, WorldError) as exc:
+        sys.stderr.write(f"nanoswarm: {exc}\n")
+        return 2
+    return 2
+
+
+def _run(args: argparse.Namespace) -> int:
+    import time
+
+    from deploy.launcher import RunOptions, run_mission
+
+    agents = _positive_int("--agents", args.agents)
+    try:
+        seed = int(args.seed)
+    except ValueError:
+        raise BadInput(f"--seed {args.seed!r}: not an integer") from None
+    duration = _number("--duration", args.duration, 0.0, 1e6, lo_open=True, hi_open=False)
+    speed = _number("--speed", args.speed, 0.0, 1e4, hi_open=False)
+    loss = _number("--loss", args.loss, 0.0, 1.0)
+    faults = None
+    if args.faults is not None:
+        faults = Path(args.faults)
+        if not faults.is_file():
+            raise BadInput(f"--faults {args.faults}: no such file")
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    opts = RunOptions(
+        world=args.world, agents=agents, seed=seed, duration=duration, speed=speed, out=out,
+        loss=loss, faults=faults, viewer=args.viewer, quiet=args.quiet,
+    )
+    status = run_mission(opts)
+    summary = out / "summary.json"
+    if summary.exists():
+        sys.stderr.write(f"nanoswarm: wrote {summary}\n")
+    return status
+
+
+def _worlds() -> int:
+    from world.worldfile import builtin_names, load_world
+
+    print(f"{'name':<12} {'size (m)':>12} {'free (m²)':>10} {'starts':>7}")
+    for name in builtin_names():
+        w = load_world(name)
+        x0, y0, x1, y1 = w.bounds
+        print(f"{name:<12} {f'{x1 - x0:.1f} x {y1 - y0:.1f}':>12} {w.free.area_m2:>10.1f} {len(w.starts):>7}")
+    return 0
+
+
+def entry() -> None:
+    """Console-script entry point."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

@@ -1,0 +1,277 @@
+"""``nanoswarm run``: start a router, the monitor, the world and N agents; supervise; tear down.
+
+Every child is its own OS process in one process group (the router's), dies with the
+launcher (``PR_SET_PDEATHSIG``), and logs its stderr to ``<out>/logs/<role>.log``. The
+launcher keeps going when an agent dies and reports it; on Ctrl-C, or when the world, the
+monitor or the router fails, it stops them all — world first, so the monitor still scores
+what happened and writes the summary — and kills whatever is left by process group.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import zenoh
+
+from deploy.monitor import progress_key
+from protocol import keys
+from protocol.zconfig import endpoint, free_port, open_client
+from world.worldfile import WorldError, load_world
+
+ROUTER_READY_TIMEOUT_S = 15.0
+MONITOR_FINISH_TIMEOUT_S = 60.0
+TERM_GRACE_S = 5.0
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    world: str = "two_rooms"
+    agents: int = 3
+    seed: int = 0
+    duration: float = 180.0
+    speed: float = 0.0
+    out: Path = Path("runs/latest")
+    loss: float = 0.0
+    faults: Path | None = None
+    viewer: bool = False
+    quiet: bool = False
+
+
+class LaunchError(RuntimeError):
+    """A child failed to start."""
+
+
+class _Child:
+    def __init__(self, name: str, proc: subprocess.Popen[bytes], log: IO[bytes]) -> None:
+        self.name = name
+        self.proc = proc
+        self.log = log
+        self.reported = False
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(sig)
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+
+def _spawn(
+    name: str, module: str, args: list[str], logs: Path, pgid: int, stdout: int = subprocess.DEVNULL
+) -> _Child:
+    log = (logs / f"{name}.log").open("wb")
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *args],
+        stdin=subprocess.DEVNULL,
+        stdout=stdout,
+        stderr=log,
+        process_group=pgid,
+        env=env,
+    )
+    return _Child(name, proc, log)
+
+
+def _wait_line(child: _Child, expected: str, timeout: float) -> None:
+    """Wait for the readiness line ``expected`` on the child's stdout."""
+    assert child.proc.stdout is not None
+    fd = child.proc.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while time.monotonic() < deadline:
+        if not child.alive():
+            break
+        ready, _, _ = select.select([fd], [], [], 0.1)
+        if ready:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                break
+            buf += chunk
+            if expected.encode() in buf:
+                return
+    raise LaunchError(f"{child.name} did not become ready (see its log)")
+
+
+def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
+    """Fly one mission; return the exit status (0 ran to its end, 1 failure, 130 interrupted)."""
+    world = load_world(opts.world)
+    if opts.agents > len(world.starts):
+        raise WorldError(
+            f"{opts.world}: has {len(world.starts)} starts, fewer than --agents {opts.agents}"
+        )
+    out = opts.out
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    run = f"r{os.getpid()}{secrets.token_hex(3)}"
+    loc = endpoint(free_port())
+    interrupted = threading.Event()
+    previous = signal.signal(signal.SIGINT, lambda s, f: interrupted.set())
+    prev_term = signal.signal(signal.SIGTERM, lambda s, f: interrupted.set())
+    t0 = time.monotonic()
+    children: list[_Child] = []
+    status = 1
+    try:
+        router = _spawn("router", "deploy.router", ["--listen", loc], logs, 0, subprocess.PIPE)
+        children.append(router)
+        pgid = router.proc.pid
+        _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
+        common = ["--connect", loc, "--run", run]
+        world_spec = opts.world
+        monitor = _spawn(
+            "monitor",
+            "deploy.monitor",
+            [*common, "--world", world_spec, "--agents", str(opts.agents), "--seed", str(opts.seed),
+             "--out", str(out)],
+            logs,
+            pgid,
+        )
+        children.append(monitor)
+        agents = [
+            _spawn(f"agent{i}", "agent.process", [*common, "--id", str(i), "--seed", str(opts.seed)],
+                   logs, pgid)
+            for i in range(opts.agents)
+        ]
+        children.extend(agents)
+        world_p = _spawn(
+            "world",
+            "world.process",
+            [*common, "--world", world_spec, "--agents", str(opts.agents), "--seed", str(opts.seed),
+             "--duration", str(opts.duration), "--speed", str(opts.speed), "--loss", str(opts.loss)],
+            logs,
+            pgid,
+        )
+        children.append(world_p)
+        status = _supervise(opts, loc, run, world_p, monitor, router, agents, interrupted, stream)
+    except LaunchError as exc:
+        print(f"nanoswarm: {exc}", file=stream)
+        status = 1
+    finally:
+        _teardown(children)
+        signal.signal(signal.SIGINT, previous)
+        signal.signal(signal.SIGTERM, prev_term)
+        for c in children:
+            c.log.close()
+    _patch_summary(out / "summary.json", time.monotonic() - t0)
+    if interrupted.is_set():
+        status = 130
+    return status
+
+
+def _supervise(
+    opts: RunOptions,
+    loc: str,
+    run: str,
+    world_p: _Child,
+    monitor: _Child,
+    router: _Child,
+    agents: list[_Child],
+    interrupted: threading.Event,
+    stream: IO[str],
+) -> int:
+    progress: dict[str, float] = {}
+    show = not opts.quiet
+
+    def on_progress(sample: zenoh.Sample) -> None:
+        with contextlib.suppress(ValueError, TypeError):
+            data = json.loads(sample.payload.to_bytes())
+            progress.update(t_s=float(data["t_s"]), coverage=float(data["coverage"]))
+
+    budget = 120.0 + (opts.duration / opts.speed * 2.0 if opts.speed > 0 else opts.duration * 5.0)
+    deadline = time.monotonic() + budget
+    t0 = time.monotonic()
+    with open_client(loc) as session:
+        sub = session.declare_subscriber(progress_key(run), on_progress)
+        _ = keys  # keys of the run are built by the children
+        last_print = 0.0
+        while not interrupted.is_set():
+            if not world_p.alive():
+                break
+            for c in (monitor, router):
+                if not c.alive():
+                    print(f"nanoswarm: {c.name} exited with status {c.proc.returncode}", file=stream)
+                    return 1
+            for c in agents:
+                if not c.alive() and not c.reported and world_p.alive():
+                    c.reported = True
+                    print(f"nanoswarm: {c.name} died (exit status {c.proc.returncode}); "
+                          "the mission goes on", file=stream)
+            if time.monotonic() > deadline:
+                print("nanoswarm: the mission exceeded its wall-time budget", file=stream)
+                return 1
+            now = time.monotonic()
+            if show and progress and now - last_print > 0.5:
+                last_print = now
+                t = progress.get("t_s", 0.0)
+                rtf = t / max(now - t0, 1e-6)
+                print(f"  t {t:6.1f}/{opts.duration:.0f} s   coverage {100 * progress.get('coverage', 0):5.1f} %"
+                      f"   {rtf:5.1f}x real time", file=stream)
+            interrupted.wait(0.1)
+        sub.undeclare()
+    if interrupted.is_set():
+        return 130
+    # the world has finished: let the monitor write its files
+    world_status = world_p.proc.returncode
+    if monitor.wait(MONITOR_FINISH_TIMEOUT_S) is None:
+        print("nanoswarm: the monitor did not finish in time", file=stream)
+        return 1
+    if world_status != 0:
+        print(f"nanoswarm: world exited with status {world_status}", file=stream)
+        return 1
+    return 0 if monitor.proc.returncode == 0 else 1
+
+
+def _teardown(children: list[_Child]) -> None:
+    """World first (the monitor then finishes on its own), then the monitor, agents, router."""
+    by_name = {c.name: c for c in children}
+    order = ["world", "monitor"]
+    for name in order:
+        c = by_name.get(name)
+        if c is None:
+            continue
+        c.signal(signal.SIGTERM)
+        if c.wait(MONITOR_FINISH_TIMEOUT_S if name == "monitor" else TERM_GRACE_S) is None:
+            c.signal(signal.SIGKILL)
+            c.wait(TERM_GRACE_S)
+    rest = [c for c in children if c.name not in order]
+    for c in rest:
+        c.signal(signal.SIGTERM)
+    for c in rest:
+        if c.wait(TERM_GRACE_S) is None:
+            c.signal(signal.SIGKILL)
+            c.wait(TERM_GRACE_S)
+    if children:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(children[0].proc.pid, signal.SIGKILL)
+
+
+def _patch_summary(path: Path, wall_seconds: float) -> None:
+    """Report the whole run's wall time (start-up included) in the summary."""
+    try:
+        summary: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return
+    summary["wall_seconds"] = round(wall_seconds, 3)
+    sim = float(summary.get("sim_seconds") or 0.0)
+    summary["realtime_factor"] = round(sim / wall_seconds, 3) if wall_seconds > 0 else 0.0
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(path)

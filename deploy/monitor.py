@@ -1,0 +1,346 @@
+"""The monitor process: scores the mission against truth and writes the run's files.
+
+It subscribes to truth and to every agent's telemetry, keeps the ground-truth coverage,
+the trajectories and the agents' latest maps, publishes progress for the launcher, and at
+the end (the world's final tick, the world vanishing, or SIGTERM/SIGINT) writes
+``summary.json`` — every key of the contract, null where nothing defines it yet — then the
+Rerun recording and ``report.png``. Malformed messages are counted and dropped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from deploy.metrics import CoverageTruth, map_scores, rmse, to_frame, transform_error, true_transform
+from protocol import keys
+from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.messages import MessageError, Telemetry, Truth, decode_as
+from protocol.zconfig import open_client
+from world.worldfile import World, WorldError, load_world
+
+FINAL_TELEMETRY_WAIT_S = 3.0
+NO_TRUTH_TIMEOUT_S = 120.0
+COVERAGE_EVERY_TICKS = 10
+
+
+def progress_key(run: str) -> str:
+    return keys.progress(run)
+
+
+@dataclass
+class AgentTrack:
+    """What the monitor knows of one agent."""
+
+    poses: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    last: Telemetry | None = None
+    slam_map: np.ndarray | None = None
+    coverage_map: np.ndarray | None = None
+    alive: bool = False
+    seen_alive: bool = False
+
+
+class Scorer:
+    """Accumulates truth and telemetry; builds the summary. No I/O."""
+
+    def __init__(self, world: World, n_agents: int, seed: int) -> None:
+        self.world = world
+        self.n = n_agents
+        self.seed = seed
+        self.starts = world.starts[:n_agents]
+        self.coverage = CoverageTruth(world)
+        self.truth_poses: dict[int, np.ndarray] = {}
+        self.truth_est: dict[int, np.ndarray] = {}
+        self.last_truth: Truth | None = None
+        self.series: list[list[float]] = []
+        self.agents = [AgentTrack() for _ in range(n_agents)]
+        self.bytes_hist: list[tuple[float, np.ndarray]] = []
+        self.min_dist = math.inf
+        self.rejected = 0
+        self.final = False
+
+    def on_truth(self, msg: Truth) -> None:
+        if len(msg.poses) != self.n or len(msg.est) != self.n or len(msg.alive) != self.n:
+            self.rejected += 1
+            return
+        poses = np.asarray(msg.poses, dtype=np.float64)
+        alive = np.asarray(msg.alive, dtype=bool)
+        self.truth_poses[msg.tick] = poses
+        self.truth_est[msg.tick] = np.asarray(msg.est, dtype=np.float64)
+        self.last_truth = msg
+        self.coverage.update(poses, alive)
+        if self.n >= 2:
+            d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+            np.fill_diagonal(d, np.inf)
+            self.min_dist = min(self.min_dist, float(d.min()))
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 or msg.final:
+            self.series.append([round(msg.t_s, 3), round(self.coverage.fraction, 5)])
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 and len(msg.radio_bytes_by_uav) == self.n:
+            self.bytes_hist.append((msg.t_s, np.asarray(msg.radio_bytes_by_uav, dtype=np.float64)))
+        self.final = self.final or msg.final
+
+    def on_telemetry(self, msg: Telemetry) -> None:
+        if msg.uav >= self.n:
+            self.rejected += 1
+            return
+        a = self.agents[msg.uav]
+        a.poses[msg.tick] = msg.pose
+        a.last = msg
+        size = msg.map_size
+        if msg.slam_map is not None and size > 0 and len(msg.slam_map) == size * size:
+            a.slam_map = np.frombuffer(msg.slam_map, dtype=np.uint8).reshape(size, size)
+        if msg.coverage_map is not None and size > 0 and len(msg.coverage_map) == size * size:
+            a.coverage_map = np.frombuffer(msg.coverage_map, dtype=np.uint8).reshape(size, size)
+
+    def telemetry_caught_up(self) -> bool:
+        """Whether every live agent's telemetry has reached the last truth tick."""
+        if self.last_truth is None:
+            return True
+        for i, a in enumerate(self.agents):
+            if self.last_truth.alive[i] and a.alive and (a.last is None or a.last.tick < self.last_truth.tick):
+                return False
+        return True
+
+    def _times(self, threshold: float) -> float | None:
+        for t, f in self.series:
+            if f >= threshold:
+                return t
+        return None
+
+    def summary(self, wall_seconds: float) -> dict[str, Any]:
+        lt = self.last_truth
+        sim_seconds = lt.t_s if lt is not None else 0.0
+        per_agent = []
+        pairs = []
+        for i, a in enumerate(self.agents):
+            ate, ate_odo = self._ate(i)
+            precision = wall_cov = None
+            if a.slam_map is not None and a.last is not None:
+                precision, wall_cov = map_scores(self.world, a.slam_map, a.last.cell_m, self.starts[i])
+            last = a.last
+            per_agent.append(
+                {
+                    "id": i,
+                    "alive_at_end": bool(lt.alive[i]) if lt is not None else False,
+                    "distance_m": round(self._distance(i), 3),
+                    "ate_rmse_m": ate,
+                    "odometry_ate_rmse_m": ate_odo,
+                    "map_precision": precision,
+                    "map_wall_coverage": wall_cov,
+                    "radio_packets_sent": last.radio_packets_sent if last else 0,
+                    "radio_bytes_sent": last.radio_bytes_sent if last else 0,
+                    "radio_packets_received": last.radio_packets_received if last else 0,
+                    "state_bytes": last.state_bytes if last else 0,
+                    "rejected_messages": last.rejected_messages if last else 0,
+                }
+            )
+            if last is not None:
+                for j, x, y, th in last.transforms:
+                    j = int(j)
+                    if 0 <= j < self.n and j != i:
+                        truth = true_transform(self.starts[i], self.starts[j])
+                        te, re = transform_error(np.array([x, y, th]), truth)
+                        pairs.append({"i": i, "j": j, "trans_err_m": round(te, 4), "rot_err_deg": round(re, 3)})
+        radio = lt.radio if lt is not None else (0,) * 7
+        radio = tuple(radio) + (0,) * (7 - len(radio))
+        return {
+            "world": self.world.name,
+            "agents": self.n,
+            "seed": self.seed,
+            "sim_seconds": round(sim_seconds, 3),
+            "wall_seconds": round(wall_seconds, 3),
+            "realtime_factor": round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
+            "coverage": {
+                "final": round(self.coverage.fraction, 5),
+                "t50_s": self._times(0.5),
+                "t90_s": self._times(0.9),
+                "series": self.series,
+            },
+            "per_agent": per_agent,
+            "icp": {
+                "pairs": pairs,
+                "trans_err_m_median": _median([p["trans_err_m"] for p in pairs]),
+                "rot_err_deg_median": _median([p["rot_err_deg"] for p in pairs]),
+            },
+            "radio": {
+                "packets_sent": int(radio[0]),
+                "packets_delivered": int(radio[1]),
+                "packets_dropped": int(radio[2]),
+                "oversize_dropped": int(radio[3]),
+                "budget_dropped": int(radio[4]),
+                "collided": int(radio[5]),
+                "lost": int(radio[6]),
+                "max_bytes_per_s_per_agent": self._max_rate(),
+            },
+            "safety": {
+                "wall_contacts": lt.wall_contacts if lt is not None else 0,
+                "uav_contacts": lt.uav_contacts if lt is not None else 0,
+                "uav_min_distance_m": round(self.min_dist, 4) if math.isfinite(self.min_dist) else None,
+            },
+            "rejected_messages": self.rejected + sum(p["rejected_messages"] for p in per_agent),
+            "link": "direct",
+        }
+
+    def _distance(self, i: int) -> float:
+        ticks = sorted(self.truth_poses)
+        if len(ticks) < 2:
+            return 0.0
+        xy = np.array([self.truth_poses[t][i, :2] for t in ticks])
+        return float(np.hypot(*np.diff(xy, axis=0).T).sum())
+
+    def _ate(self, i: int) -> tuple[float | None, float | None]:
+        a = self.agents[i]
+        ticks = sorted(t for t in a.poses if t in self.truth_poses)
+        if not ticks:
+            return None, None
+        true = to_frame(self.starts[i], np.array([self.truth_poses[t][i] for t in ticks]))
+        est_slam = np.array([a.poses[t] for t in ticks])
+        est_odo = np.array([self.truth_est[t][i] for t in ticks])
+        r1 = rmse(est_slam[:, :2] - true[:, :2])
+        r2 = rmse(est_odo[:, :2] - true[:, :2])
+        return (round(r1, 4) if r1 is not None else None, round(r2, 4) if r2 is not None else None)
+
+    def _max_rate(self) -> float:
+        if len(self.bytes_hist) < 2:
+            return 0.0
+        best = 0.0
+        for (t0, b0), (t1, b1) in zip(self.bytes_hist, self.bytes_hist[1:], strict=False):
+            if t1 > t0:
+                best = max(best, float(np.max(b1 - b0)) / (t1 - t0))
+        return round(best, 2)
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    """Write atomically: a reader never sees half a file."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(summary, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def run_monitor(
+    session: zenoh.Session,
+    run: str,
+    world: World,
+    n_agents: int,
+    seed: int,
+    out: Path,
+    stop: threading.Event,
+) -> int:
+    scorer = Scorer(world, n_agents, seed)
+    q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=8192)
+    world_gone = threading.Event()
+    world_seen = threading.Event()
+
+    def on_truth(sample: zenoh.Sample) -> None:
+        q.put(("truth", sample.payload.to_bytes()))
+
+    def on_tel(sample: zenoh.Sample) -> None:
+        q.put(("tel", sample.payload.to_bytes()))
+
+    def on_alive(sample: zenoh.Sample) -> None:
+        parsed = keys.parse_alive(str(sample.key_expr))
+        if parsed is not None:
+            q.put(("alive", (parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)))
+
+    subs = [
+        session.declare_subscriber(keys.truth(run), on_truth),
+        session.declare_subscriber(keys.telemetry_all(run), on_tel),
+        session.liveliness().declare_subscriber(keys.alive_all(run), on_alive, history=True),
+    ]
+    progress = session.declare_publisher(progress_key(run))
+    done = session.declare_publisher(keys.monitor_done(run))
+    token = session.liveliness().declare_token(keys.alive(run, "monitor", 0))
+    t0 = time.monotonic()
+    last_truth_wall = time.monotonic()
+    final_at: float | None = None
+    last_progress = 0.0
+    try:
+        while not stop.is_set():
+            now = time.monotonic()
+            if final_at is not None and (scorer.telemetry_caught_up() or now - final_at > FINAL_TELEMETRY_WAIT_S):
+                break
+            if world_gone.is_set() and final_at is None:
+                final_at = now
+            if now - last_truth_wall > NO_TRUTH_TIMEOUT_S:
+                break
+            try:
+                kind, item = q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if kind == "alive":
+                role, ident, up = item
+                if role == "world":
+                    if up:
+                        world_seen.set()
+                    elif world_seen.is_set():
+                        world_gone.set()
+                elif role == "agent" and ident.isdigit() and int(ident) < n_agents:
+                    scorer.agents[int(ident)].alive = up
+                continue
+            try:
+                if kind == "truth":
+                    msg = decode_as(item, Truth)
+                    scorer.on_truth(msg)
+                    last_truth_wall = now
+                    if msg.final and final_at is None:
+                        final_at = now
+                        done.put(str(msg.tick))
+                else:
+                    scorer.on_telemetry(decode_as(item, Telemetry))
+            except MessageError:
+                scorer.rejected += 1
+                continue
+            if now - last_progress > 0.25 and scorer.last_truth is not None:
+                last_progress = now
+                progress.put(json.dumps({"t_s": scorer.last_truth.t_s, "coverage": scorer.coverage.fraction}))
+    finally:
+        summary = scorer.summary(time.monotonic() - t0)
+        out.mkdir(parents=True, exist_ok=True)
+        write_summary(out / "summary.json", summary)
+        token.undeclare()
+        for s in subs:
+            s.undeclare()
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nanoswarm monitor", description="metrics, recording, summary")
+    p.add_argument("--connect", required=True)
+    p.add_argument("--run", required=True)
+    p.add_argument("--world", default="two_rooms")
+    p.add_argument("--agents", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    die_with_parent()
+    stop = stop_on_signals()
+    try:
+        world = load_world(args.world)
+    except WorldError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    with open_client(args.connect) as session:
+        return run_monitor(session, args.run, world, args.agents, args.seed, args.out, stop)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

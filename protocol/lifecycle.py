@@ -1,0 +1,45 @@
+"""Process lifetime helpers shared by every role: stop flags, parent death, readiness lines.
+
+Every role's ``main`` calls :func:`die_with_parent` so that it dies when the launcher does
+(Linux ``PR_SET_PDEATHSIG``), and :func:`stop_on_signals` so that SIGTERM and SIGINT set a
+flag the role's bounded loop checks, letting it close its Zenoh session and write its files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import os
+import signal
+import sys
+import threading
+from types import FrameType
+
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """Ask the kernel to send ``sig`` to this process when its parent exits (Linux only)."""
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    if os.getppid() == 1:  # the parent is already gone
+        os.kill(os.getpid(), sig)
+
+
+def stop_on_signals(*sigs: int) -> threading.Event:
+    """An event set by SIGTERM/SIGINT (or ``sigs``) instead of raising in the main loop."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    for s in sigs or (signal.SIGTERM, signal.SIGINT):
+        signal.signal(s, handler)
+    return stop
+
+
+def announce_ready(role: str) -> None:
+    """Print the readiness line a parent process waits for."""
+    sys.stdout.write(f"READY {role}\n")
+    sys.stdout.flush()

@@ -1,0 +1,273 @@
+"""Typed messages between the processes of a run, msgpack-encoded with a version field.
+
+Wire format: a msgpack array ``[kind, version, field_1, ..., field_n]`` in the order of the
+dataclass fields. :func:`decode` returns the message or raises :class:`MessageError` for any
+malformed input (wrong type, wrong size, unknown kind or version, non-finite number, too
+long); nothing else escapes it.
+
+Units: metres, seconds, radians; ranges in millimetres as the Crazyflie reports them
+(``NO_RETURN_MM`` = 32767 when a beam sees nothing). Frames: ``SensorFrame.est`` is the
+flow-deck estimator's pose in the UAV's start frame; ``Telemetry.pose`` is the agent's own
+estimate in its map frame (origin at its start pose); ``Truth`` poses are in the world frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from typing import Any, ClassVar, TypeVar
+
+import msgpack
+
+VERSION = 1
+NO_RETURN_MM = 32767
+#: the largest message any topic accepts (telemetry carries two 100×100 maps)
+MAX_MESSAGE_BYTES = 1 << 17
+MAX_RADIO_ITEMS = 64
+MAX_RADIO_ITEM_BYTES = 1024
+MAX_UAVS = 1024
+
+
+class MessageError(ValueError):
+    """Bytes that are not a valid message of this protocol version."""
+
+
+Validator = Callable[[Any], Any]
+
+
+def _int(lo: int = -(2**62), hi: int = 2**62) -> Validator:
+    def check(v: Any) -> int:
+        if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+            raise MessageError(f"expected an integer in [{lo}, {hi}], got {v!r:.40}")
+        return v
+
+    return check
+
+
+def _float(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise MessageError(f"expected a finite number, got {v!r:.40}")
+    return float(v)
+
+
+def _bool(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise MessageError(f"expected a boolean, got {v!r:.40}")
+    return v
+
+
+def _bytes(max_len: int) -> Validator:
+    def check(v: Any) -> bytes:
+        if not isinstance(v, bytes) or len(v) > max_len:
+            raise MessageError(f"expected at most {max_len} bytes")
+        return v
+
+    return check
+
+
+def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
+    def check(v: Any) -> tuple[Any, ...]:
+        if not isinstance(v, list | tuple) or len(v) > max_len:
+            raise MessageError(f"expected a list of at most {max_len} items")
+        if exact is not None and len(v) != exact:
+            raise MessageError(f"expected exactly {exact} items, got {len(v)}")
+        return tuple(item(x) for x in v)
+
+    return check
+
+
+def _optional(inner: Validator) -> Validator:
+    def check(v: Any) -> Any:
+        return None if v is None else inner(v)
+
+    return check
+
+
+_pose = _list(_float, 3, exact=3)
+_tick = _int(0, 2**40)
+_uav = _int(0, MAX_UAVS - 1)
+_radio = _list(_bytes(MAX_RADIO_ITEM_BYTES), MAX_RADIO_ITEMS)
+
+M = TypeVar("M", bound="Message")
+
+
+@dataclass(frozen=True)
+class Message:
+    """Base of every message: a kind tag and a schema of field validators."""
+
+    KIND: ClassVar[int] = 0
+    SCHEMA: ClassVar[tuple[Validator, ...]] = ()
+
+    def encode(self) -> bytes:
+        values = [getattr(self, f.name) for f in fields(self)]
+        data: bytes = msgpack.packb([self.KIND, VERSION, *values], use_bin_type=True)
+        if len(data) > MAX_MESSAGE_BYTES:
+            raise MessageError(f"{type(self).__name__} of {len(data)} bytes exceeds the limit")
+        return data
+
+
+@dataclass(frozen=True)
+class SensorFrame(Message):
+    """World → agent, once per tick: what the UAV's own sensors report.
+
+    ``ranges_mm``: Multi-ranger front, back, left, right, up, down [mm], ``NO_RETURN_MM`` when
+    nothing is within 4 m. ``est``: flow-deck estimator pose (x [m], y [m], yaw [rad]) in the
+    start frame. ``radio``: P2P packets received since the last frame.
+    """
+
+    KIND: ClassVar[int] = 1
+    tick: int
+    t_s: float
+    uav: int
+    ranges_mm: tuple[int, ...]
+    est: tuple[float, float, float]
+    radio: tuple[bytes, ...] = ()
+    SCHEMA: ClassVar[tuple[Validator, ...]] = (
+        _tick,
+        _float,
+        _uav,
+        _list(_int(0, NO_RETURN_MM), 6, exact=6),
+        _pose,
+        _radio,
+    )
+
+
+@dataclass(frozen=True)
+class Setpoint(Message):
+    """Agent → world, answering the sensor frame of ``tick``.
+
+    A hover setpoint in the body frame as cflib's ``send_hover_setpoint`` takes it:
+    ``vx``, ``vy`` [m/s], ``yaw_rate`` [rad/s, CCW]. ``radio``: P2P packets to broadcast.
+    """
+
+    KIND: ClassVar[int] = 2
+    tick: int
+    uav: int
+    vx: float
+    vy: float
+    yaw_rate: float
+    radio: tuple[bytes, ...] = ()
+    SCHEMA: ClassVar[tuple[Validator, ...]] = (_tick, _uav, _float, _float, _float, _radio)
+
+
+@dataclass(frozen=True)
+class Telemetry(Message):
+    """Agent → monitor: the agent's beliefs, for scoring and display (not radio traffic).
+
+    ``pose``: own estimate in its map frame. ``others``: ``(id, x, y, yaw)`` where it believes
+    other agents are, in its map frame. ``slam_map`` / ``coverage_map``: ``map_size``² uint8
+    bytes, row-major (sent about once a second, else None). ``transforms``: ``(j, x, y, yaw)``
+    of each transform it holds that maps agent j's map frame into its own.
+    """
+
+    KIND: ClassVar[int] = 3
+    tick: int
+    uav: int
+    pose: tuple[float, float, float]
+    others: tuple[tuple[float, ...], ...] = ()
+    slam_map: bytes | None = None
+    coverage_map: bytes | None = None
+    map_size: int = 0
+    cell_m: float = 0.1
+    state_bytes: int = 0
+    transforms: tuple[tuple[float, ...], ...] = ()
+    radio_packets_sent: int = 0
+    radio_bytes_sent: int = 0
+    radio_packets_received: int = 0
+    target: tuple[float, ...] | None = None
+    rejected_messages: int = 0
+    SCHEMA: ClassVar[tuple[Validator, ...]] = (
+        _tick,
+        _uav,
+        _pose,
+        _list(_list(_float, 4, exact=4), MAX_UAVS),
+        _optional(_bytes(1 << 16)),
+        _optional(_bytes(1 << 16)),
+        _int(0, 256),
+        _float,
+        _int(0, 2**31),
+        _list(_list(_float, 4, exact=4), MAX_UAVS),
+        _int(0, 2**40),
+        _int(0, 2**40),
+        _int(0, 2**40),
+        _optional(_list(_float, 2, exact=2)),
+        _int(0, 2**40),
+    )
+
+
+@dataclass(frozen=True)
+class Truth(Message):
+    """World → observers, once per tick. Never sent to agents.
+
+    ``poses``: true (x, y, yaw) of each UAV, world frame. ``est``: the flow-deck estimate of
+    each UAV in its start frame. ``alive``: whether each agent answers. ``radio``: the
+    medium's counters ``[sent, delivered, dropped, oversize_dropped]``. ``final``: last tick.
+    """
+
+    KIND: ClassVar[int] = 4
+    tick: int
+    t_s: float
+    poses: tuple[tuple[float, ...], ...]
+    est: tuple[tuple[float, ...], ...]
+    alive: tuple[bool, ...]
+    wall_contacts: int
+    uav_contacts: int
+    radio: tuple[int, ...] = (0, 0, 0, 0)
+    final: bool = False
+    radio_bytes_by_uav: tuple[int, ...] = field(default=())
+    SCHEMA: ClassVar[tuple[Validator, ...]] = (
+        _tick,
+        _float,
+        _list(_pose, MAX_UAVS),
+        _list(_pose, MAX_UAVS),
+        _list(_bool, MAX_UAVS),
+        _int(0, 2**40),
+        _int(0, 2**40),
+        _list(_int(0, 2**62), 16),
+        _bool,
+        _list(_int(0, 2**62), MAX_UAVS),
+    )
+
+
+MESSAGE_TYPES: dict[int, type[Message]] = {
+    cls.KIND: cls for cls in (SensorFrame, Setpoint, Telemetry, Truth)
+}
+
+
+def decode(data: bytes | bytearray | memoryview, expect: type[M] | None = None) -> Message:
+    """Decode one message; raise :class:`MessageError` for anything malformed.
+
+    Args:
+        data: the bytes received.
+        expect: the message type this topic carries; another type is an error.
+    """
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise MessageError(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    try:
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise MessageError(f"not msgpack: {type(exc).__name__}") from None
+    if not isinstance(obj, list) or len(obj) < 2:
+        raise MessageError("not a message array")
+    kind, version = obj[0], obj[1]
+    if version != VERSION or isinstance(version, bool):
+        raise MessageError(f"unsupported version {version!r:.20}")
+    cls = MESSAGE_TYPES.get(kind) if isinstance(kind, int) and not isinstance(kind, bool) else None
+    if cls is None:
+        raise MessageError(f"unknown message kind {kind!r:.20}")
+    if expect is not None and cls is not expect:
+        raise MessageError(f"expected {expect.__name__}, got {cls.__name__}")
+    fields = obj[2:]
+    if len(fields) != len(cls.SCHEMA):
+        raise MessageError(f"{cls.__name__} needs {len(cls.SCHEMA)} fields, got {len(fields)}")
+    values = [check(v) for check, v in zip(cls.SCHEMA, fields, strict=True)]
+    return cls(*values)
+
+
+def decode_as(data: bytes | bytearray | memoryview, cls: type[M]) -> M:
+    """:func:`decode` with the type narrowed to ``cls``."""
+    msg = decode(data, cls)
+    if not isinstance(msg, cls):  # pragma: no cover - decode already checked the kind
+        raise MessageError(f"expected {cls.__name__}")
+    return msg

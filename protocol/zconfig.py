@@ -1,0 +1,76 @@
+"""The one place that builds Zenoh configurations and opens sessions.
+
+Every process of a run is a *client* of one router listening on ``tcp/127.0.0.1:<port>``.
+Multicast scouting is always off (it would send to a multicast group off this machine) and
+the link lease is about one second, so a frozen process is noticed within about a second.
+Nothing else in the project calls ``zenoh.Config()`` or ``zenoh.open()``.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import zenoh
+
+DEFAULT_HOST = "127.0.0.1"
+LEASE_MS = 1000
+
+
+def endpoint(port: int, host: str = DEFAULT_HOST) -> str:
+    """The Zenoh TCP locator of a router on ``host:port`` (loopback by default)."""
+    if ":" in host and not host.startswith("["):
+        host = f"[{host}]"
+    return f"tcp/{host}:{port}"
+
+
+def make_config(
+    mode: str,
+    *,
+    connect: list[str] | None = None,
+    listen: list[str] | None = None,
+    lease_ms: int = LEASE_MS,
+) -> zenoh.Config:
+    """Build a Zenoh config.
+
+    Args:
+        mode: ``"router"`` (listens on ``listen``) or ``"client"`` (connects to ``connect``).
+        connect: locators to connect to, e.g. ``["tcp/127.0.0.1:7447"]``.
+        listen: locators to listen on (router only).
+        lease_ms: link lease [ms]; a peer silent for this long is considered gone.
+    """
+    if mode not in ("router", "client", "peer"):
+        raise ValueError(f"unknown zenoh mode {mode!r}")
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    cfg.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    cfg.insert_json5("transport/link/tx/keep_alive", "4")
+    if mode == "client":
+        # fail fast when nothing listens instead of retrying forever
+        cfg.insert_json5("connect/timeout_ms", "3000")
+        cfg.insert_json5("connect/exit_on_failure", "true")
+    cfg.insert_json5("timestamping/enabled", "false")
+    cfg.insert_json5("adminspace/enabled", "false")
+    return cfg
+
+
+def open_client(connect: str) -> zenoh.Session:
+    """Open a client session to the router at ``connect`` (use it in a ``with`` block)."""
+    return zenoh.open(make_config("client", connect=[connect]))
+
+
+def open_router(listen: str) -> zenoh.Session:
+    """Open a router session listening on ``listen`` (use it in a ``with`` block)."""
+    return zenoh.open(make_config("router", listen=[listen]))
+
+
+def free_port(host: str = DEFAULT_HOST) -> int:
+    """A TCP port that is free on ``host`` right now (for the run's router)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        port: int = s.getsockname()[1]
+        return port

@@ -1,0 +1,186 @@
+"""The Rerun recording: entity paths per agent, frame counts, timelines, blueprint."""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+
+N_AGENTS = 3
+TICKS = 35
+MAP_EVERY = 10
+DT_S = 0.1
+WALLS = np.array([[0, 0, 8, 0], [8, 0, 8, 5], [8, 5, 0, 5], [0, 5, 0, 0], [4, 0, 4, 3]], float)
+STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]])
+PER_AGENT = (
+    "world/uav/{i}", "world/uav/{i}/footprint", "world/uav/{i}/trail",
+    "agent/{i}", "agent/{i}/map", "agent/{i}/coverage", "agent/{i}/pose", "agent/{i}/path",
+    "agent/{i}/others", "agent/{i}/start", "agent/{i}/true_walls",
+)  # fmt: skip
+
+
+@pytest.fixture(autouse=True)
+def _private_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
+        monkeypatch.setenv(var, str(home / var.lower()))
+
+
+def _truth(tick: int) -> np.ndarray:
+    """UAV i flies straight along its start heading at 0.2 m/s."""
+    d = 0.2 * tick * DT_S
+    return STARTS + d * np.stack([np.cos(STARTS[:, 2]), np.sin(STARTS[:, 2]), 0 * STARTS[:, 2]], 1)
+
+
+@pytest.fixture
+def rrd(tmp_path: Path) -> Path:
+    from deploy.recording import Recorder
+
+    rng = np.random.default_rng(7)
+    path = tmp_path / "run" / "recording.rrd"
+    with Recorder(
+        path, world_name="box", walls=WALLS, starts=STARTS, n_agents=N_AGENTS, flush_every=10
+    ) as rec:
+        for k in range(TICKS):
+            t = k * DT_S
+            poses = _truth(k)
+            rec.log_truth(k, t, poses, np.array([True, True, k < 20]))
+            for i in range(N_AGENTS):
+                own = np.array([0.2 * t, 0.0, 0.0])
+                others = {j: np.array([0.0, float(j - i), 0.0]) for j in range(N_AGENTS) if j != i}
+                rec.log_agent_pose(k, t, i, own, others)
+            if k % MAP_EVERY == 0:
+                for i in range(N_AGENTS):
+                    slam = rng.integers(0, 256, (100, 100), dtype=np.uint8)
+                    cov = None if i == 2 else rng.integers(0, 256, (100, 100), dtype=np.uint8)
+                    rec.log_agent_maps(k, t, i, slam, cov)
+                rec.log_scalars(k, t, {"coverage": k / TICKS, "radio/packets_sent": 3.0 * k})
+    return path
+
+
+def _chunks(path: Path) -> dict[str, list[pa.RecordBatch]]:
+    from rerun.chunk import RrdReader
+
+    by_entity: dict[str, list[pa.RecordBatch]] = defaultdict(list)
+    for chunk in RrdReader(path).stream().to_chunks():
+        if not chunk.is_static:
+            by_entity[chunk.entity_path.lstrip("/")].append(chunk.to_record_batch())
+    return by_entity
+
+
+def _paths(path: Path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return {c.entity_path.lstrip("/") for c in RrdReader(path).stream().to_chunks()}
+
+
+def _ticks(batches: list[pa.RecordBatch]) -> list[int]:
+    return sorted(int(v) for b in batches for v in b.column("tick").to_pylist())
+
+
+def test_that_recording_holds_every_agents_entity_paths(rrd: Path) -> None:
+    paths = _paths(rrd)
+
+    expected = {p.format(i=i) for i in range(N_AGENTS) for p in PER_AGENT}
+    expected |= {"world", "world/walls", "world/starts", "series/coverage"}
+    expected |= {"series/radio/packets_sent"}
+    assert expected <= paths
+
+
+def test_that_truth_is_logged_once_per_tick_on_both_timelines(rrd: Path) -> None:
+    chunks = _chunks(rrd)
+
+    for i in range(N_AGENTS):
+        for entity in (f"world/uav/{i}", f"world/uav/{i}/footprint", f"agent/{i}/pose"):
+            batches = chunks[entity]
+            assert _ticks(batches) == list(range(TICKS))
+            ns = sorted(
+                v for b in batches for v in b.column("sim_time").cast(pa.int64()).to_pylist()
+            )
+            assert ns == pytest.approx([k * DT_S * 1e9 for k in range(TICKS)], abs=1e3)
+
+
+def test_that_maps_are_logged_once_per_report(rrd: Path) -> None:
+    chunks = _chunks(rrd)
+    n_reports = len(range(0, TICKS, MAP_EVERY))
+
+    for i in range(N_AGENTS):
+        assert _ticks(chunks[f"agent/{i}/map"]) == list(range(0, TICKS, MAP_EVERY))
+        assert len(_ticks(chunks.get(f"agent/{i}/coverage", []))) == (0 if i == 2 else n_reports)
+    assert len(_ticks(chunks["series/coverage"])) == n_reports
+
+
+def test_that_logged_positions_and_footprints_match_the_truth(rrd: Path) -> None:
+    from deploy.recording import camera_footprints
+
+    chunks = _chunks(rrd)
+    batch = chunks["world/uav/1"][0]
+    k = int(batch.column("tick")[0].as_py())
+    pos = np.array(batch.column("Points2D:positions")[0].as_py())
+    fp_batch = chunks["world/uav/1/footprint"][0]
+    strip = np.array(fp_batch.column("LineStrips2D:strips")[0].as_py()[0])
+
+    assert pos[0] == pytest.approx(_truth(k)[1, :2], abs=1e-5)
+    assert strip == pytest.approx(camera_footprints(_truth(k)[1:2], 0.5, 0.6, 0.8)[0], abs=1e-5)
+
+
+def test_that_recording_holds_a_blueprint_with_a_view_per_agent(rrd: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(rrd)
+    names: dict[str, str] = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:display_name" in batch.schema.names:
+            kind = batch.column("ViewBlueprint:class_identifier")[0].as_py()[0]
+            names[batch.column("ViewBlueprint:display_name")[0].as_py()[0]] = kind
+
+    assert len(reader.blueprints()) == 1
+    for i in range(N_AGENTS):
+        assert names[f"agent {i}: SLAM map"] == "2D"
+        assert names[f"agent {i}: coverage"] == "2D"
+    assert names["world (truth)"] == "2D"
+    assert names["coverage"] == "TimeSeries"
+
+
+def test_that_camera_footprint_is_the_papers_rectangle() -> None:
+    from deploy.recording import camera_footprints
+
+    fp = camera_footprints(np.array([[1.0, 2.0, math.pi / 2]]), 0.5, 0.6, 0.8)[0]
+
+    assert fp[:4].mean(axis=0) == pytest.approx([1.0, 2.5], abs=1e-12)
+    assert np.ptp(fp[:, 1]) == pytest.approx(0.6, abs=1e-12)  # along the heading (y)
+    assert np.ptp(fp[:, 0]) == pytest.approx(0.8, abs=1e-12)  # across it (x)
+    assert fp[4] == pytest.approx(fp[0])
+
+
+def test_that_coverage_colours_leave_unseen_cells_transparent() -> None:
+    from deploy.recording import coverage_lut
+
+    lut = coverage_lut()
+
+    assert lut.shape == (256, 4)
+    assert lut[0, 3] == 0
+    assert (lut[1:, 3] == 255).all()
+    assert lut[255, 0] > lut[1, 0]  # viridis: dark purple to yellow
+
+
+def test_that_only_recording_and_viewer_import_rerun() -> None:
+    code = (
+        "import sys, deploy, deploy.report, deploy.terminal; "
+        "print(any(m == 'rerun' or m.startswith('rerun.') for m in sys.modules))"
+    )
+    root = Path(__file__).resolve().parents[1]
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=True
+    )
+
+    assert out.stdout.strip() == "False"

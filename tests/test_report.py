@@ -1,0 +1,133 @@
+"""report.png (figures 3 and 4) and the terminal output."""
+
+from __future__ import annotations
+
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from deploy.report import report_size_px, walls_in_map_frame, write_report
+from deploy.terminal import Progress, summary_table
+
+WALLS = np.array([[0, 0, 8, 0], [8, 0, 8, 5], [8, 5, 0, 5], [0, 5, 0, 0], [4, 0, 4, 3]], float)
+STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]])
+
+
+def _agents(with_maps: bool) -> list[dict[str, object]]:
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 60.0, 61)
+    agents: list[dict[str, object]] = []
+    for i, s in enumerate(STARTS):
+        path_map = np.stack([0.05 * t, 0.02 * t * (i - 1), 0 * t], axis=1)
+        slam = np.full((100, 100), 127, np.uint8)
+        slam[40:60, 40:60] = 255
+        slam[40, 40:60] = 0
+        cov = rng.integers(0, 256, (100, 100), dtype=np.uint8)
+        c, sn = math.cos(s[2]), math.sin(s[2])
+        path_true = np.stack(
+            [s[0] + c * path_map[:, 0] - sn * path_map[:, 1],
+             s[1] + sn * path_map[:, 0] + c * path_map[:, 1], s[2] + path_map[:, 2]], axis=1
+        )  # fmt: skip
+        agents.append(
+            {
+                "id": i,
+                "slam_map": slam if with_maps else None,
+                "coverage_map": cov if with_maps else None,
+                "path_map": path_map,
+                "path_true": path_true,
+                "coverage_series": [[float(x), x / 120.0] for x in t],
+            }
+        )
+    return agents
+
+
+@pytest.mark.parametrize("with_maps", [True, False])
+def test_that_report_has_the_expected_size_and_is_not_blank(
+    tmp_path: Path, with_maps: bool
+) -> None:
+    import matplotlib.image as mpimg
+
+    out = tmp_path / "run" / "report.png"
+
+    write_report(
+        out,
+        world_name="box",
+        seed=4,
+        walls=WALLS,
+        starts=STARTS,
+        agents=_agents(with_maps),
+        coverage_truth=[[0.0, 0.0], [60.0, 0.6]],
+        metrics={"coverage": 0.6, "t90_s": None, "ate_rmse_m": 0.123},
+    )
+
+    img = mpimg.imread(out)
+    assert (img.shape[1], img.shape[0]) == report_size_px(len(STARTS))
+    rgb = img[..., :3]
+    assert rgb.std() > 0.05  # not a flat picture
+    dark = (rgb.max(axis=2) < 0.2).mean()
+    assert 0.002 < dark < 0.6  # some ink, not all ink
+
+
+def test_that_walls_in_map_frame_put_the_start_at_the_origin_facing_x() -> None:
+    start = np.array([2.0, 1.0, math.pi / 2])
+    wall = np.array([[2.0, 1.0, 2.0, 3.0]])  # from the start, 2 m along its heading
+
+    assert walls_in_map_frame(wall, start)[0] == pytest.approx([0.0, 0.0, 2.0, 0.0], abs=1e-12)
+
+
+def test_that_progress_draws_only_on_a_tty_unless_forced() -> None:
+    quiet, loud = io.StringIO(), io.StringIO()
+    clock = iter(np.arange(0.0, 100.0, 1.0)).__next__
+
+    p = Progress(180.0, stream=quiet)
+    p.update(10.0, 0.1)
+    p.close(180.0, 0.5)
+    f = Progress(180.0, stream=loud, force=True, min_interval_s=0.5, clock=lambda: float(clock()))
+    f.update(90.0, 0.5)  # t = 1 s: draws, 90 s sim in 1 s wall
+    f.close()
+
+    assert quiet.getvalue() == ""
+    assert loud.getvalue() == "\r" + f.line(90.0, 0.5, 90.0) + "\n"
+    assert "[##############..............]" in f.line(90.0, 0.5, 90.0)
+
+
+def test_that_progress_is_throttled() -> None:
+    out = io.StringIO()
+    now = [0.0]
+    p = Progress(10.0, stream=out, force=True, min_interval_s=1.0, clock=lambda: now[0])
+
+    for k in range(50):  # 5 s of wall time in 0.1 s steps
+        now[0] = 0.1 * (k + 1)
+        p.update(0.1 * k, None)
+
+    assert p.draws == 5
+
+
+def test_that_summary_table_tolerates_nulls_and_lists_every_agent() -> None:
+    summary = {
+        "world": "two_rooms",
+        "agents": 2,
+        "seed": 0,
+        "sim_seconds": 180.0,
+        "wall_seconds": 6.0,
+        "realtime_factor": 30.0,
+        "coverage": {"final": 0.8, "t50_s": 50.0, "t90_s": None, "series": []},
+        "per_agent": [
+            {"id": 0, "alive_at_end": True, "ate_rmse_m": None, "state_bytes": 21000},
+            {"id": 1, "alive_at_end": False, "ate_rmse_m": 0.25},
+        ],
+        "icp": {"pairs": [], "trans_err_m_median": None, "rot_err_deg_median": None},
+        "radio": {"packets_sent": 10},
+        "safety": {"uav_min_distance_m": None},
+    }
+
+    text = summary_table(summary)
+
+    assert "two_rooms" in text and "80.0 %" in text and "t90 –" in text
+    rows = text.splitlines()[-2:]
+    assert rows[0].split()[:2] == ["0", "yes"] and rows[1].split()[:2] == ["1", "no"]
+    assert "0.250" in rows[1]
+    assert summary_table({}).count("–") > 5

@@ -1,0 +1,122 @@
+"""The radio medium: the Crazyflie's P2P link between UAVs.
+
+Broadcast and unacknowledged: a packet sent at tick k reaches the other live UAVs in their
+sensor frame of tick k + 1 (one tick of latency), or is lost. In order, a packet is:
+
+1. dropped as *oversize* when longer than ``mtu`` bytes (60);
+2. dropped by the sender's *budget* (a token bucket refilled at ``send_budget_pps``, holding
+   at most one tick's worth plus one) when the UAV sends faster than its radio can;
+3. lost in a *collision* when the whole channel carries more than ``capacity_pps`` in a tick:
+   a random subset of the tick's packets of the capacity's size survives;
+4. *lost* per receiver with probability 1 − (1 − ``base_loss``)(1 − ``loss``), independently.
+
+Counters (cumulative): ``sent`` (packets the agents handed over), ``delivered`` and ``lost``
+(per receiver), ``oversize``, ``budget``, ``collided`` (per packet); ``dropped`` is the sum of
+``oversize``, ``budget``, ``collided`` and ``lost``. ``bytes_by_uav`` counts the bytes each UAV
+put on the air. Faults (a loss window, partitions, blackouts) plug in through ``link_ok``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+MTU = 60
+
+
+@dataclass(frozen=True)
+class MediumParams:
+    mtu: int = MTU
+    send_budget_pps: float = 100.0
+    capacity_pps: float = 500.0
+    base_loss: float = 0.015
+    loss: float = 0.0
+
+
+LinkFilter = Callable[[int, int, int], float]
+"""``(sender, receiver, tick) -> extra loss probability`` in [0, 1]."""
+
+
+class Medium:
+    """The shared channel of N UAVs."""
+
+    def __init__(
+        self, n: int, dt: float, rng: np.random.Generator, params: MediumParams
+    ) -> None:
+        self.n = n
+        self.dt = dt
+        self.p = params
+        self._rng = rng
+        self._per_tick = params.send_budget_pps * dt
+        self._tokens = np.full(n, self._per_tick + 1.0)
+        self._in_flight: list[tuple[int, bytes]] = []
+        self.extra_loss: LinkFilter | None = None
+        self.sent = 0
+        self.delivered = 0
+        self.lost = 0
+        self.oversize = 0
+        self.budget = 0
+        self.collided = 0
+        self.bytes_by_uav = np.zeros(n, dtype=np.int64)
+        self.sent_by_uav = np.zeros(n, dtype=np.int64)
+        self.received_by_uav = np.zeros(n, dtype=np.int64)
+
+    @property
+    def dropped(self) -> int:
+        return self.oversize + self.budget + self.collided + self.lost
+
+    def counters(self) -> tuple[int, ...]:
+        """``(sent, delivered, dropped, oversize, budget, collided, lost)``."""
+        return (
+            self.sent,
+            self.delivered,
+            self.dropped,
+            self.oversize,
+            self.budget,
+            self.collided,
+            self.lost,
+        )
+
+    def send(self, sender: int, packets: tuple[bytes, ...] | list[bytes]) -> None:
+        """Hand this tick's packets of ``sender`` to the radio."""
+        self._tokens[sender] = min(self._tokens[sender] + self._per_tick, self._per_tick + 1.0)
+        for data in packets:
+            self.sent += 1
+            self.sent_by_uav[sender] += 1
+            if len(data) > self.p.mtu:
+                self.oversize += 1
+                continue
+            if self._tokens[sender] < 1.0:
+                self.budget += 1
+                continue
+            self._tokens[sender] -= 1.0
+            self.bytes_by_uav[sender] += len(data)
+            self._in_flight.append((sender, bytes(data)))
+
+    def deliver(self, alive: np.ndarray, tick: int) -> list[list[bytes]]:
+        """Move the packets sent last tick to the receivers' inboxes (index = receiver)."""
+        inbox: list[list[bytes]] = [[] for _ in range(self.n)]
+        flight, self._in_flight = self._in_flight, []
+        capacity = int(self.p.capacity_pps * self.dt)
+        if len(flight) > capacity:
+            keep = np.sort(self._rng.choice(len(flight), size=capacity, replace=False))
+            self.collided += len(flight) - capacity
+            flight = [flight[k] for k in keep]
+        p_ok = (1.0 - self.p.base_loss) * (1.0 - self.p.loss)
+        receivers = np.nonzero(alive)[0]
+        for sender, data in flight:
+            for r in receivers:
+                if r == sender:
+                    continue
+                ok = p_ok
+                if self.extra_loss is not None:
+                    ok *= 1.0 - self.extra_loss(sender, int(r), tick)
+                if self._rng.random() < ok:
+                    inbox[r].append(data)
+                    self.delivered += 1
+                    self.received_by_uav[r] += 1
+                else:
+                    self.lost += 1
+        return inbox

@@ -1,0 +1,234 @@
+"""The world process: steps the simulation and talks to agents and observers over Zenoh.
+
+Each tick it publishes every live agent's :class:`SensorFrame`, collects the agents'
+:class:`Setpoint` answers, steps the :class:`~world.sim.Simulation` and publishes
+:class:`Truth` for observers. At ``speed == 0`` it waits for every live agent (lockstep; the
+same seed gives the same run); at ``speed > 0`` it paces ticks at ``speed`` times real time
+and applies whatever answers arrived. An agent is live while its liveliness token exists;
+a dead or frozen one is noticed within the link lease (about 1 s) and no longer waited for.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from protocol import keys
+from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
+from protocol.zconfig import open_client
+from world.medium import MediumParams
+from world.sim import SimParams, Simulation
+from world.worldfile import World, WorldError, load_world
+
+READY_TIMEOUT_S = 60.0
+LOCKSTEP_ANSWER_TIMEOUT_S = 2.0
+FINAL_ACK_TIMEOUT_S = 5.0
+
+
+@dataclass
+class _Events:
+    """Setpoints and liveliness changes from Zenoh's threads, in arrival order."""
+
+    q: queue.Queue[tuple[str, object]] = field(default_factory=lambda: queue.Queue(maxsize=4096))
+    rejected: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def on_setpoint(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_as(sample.payload.to_bytes(), Setpoint)
+        except MessageError:
+            with self.lock:
+                self.rejected += 1
+            return
+        self.q.put(("sp", msg))
+
+    def on_alive(self, sample: zenoh.Sample) -> None:
+        parsed = keys.parse_alive(str(sample.key_expr))
+        if parsed is None:
+            return
+        up = sample.kind == zenoh.SampleKind.PUT
+        self.q.put(("alive", (parsed[0], parsed[1], up)))
+
+
+def run_world(
+    session: zenoh.Session,
+    run: str,
+    world: World,
+    n_agents: int,
+    seed: int,
+    duration_s: float,
+    speed: float,
+    loss: float,
+    stop: threading.Event,
+    wait_monitor: bool = True,
+) -> int:
+    """Fly one mission; return the process exit status."""
+    params = SimParams(medium=MediumParams(loss=loss))
+    sim = Simulation(world, n_agents, seed, params)
+    ev = _Events()
+    acked = threading.Event()
+    subs = [
+        session.declare_subscriber(keys.monitor_done(run), lambda s: acked.set()),
+        session.declare_subscriber(keys.setpoints_all(run), ev.on_setpoint),
+        session.liveliness().declare_subscriber(keys.alive_all(run), ev.on_alive, history=True),
+    ]
+    block = zenoh.CongestionControl.BLOCK
+    sensor_pubs = [
+        session.declare_publisher(keys.sensor(run, i), congestion_control=block)
+        for i in range(n_agents)
+    ]
+    truth_pub = session.declare_publisher(keys.truth(run), congestion_control=block)
+    token = session.liveliness().declare_token(keys.alive(run, "world", 0))
+    alive = np.zeros(n_agents, dtype=bool)
+    monitor_up = False
+
+    def handle_alive(role: str, ident: str, up: bool) -> None:
+        nonlocal monitor_up
+        if role == "agent" and ident.isdigit() and int(ident) < n_agents:
+            alive[int(ident)] = up
+        elif role == "monitor":
+            monitor_up = up
+
+    # 1. wait until every agent (and the monitor) is up
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while not stop.is_set() and time.monotonic() < deadline:
+        if alive.all() and (monitor_up or not wait_monitor):
+            break
+        try:
+            kind, item = ev.q.get(timeout=0.2)
+        except queue.Empty:
+            continue
+        if kind == "alive":
+            handle_alive(*item)  # type: ignore[misc]
+    if not alive.any():
+        print("world: no agent came up", file=sys.stderr)
+        token.undeclare()
+        return 1
+    sim.alive[:] = alive
+
+    n_ticks = int(round(duration_s / params.dt))
+    t_start = time.monotonic()
+    sent_final = False
+    for tick in range(n_ticks + 1):
+        if stop.is_set():
+            break
+        reading = sim.sense()
+        live_ids = [i for i in range(n_agents) if alive[i]]
+        for i in live_ids:
+            frame = SensorFrame(
+                tick=tick,
+                t_s=sim.t_s,
+                uav=i,
+                ranges_mm=tuple(int(v) for v in reading.ranges_mm[i]),
+                est=(float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2])),
+                radio=tuple(reading.inbox[i]),
+            )
+            sensor_pubs[i].put(frame.encode())
+        final = tick == n_ticks
+        truth_pub.put(_truth(sim, tick, final, reading.est).encode())
+        sent_final = final
+        if not final:
+            pending = set(live_ids)
+            if speed > 0:
+                tick_deadline = t_start + (tick + 1) * params.dt / speed
+            else:
+                tick_deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
+            while pending and not stop.is_set():
+                remaining = tick_deadline - time.monotonic()
+                if remaining <= 0:
+                    break
+                try:
+                    kind, item = ev.q.get(timeout=remaining)
+                except queue.Empty:
+                    break
+                if kind == "alive":
+                    handle_alive(*item)  # type: ignore[misc]
+                    pending &= {i for i in range(n_agents) if alive[i]}
+                    continue
+                sp = item
+                assert isinstance(sp, Setpoint)
+                if sp.tick == tick and sp.uav in pending:
+                    sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
+                    pending.discard(sp.uav)
+            sim.alive[:] = alive
+            sim.step()
+        if speed > 0 and not final:
+            wait = t_start + (tick + 1) * params.dt / speed - time.monotonic()
+            if wait > 0:
+                stop.wait(wait)
+    if not sent_final:
+        truth_pub.put(_truth(sim, sim.tick, True, sim.estimator.pose).encode())
+    # the session may drop what is still queued when it closes: wait for the monitor's word
+    if monitor_up:
+        acked.wait(FINAL_ACK_TIMEOUT_S)
+    token.undeclare()
+    for s in subs:
+        s.undeclare()
+    return 0
+
+
+def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
+    """The state at which the sensor frames of ``tick`` were taken."""
+    m = sim.motion
+    return Truth(
+        tick=tick,
+        t_s=sim.t_s,
+        poses=tuple(tuple(float(v) for v in p) for p in m.pose),
+        est=tuple(tuple(float(v) for v in p) for p in est),
+        alive=tuple(bool(a) for a in sim.alive),
+        wall_contacts=m.wall_contacts,
+        uav_contacts=m.uav_contacts,
+        radio=sim.medium.counters(),
+        final=final,
+        radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="nanoswarm world", description="the world process")
+    p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--run", required=True)
+    p.add_argument("--world", default="two_rooms")
+    p.add_argument("--agents", type=int, default=3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=180.0)
+    p.add_argument("--speed", type=float, default=0.0)
+    p.add_argument("--loss", type=float, default=0.0)
+    p.add_argument("--no-monitor", action="store_true", help="do not wait for a monitor")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    die_with_parent()
+    stop = stop_on_signals()
+    try:
+        world = load_world(args.world)
+    except WorldError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    with open_client(args.connect) as session:
+        return run_world(
+            session,
+            args.run,
+            world,
+            args.agents,
+            args.seed,
+            args.duration,
+            args.speed,
+            args.loss,
+            stop,
+            wait_monitor=not args.no_monitor,
+        )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

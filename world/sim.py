@@ -1,0 +1,110 @@
+"""The world's simulation step, free of I/O: motion, sensors, estimator, radio, watchdog.
+
+One tick (``dt`` = 0.1 s, the Multi-ranger's 10 Hz):
+
+1. :meth:`Simulation.sense` reads every UAV's sensors at the current true poses and collects
+   the radio packets delivered to it;
+2. :meth:`Simulation.command` records the setpoints that answered this tick (and their radio
+   packets);
+3. :meth:`Simulation.step` applies them — a UAV whose last setpoint is older than
+   ``hold_s`` (0.5 s, the Crazyflie's commander watchdog) hovers — moves the UAVs, integrates
+   the estimator and advances the clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from world.estimator import EstimatorParams, FlowDeckEstimator
+from world.medium import Medium, MediumParams
+from world.motion import Motion, MotionParams
+from world.sensors import RangerParams, read_ranger
+from world.worldfile import World
+
+
+@dataclass(frozen=True)
+class SimParams:
+    dt: float = 0.1
+    hold_s: float = 0.5
+    base_height_m: float = 0.4  # UAV i flies at base + i · step, so beams don't interfere
+    height_step_m: float = 0.1
+    ranger: RangerParams = field(default_factory=RangerParams)
+    estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    motion: MotionParams = field(default_factory=MotionParams)
+    medium: MediumParams = field(default_factory=MediumParams)
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What UAV sensors report at one tick: ranges ``(N, 6)`` mm, estimates ``(N, 3)``, inboxes."""
+
+    ranges_mm: NDArray[np.int64]
+    est: NDArray[np.float64]
+    inbox: list[list[bytes]]
+
+
+class Simulation:
+    """N UAVs in a world, stepped in ticks. Seeded: the same seed gives the same run."""
+
+    def __init__(self, world: World, n: int, seed: int, params: SimParams | None = None) -> None:
+        if not 1 <= n <= len(world.starts):
+            raise ValueError(f"{n} UAVs need {n} starts, the world has {len(world.starts)}")
+        self.world = world
+        self.n = n
+        self.p = params or SimParams()
+        ss = np.random.SeedSequence(seed)
+        r_sense, r_est, r_radio = (np.random.default_rng(s) for s in ss.spawn(3))
+        self._rng_sense = r_sense
+        self.motion = Motion(world.starts[:n], self.p.motion)
+        self.estimator = FlowDeckEstimator(n, r_est, self.p.estimator)
+        self.medium = Medium(n, self.p.dt, r_radio, self.p.medium)
+        self.heights = self.p.base_height_m + self.p.height_step_m * np.arange(n)
+        self.alive = np.ones(n, dtype=bool)
+        self.sensing = np.ones(n, dtype=bool)
+        self.tick = 0
+        self._cmd = np.zeros((n, 3))
+        self._cmd_tick = np.full(n, -(10**9))
+        self.distance_m = np.zeros(n)
+        self.missed_setpoints = np.zeros(n, dtype=np.int64)
+
+    @property
+    def t_s(self) -> float:
+        return self.tick * self.p.dt
+
+    def sense(self) -> Reading:
+        """Sensor readings and radio inboxes for the current tick."""
+        ranges = read_ranger(
+            self.world.walls, self.motion.pose, self.heights, self._rng_sense, self.p.ranger
+        )
+        inbox = self.medium.deliver(self.alive, self.tick)
+        return Reading(ranges_mm=ranges, est=self.estimator.pose.copy(), inbox=inbox)
+
+    def command(
+        self, uav: int, vx: float, vy: float, yaw_rate: float, radio: tuple[bytes, ...] = ()
+    ) -> None:
+        """Record UAV ``uav``'s answer to the current tick."""
+        self._cmd[uav] = (vx, vy, yaw_rate)
+        self._cmd_tick[uav] = self.tick
+        if self.alive[uav]:
+            self.medium.send(uav, radio)
+
+    def step(self) -> None:
+        """Apply the setpoints, move, integrate the estimator, advance the clock."""
+        dt = self.p.dt
+        answered = self._cmd_tick == self.tick
+        self.missed_setpoints += (~answered & self.alive).astype(np.int64)
+        fresh = (self.tick - self._cmd_tick) * dt <= self.p.hold_s + 1e-9
+        cmd = np.where(fresh[:, None], self._cmd, 0.0)
+        before = self.motion.pose.copy()
+        self.motion.step(self.world.walls, cmd, np.ones(self.n, dtype=bool), dt)
+        after = self.motion.pose
+        dxy = after[:, :2] - before[:, :2]
+        self.distance_m += np.hypot(dxy[:, 0], dxy[:, 1])
+        c, s = np.cos(before[:, 2]), np.sin(before[:, 2])
+        body = np.stack([c * dxy[:, 0] + s * dxy[:, 1], -s * dxy[:, 0] + c * dxy[:, 1]], axis=1)
+        dyaw = np.arctan2(np.sin(after[:, 2] - before[:, 2]), np.cos(after[:, 2] - before[:, 2]))
+        self.estimator.step(body / dt, dyaw / dt, dt)
+        self.tick += 1

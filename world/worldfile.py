@@ -1,0 +1,223 @@
+"""World files: load, check, and find free space.
+
+A world file (JSON, metres, degrees)::
+
+    {"name": "office_a", "walls": [[x1, y1, x2, y2], ...], "starts": [[x, y, yaw_deg], ...]}
+
+Free space is the set of 10 cm cells reachable from the first start without crossing a wall
+(a flood fill over the cell grid in which two neighbouring cells are joined when the segment
+between their centres crosses no wall). Every problem raises :class:`WorldError` with a
+one-line message naming the input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from world.geometry import distance_to_walls, segments_cross
+
+#: a UAV's radius [m] (the Crazyflie 2.1 is 92 mm across the motors)
+UAV_RADIUS_M = 0.05
+FREE_CELL_M = 0.1
+
+
+class WorldError(ValueError):
+    """A world that cannot be flown: the message names the input and the problem."""
+
+
+@dataclass(frozen=True)
+class FreeSpace:
+    """Free space rasterised on square cells.
+
+    ``mask[r, c]`` is True when the cell whose centre is
+    ``(origin_x + (c + 0.5) cell_m, origin_y + (r + 0.5) cell_m)`` [m, world frame] is free.
+    """
+
+    origin: tuple[float, float]
+    cell_m: float
+    mask: NDArray[np.bool_]
+
+    @property
+    def area_m2(self) -> float:
+        return float(self.mask.sum()) * self.cell_m**2
+
+    def centres(self) -> NDArray[np.float64]:
+        """``(K, 2)`` centres [m] of the free cells, in ``np.nonzero(mask)`` order."""
+        rows, cols = np.nonzero(self.mask)
+        return np.stack(
+            [
+                self.origin[0] + (cols + 0.5) * self.cell_m,
+                self.origin[1] + (rows + 0.5) * self.cell_m,
+            ],
+            axis=1,
+        )
+
+    def cell_of(self, xy: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """Row and column indices of points ``(N, 2)`` [m]; may fall outside the grid."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        cols = np.floor((xy[:, 0] - self.origin[0]) / self.cell_m).astype(np.int64)
+        rows = np.floor((xy[:, 1] - self.origin[1]) / self.cell_m).astype(np.int64)
+        return rows, cols
+
+    def contains(self, xy: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether each point ``(N, 2)`` [m] lies in a free cell."""
+        rows, cols = self.cell_of(xy)
+        h, w = self.mask.shape
+        inside = (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+        out = np.zeros(len(rows), dtype=bool)
+        out[inside] = self.mask[rows[inside], cols[inside]]
+        return out
+
+
+@dataclass(frozen=True)
+class World:
+    """A floor plan. ``walls`` ``(M, 4)`` [m]; ``starts`` ``(K, 3)`` (x [m], y [m], yaw [rad])."""
+
+    name: str
+    walls: NDArray[np.float64]
+    starts: NDArray[np.float64]
+    free: FreeSpace
+
+    @property
+    def bounds(self) -> tuple[float, float, float, float]:
+        """``(xmin, ymin, xmax, ymax)`` of the walls [m]."""
+        xs = self.walls[:, [0, 2]]
+        ys = self.walls[:, [1, 3]]
+        return float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())
+
+
+def _numbers(entry: Any, n: int, what: str, index: int, source: str) -> list[float]:
+    if (
+        not isinstance(entry, list)
+        or len(entry) != n
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in entry)
+        or not all(math.isfinite(v) for v in entry)
+    ):
+        raise WorldError(f"{source}: {what}[{index}] must be a list of {n} finite numbers")
+    return [float(v) for v in entry]
+
+
+def parse_world(data: Any, source: str) -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
+    """Check the JSON structure; return name, walls ``(M, 4)`` and starts ``(K, 3)`` (yaw rad)."""
+    if not isinstance(data, dict):
+        raise WorldError(f"{source}: a world file must be a JSON object")
+    name = data.get("name", Path(source).stem)
+    if not isinstance(name, str) or not name:
+        raise WorldError(f"{source}: 'name' must be a non-empty string")
+    walls_raw = data.get("walls")
+    if not isinstance(walls_raw, list):
+        raise WorldError(f"{source}: 'walls' must be a list of [x1, y1, x2, y2]")
+    if not walls_raw:
+        raise WorldError(f"{source}: the world has no walls")
+    starts_raw = data.get("starts")
+    if not isinstance(starts_raw, list) or not starts_raw:
+        raise WorldError(f"{source}: 'starts' must be a non-empty list of [x, y, yaw_deg]")
+    walls = np.array(
+        [_numbers(w, 4, "walls", i, source) for i, w in enumerate(walls_raw)], dtype=np.float64
+    )
+    lengths = np.hypot(walls[:, 2] - walls[:, 0], walls[:, 3] - walls[:, 1])
+    if np.any(lengths <= 0.0):
+        i = int(np.argmax(lengths <= 0.0))
+        raise WorldError(f"{source}: walls[{i}] has zero length")
+    starts = np.array(
+        [_numbers(s, 3, "starts", i, source) for i, s in enumerate(starts_raw)], dtype=np.float64
+    )
+    starts[:, 2] = np.radians(starts[:, 2])
+    return name, walls, starts
+
+
+def free_space(
+    walls: NDArray[np.float64], seed_xy: tuple[float, float], cell_m: float = FREE_CELL_M
+) -> FreeSpace | None:
+    """Flood-fill free space from ``seed_xy``; None when it is not enclosed by walls.
+
+    The grid covers the walls' bounding box plus one cell of margin on every side; if the
+    fill reaches the margin the region is open to the outside.
+    """
+    xmin = min(walls[:, 0].min(), walls[:, 2].min()) - 1.5 * cell_m
+    ymin = min(walls[:, 1].min(), walls[:, 3].min()) - 1.5 * cell_m
+    xmax = max(walls[:, 0].max(), walls[:, 2].max()) + 1.5 * cell_m
+    ymax = max(walls[:, 1].max(), walls[:, 3].max()) + 1.5 * cell_m
+    w = int(math.ceil((xmax - xmin) / cell_m))
+    h = int(math.ceil((ymax - ymin) / cell_m))
+    if w * h > 4_000_000:
+        raise WorldError(f"world of {w * cell_m:.0f} m x {h * cell_m:.0f} m is too large")
+    cx = xmin + (np.arange(w) + 0.5) * cell_m
+    cy = ymin + (np.arange(h) + 0.5) * cell_m
+    gx, gy = np.meshgrid(cx, cy)
+    centres = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    idx = np.arange(w * h).reshape(h, w)
+    # edges between horizontal and vertical neighbours
+    a = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
+    b = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
+    blocked = np.zeros(len(a), dtype=bool)
+    # only edges near some wall can be blocked: test those in chunks
+    near = distance_to_walls(walls, 0.5 * (centres[a] + centres[b])) <= cell_m
+    cand = np.nonzero(near)[0]
+    for s in range(0, len(cand), 4096):
+        k = cand[s : s + 4096]
+        blocked[k] = segments_cross(walls, centres[a[k]], centres[b[k]])
+    keep = ~blocked
+    graph = coo_matrix((np.ones(int(keep.sum())), (a[keep], b[keep])), shape=(w * h, w * h))
+    _, labels = connected_components(graph, directed=False)
+    seed_c = int((seed_xy[0] - xmin) // cell_m)
+    seed_r = int((seed_xy[1] - ymin) // cell_m)
+    if not (0 <= seed_r < h and 0 <= seed_c < w):
+        return None
+    mask = (labels == labels[idx[seed_r, seed_c]]).reshape(h, w)
+    if mask[0, :].any() or mask[-1, :].any() or mask[:, 0].any() or mask[:, -1].any():
+        return None
+    return FreeSpace(origin=(float(xmin), float(ymin)), cell_m=cell_m, mask=mask)
+
+
+def build_world(data: Any, source: str) -> World:
+    """Parse and check a world; raise :class:`WorldError` naming ``source`` on any problem."""
+    name, walls, starts = parse_world(data, source)
+    free = free_space(walls, (float(starts[0, 0]), float(starts[0, 1])))
+    if free is None:
+        raise WorldError(f"{source}: the first start is not enclosed by walls")
+    clearance = distance_to_walls(walls, starts[:, :2])
+    for i in range(len(starts)):
+        if clearance[i] < UAV_RADIUS_M:
+            raise WorldError(f"{source}: starts[{i}] lies inside a wall")
+    inside = free.contains(starts[:, :2])
+    for i in range(len(starts)):
+        if not inside[i]:
+            raise WorldError(f"{source}: starts[{i}] lies outside the free space")
+    return World(name=name, walls=walls, starts=starts, free=free)
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in worlds."""
+    folder = resources.files("world") / "builtin"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".json"))
+
+
+def load_world(spec: str) -> World:
+    """Load a built-in world by name, or a world file by path."""
+    if spec in builtin_names():
+        text = (resources.files("world") / "builtin" / f"{spec}.json").read_text()
+        return build_world(json.loads(text), spec)
+    path = Path(spec)
+    if not spec.endswith(".json") and not path.exists():
+        names = ", ".join(builtin_names())
+        raise WorldError(f"{spec}: unknown world (built-in worlds: {names})")
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise WorldError(f"{spec}: cannot read world file ({exc.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise WorldError(f"{spec}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return build_world(data, spec)
