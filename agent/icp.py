@@ -27,7 +27,7 @@ Contents:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -166,6 +166,11 @@ def _wrap(theta: float) -> float:
     return float(np.pi - np.mod(np.pi - theta, 2.0 * np.pi))
 
 
+def _inverse(T: FloatArray) -> FloatArray:
+    xy = -(_rot(-T[2]) @ T[:2])
+    return np.array([xy[0], xy[1], _wrap(-T[2])])
+
+
 def _transform(P: FloatArray, T: FloatArray) -> FloatArray:
     out: FloatArray = P @ _rot(T[2]).T + T[:2]
     return out
@@ -191,6 +196,8 @@ class Alignment:
             directions).
         runner_up_overlap: overlap of the best refined hypothesis distinct from ``T`` (0 when
             none); close to ``overlap`` means the match is ambiguous.
+        overlap_q: the reverse overlap: fraction of Q's points within the inlier distance of
+            P's polyline once P is moved by ``T`` (what Q saw must be in P too, where they meet).
     """
 
     T: FloatArray
@@ -203,7 +210,7 @@ class Alignment:
     hypotheses: int = 1
     conditioning: float = 0.0
     runner_up_overlap: float = 0.0
-    extra: dict[str, float] = field(default_factory=dict)
+    overlap_q: float = 0.0
 
 
 def icp_point_to_point(
@@ -511,9 +518,10 @@ def align(
     inlier_m: float = 0.06,
     min_inliers: int = 12,
     min_overlap: float = 0.5,
+    min_overlap_q: float = 0.5,
     max_residual_m: float = 0.04,
-    min_conditioning: float = 0.08,
-    max_runner_up: float = 0.85,
+    min_conditioning: float = 0.12,
+    max_runner_up: float = 1.0,
     distinct_m: float = 0.2,
     distinct_rad: float = np.deg2rad(4.0),
 ) -> Alignment:
@@ -528,14 +536,18 @@ def align(
 
     Acceptance rule (all must hold; ``reason`` names the first that fails):
 
-    * ``inliers ≥ min_inliers`` — an inlier is a point of P whose nearest Q point is within
-      ``gate_m`` and whose point-to-line (corner: point-to-point) distance is ≤ ``inlier_m``;
+    * ``inliers ≥ min_inliers`` — an inlier is a point of P within ``inlier_m`` of Q's
+      polyline (:func:`wall_model`);
     * ``overlap = inliers / len(P) ≥ min_overlap``;
     * ``residual_m`` (RMS over inliers) ``≤ max_residual_m``;
     * ``conditioning ≥ min_conditioning``: the inliers' walls constrain translation in every
       direction (a single corridor does not);
-    * ``runner_up_overlap ≤ max_runner_up × overlap``: no distinct solution (more than
-      ``distinct_m`` or ``distinct_rad`` away) explains P nearly as well.
+    * ``overlap_q ≥ min_overlap_q``: the reverse overlap (Q's points on P's walls) too;
+    * ``runner_up_overlap < max_runner_up × overlap``: no distinct solution (more than
+      ``distinct_m`` or ``distinct_rad`` away) explains P as well (default: a tie rejects).
+
+    Thresholds were chosen on the HouseExpo benchmark (``bench/bench_icp.py``): stricter
+    overlaps cut false acceptances of unrelated maps further but reject more true matches.
 
     Args:
         P: ``(K, 2)`` points [m] to move. Q: ``(N, 2)`` reference points [m] (sparse points
@@ -573,16 +585,20 @@ def align(
     K = len(P_)
     overlap = sc.inliers / K
     runner_up = runner / K
+    rev = _evaluate(Q_, wall_model(P_), _inverse(T), inlier_m)
+    overlap_q = rev.inliers / len(Q_)
     reason = "ok"
     if sc.inliers < min_inliers:
         reason = "few inliers"
     elif overlap < min_overlap:
         reason = "low overlap"
+    elif overlap_q < min_overlap_q:
+        reason = "low reverse overlap"
     elif sc.residual_m > max_residual_m:
         reason = "high residual"
     elif sc.conditioning < min_conditioning:
         reason = "degenerate geometry"
-    elif runner_up > max_runner_up * overlap:
+    elif runner_up >= max_runner_up * overlap:
         reason = "ambiguous"
     return Alignment(
         T=T,
@@ -595,4 +611,5 @@ def align(
         hypotheses=len(starts),
         conditioning=sc.conditioning,
         runner_up_overlap=runner_up,
+        overlap_q=overlap_q,
     )

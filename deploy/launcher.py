@@ -170,6 +170,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         signal.signal(signal.SIGTERM, prev_term)
         for c in children:
             c.log.close()
+            if c.proc.stdout is not None:
+                c.proc.stdout.close()
     _patch_summary(out / "summary.json", time.monotonic() - t0)
     if interrupted.is_set():
         status = 130

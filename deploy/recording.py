@@ -250,6 +250,9 @@ class Recorder:
         self._starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
         self._lut = coverage_lut()
         self._closed = False
+        self.close_timeout_s = 10.0
+        #: Set by `close` when a sink (the live viewer) failed to flush, else None.
+        self.sink_error: str | None = None
 
         self._truth_ticks: list[int] = []
         self._truth_t: list[float] = []
@@ -442,7 +445,8 @@ class Recorder:
                 indexes=idx,
                 columns=rr.Points2D.columns(positions=p[:, :2], colors=colours.astype(np.uint8)),
             )
-            fp = camera_footprints(p, r_c, w, l_across)
+            # A (K, 5, 2) array is K one-strip rows (3× faster than a list of K arrays).
+            fp: Any = camera_footprints(p, r_c, w, l_across)
             rec.send_columns(
                 f"world/uav/{i}/footprint",
                 indexes=idx,
@@ -511,7 +515,10 @@ class Recorder:
         self._closed = True
         try:
             self.flush()
-            self.rec.flush()
+            try:
+                self.rec.flush(timeout_sec=self.close_timeout_s)
+            except RuntimeError as e:  # a live viewer went away; the file sink is unaffected
+                self.sink_error = str(e)
         finally:
             self.rec.disconnect()
 

@@ -1,0 +1,131 @@
+"""End to end: the launcher flies real processes over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from tests.conftest import child_env, nanoswarm_cmd
+
+TOP_KEYS = {"world", "agents", "seed", "sim_seconds", "wall_seconds", "realtime_factor",
+            "coverage", "per_agent", "icp", "radio", "safety"}
+AGENT_KEYS = {"id", "alive_at_end", "distance_m", "ate_rmse_m", "odometry_ate_rmse_m",
+              "map_precision", "map_wall_coverage", "radio_packets_sent", "radio_bytes_sent",
+              "radio_packets_received", "state_bytes"}
+
+
+def assert_complete(s: dict[str, Any], agents: int) -> None:
+    assert TOP_KEYS <= s.keys()
+    assert {"final", "t50_s", "t90_s", "series"} <= s["coverage"].keys()
+    assert {"pairs", "trans_err_m_median", "rot_err_deg_median"} <= s["icp"].keys()
+    assert {"packets_sent", "packets_delivered", "packets_dropped", "oversize_dropped",
+            "max_bytes_per_s_per_agent"} <= s["radio"].keys()
+    assert {"wall_contacts", "uav_contacts", "uav_min_distance_m"} <= s["safety"].keys()
+    assert len(s["per_agent"]) == agents
+    for a in s["per_agent"]:
+        assert AGENT_KEYS <= a.keys()
+
+
+def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*nanoswarm_cmd(), "run", "--quiet", *args], capture_output=True,
+                          text=True, timeout=timeout, env=child_env())
+
+
+def leftover_processes(marker: str) -> list[str]:
+    found = []
+    for pid in os.listdir("/proc"):
+        if not pid.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmd:
+            found.append(cmd)
+    return found
+
+
+@pytest.fixture(scope="module")
+def mission_60s(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], dict[str, Any], Path]:
+    out = tmp_path_factory.mktemp("m60")
+    proc = run_cli(["--world", "two_rooms", "--agents", "3", "--duration", "60", "--seed", "1",
+                    "--out", str(out)])
+    return proc, json.loads((out / "summary.json").read_text()), out
+
+
+def test_that_a_three_agent_mission_runs_to_its_end_with_everyone_alive(mission_60s: Any) -> None:
+    proc, s, _ = mission_60s
+    assert proc.returncode == 0, proc.stderr
+    assert_complete(s, 3)
+    assert s["sim_seconds"] == pytest.approx(60.0)
+    assert all(a["alive_at_end"] for a in s["per_agent"])
+    assert all(a["distance_m"] > 3.0 for a in s["per_agent"])
+
+
+def test_that_the_mission_touches_no_wall(mission_60s: Any) -> None:
+    _, s, _ = mission_60s
+    assert s["safety"]["wall_contacts"] == 0
+
+
+def test_that_coverage_grows_and_is_a_share_of_free_space(mission_60s: Any) -> None:
+    _, s, _ = mission_60s
+    series = s["coverage"]["series"]
+    fractions = [f for _, f in series]
+    assert fractions == sorted(fractions)
+    assert 0.2 < s["coverage"]["final"] <= 1.0
+    assert series[-1][0] == pytest.approx(60.0)
+
+
+def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
+    summaries = []
+    for k in range(2):
+        out = tmp_path / f"s{k}"
+        proc = run_cli(["--duration", "20", "--seed", "4", "--out", str(out)])
+        assert proc.returncode == 0, proc.stderr
+        s = json.loads((out / "summary.json").read_text())
+        for key in ("wall_seconds", "realtime_factor"):
+            s.pop(key)
+        summaries.append(s)
+    assert summaries[0] == summaries[1]
+
+
+def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> None:
+    out = tmp_path / "int"
+    with subprocess.Popen(
+        [*nanoswarm_cmd(), "run", "--duration", "600", "--speed", "1", "--out", str(out)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=child_env(),
+    ) as proc:
+        marker = f"--run r{proc.pid}"
+        code = _interrupt_when_flying(proc)
+    assert code == 130
+    s = json.loads((out / "summary.json").read_text())
+    assert_complete(s, 3)
+    assert s["sim_seconds"] > 0
+    assert leftover_processes(marker) == []
+
+
+def _interrupt_when_flying(proc: subprocess.Popen[bytes]) -> int:
+    try:
+        # readiness: the first progress line the launcher prints
+        assert proc.stderr is not None
+        deadline = time.monotonic() + 60
+        seen = b""
+        while b"coverage" not in seen and time.monotonic() < deadline:
+            r, _, _ = select.select([proc.stderr], [], [], 1.0)
+            if r:
+                seen += os.read(proc.stderr.fileno(), 4096)
+        assert b"coverage" in seen, seen
+        proc.send_signal(signal.SIGINT)
+        return proc.wait(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

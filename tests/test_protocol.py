@@ -1,0 +1,111 @@
+"""Messages round-trip; every kind of malformed bytes raises MessageError and nothing else."""
+
+from __future__ import annotations
+
+import msgpack
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol import keys
+from protocol.messages import (
+    MAX_MESSAGE_BYTES,
+    VERSION,
+    MessageError,
+    SensorFrame,
+    Setpoint,
+    Telemetry,
+    Truth,
+    decode,
+)
+from protocol.zconfig import make_config
+
+SAMPLES = [
+    SensorFrame(5, 0.5, 2, (100, 200, 300, 400, 2000, 32767), (0.1, -0.2, 0.3), (b"abc",)),
+    Setpoint(5, 2, 0.1, -0.05, 0.4, (b"\x01" * 60,)),
+    Telemetry(5, 2, (0.0, 1.0, 2.0), others=((1.0, 0.5, 0.5, 0.0),), slam_map=bytes(10000),
+              coverage_map=bytes(range(256)) * 39 + bytes(16), map_size=100, state_bytes=20000,
+              transforms=((0.0, 0.1, 0.2, 0.01),), target=(1.0, 2.0)),
+    Truth(5, 0.5, ((1.0, 2.0, 0.0),), ((0.0, 0.0, 0.0),), (True,), 0, 0, (1, 2, 3, 4, 5, 6, 7)),
+]
+
+
+@pytest.mark.parametrize("msg", SAMPLES, ids=lambda m: type(m).__name__)
+def test_that_every_message_round_trips(msg: object) -> None:
+    assert decode(msg.encode()) == msg  # type: ignore[attr-defined]
+
+
+def test_that_a_message_of_the_wrong_type_for_the_topic_is_rejected() -> None:
+    with pytest.raises(MessageError, match="expected Setpoint"):
+        decode(SAMPLES[0].encode(), Setpoint)
+
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        b"",
+        b"\xc1",  # never-used msgpack byte
+        msgpack.packb({"a": 1}),
+        msgpack.packb([1]),
+        msgpack.packb([99, VERSION, 1]),  # unknown kind
+        msgpack.packb([1, VERSION + 1, 5, 0.5, 2, [0] * 6, [0, 0, 0], []]),  # version
+        msgpack.packb([1, VERSION, 5, 0.5, 2, [0] * 5, [0, 0, 0], []]),  # 5 ranges
+        msgpack.packb([1, VERSION, 5, 0.5, 2, [0] * 6, [0, 0, float("nan")], []]),  # NaN
+        msgpack.packb([1, VERSION, 5, 0.5, 2, [0] * 6, [0, 0, 0], [1]]),  # radio not bytes
+        msgpack.packb([1, VERSION, 5, 0.5, 2, [-1] * 6, [0, 0, 0], []]),  # negative range
+        msgpack.packb([1, VERSION, -5, 0.5, 2, [0] * 6, [0, 0, 0], []]),  # negative tick
+        msgpack.packb([1, VERSION, 5, "0.5", 2, [0] * 6, [0, 0, 0], []]),  # str time
+        msgpack.packb([2, VERSION, 5, 2, True, 0.0, 0.0, []]),  # bool as float
+        msgpack.packb([2, VERSION, 5, 5000, 0.0, 0.0, 0.0, []]),  # uav id too large
+        msgpack.packb([2, VERSION, 5, 2, 0.0, 0.0, 0.0, [b"x"] * 65]),  # too many packets
+        msgpack.packb([2, VERSION, 5, 2, 0.0, 0.0]),  # truncated fields
+        SAMPLES[0].encode()[:-3],  # truncated bytes
+        b"\x00" * (MAX_MESSAGE_BYTES + 1),  # oversize
+    ],
+)
+def test_that_malformed_bytes_raise_message_error(raw: bytes) -> None:
+    with pytest.raises(MessageError):
+        decode(raw)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.binary(max_size=512))
+def test_that_random_bytes_never_raise_anything_but_message_error(raw: bytes) -> None:
+    try:
+        decode(raw)
+    except MessageError:
+        pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, len(SAMPLES) - 1), st.data())
+def test_that_corrupted_messages_never_raise_anything_but_message_error(i: int, data: st.DataObject) -> None:
+    raw = bytearray(SAMPLES[i].encode())
+    for _ in range(data.draw(st.integers(1, 5))):
+        pos = data.draw(st.integers(0, len(raw) - 1))
+        raw[pos] = data.draw(st.integers(0, 255))
+    try:
+        decode(bytes(raw))
+    except MessageError:
+        pass
+
+
+def test_that_every_config_disables_multicast_and_stays_on_loopback() -> None:
+    for cfg in (
+        make_config("router", listen=["tcp/127.0.0.1:7447"]),
+        make_config("client", connect=["tcp/127.0.0.1:7447"]),
+    ):
+        text = str(cfg)
+        assert '"multicast"' in text or "multicast" in text
+        assert cfg.get_json("scouting/multicast/enabled") == "false"
+        assert "127.0.0.1" in (cfg.get_json("listen/endpoints") + cfg.get_json("connect/endpoints"))
+        assert cfg.get_json("transport/link/tx/lease") == "1000"
+
+
+def test_that_key_segments_cannot_escape_the_run() -> None:
+    assert keys.sensor("abc", 3) == "nanoswarm/abc/uav/3/sensor"
+    assert keys.parse_alive(keys.alive("abc", "agent", 4)) == ("agent", "4")
+    with pytest.raises(ValueError):
+        keys.sensor("a/b", 1)
+    with pytest.raises(ValueError):
+        keys.alive("abc", "*", 1)
