@@ -15,7 +15,9 @@ from numpy.typing import NDArray
 BEAM_DIRS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
 
 
-def lrf_repulsion(ranges_m: NDArray[np.float64], threshold_m: float, gain: float) -> NDArray[np.float64]:
+def lrf_repulsion(
+    ranges_m: NDArray[np.float64], threshold_m: float, gain: float
+) -> NDArray[np.float64]:
     """Body-frame velocity (vx, vy) [m/s] away from beams ``(4,)`` [m] shorter than the threshold.
 
     ``nan`` or ``inf`` ranges (no return) push nothing.

@@ -219,6 +219,40 @@ def lrf_avoidance(ranges_m: ArrayLike, threshold_m: float, gain: float) -> Float
     return push
 
 
+def map_obstacle(
+    grid: NDArray[np.uint8],
+    cell_m: float,
+    uav_xy: XY,
+    radius_m: float,
+    occupied_threshold: int = 90,
+) -> tuple[FloatArray, float] | None:
+    """The nearest cell the SLAM map believes occupied within ``radius_m`` of the UAV.
+
+    The four LRFs miss wall ends and corners between their beams; the map does not. Returns
+    (world unit vector from the UAV towards that cell centre, distance [m]), or ``None``.
+    The search is one numpy expression over the cells of the ``radius_m`` window.
+    """
+    size = grid.shape[0]
+    ux, uy = float(uav_xy[0]), float(uav_xy[1])
+    k = math.ceil(radius_m / cell_m) + 1
+    c0 = math.floor(ux / cell_m + size / 2)
+    r0 = math.floor(uy / cell_m + size / 2)
+    rs, re = max(r0 - k, 0), min(r0 + k + 1, size)
+    cs, ce = max(c0 - k, 0), min(c0 + k + 1, size)
+    if rs >= re or cs >= ce:
+        return None
+    rr, cc = np.nonzero(grid[rs:re, cs:ce] <= occupied_threshold)
+    if rr.size == 0:
+        return None
+    dx = (cc + cs - size / 2 + 0.5) * cell_m - ux
+    dy = (rr + rs - size / 2 + 0.5) * cell_m - uy
+    d = np.hypot(dx, dy)
+    i = int(np.argmin(d))
+    if d[i] > radius_m or d[i] < 1e-9:
+        return None
+    return np.array([dx[i], dy[i]]) / d[i], float(d[i])
+
+
 def agent_repulsion(
     own_xy: XY, others_xy: ArrayLike, radius: float, gain: float, swirl: float = 0.0
 ) -> FloatArray:
@@ -263,14 +297,17 @@ def combine_commands(
     lrf_threshold_m: float,
     lrf_gain: float,
     repulsion_world: ArrayLike | None = None,
+    map_obstacle_world: tuple[FloatArray, float] | None = None,
     s_x: float,
     s_theta: float,
 ) -> tuple[float, float, float]:
     """The hover setpoint (vx [m/s], vy [m/s], yaw_rate [rad/s]) in the body frame.
 
     1. body velocity = R(−θ)(u + repulsion);
-    2. for each LRF beam closer than the threshold, drop the velocity component toward it;
-    3. add the LRF push (`lrf_avoidance`) away from those beams;
+    2. for each LRF beam closer than the threshold, and for the nearest believed-occupied
+       map cell (``map_obstacle_world`` from `map_obstacle`, treated as a virtual beam), drop
+       the velocity component toward it;
+    3. add the LRF push (`lrf_avoidance`) away from those beams (and from that cell);
     4. saturate ‖(vx, vy)‖ ≤ S_x and |yaw_rate| ≤ S_θ.
     """
     v = np.asarray(u_world, dtype=np.float64).reshape(2)
@@ -284,6 +321,12 @@ def combine_commands(
         if toward > 0.0:
             vb = vb - toward * LRF_DIRS[k]
     vb = vb + lrf_avoidance(r, lrf_threshold_m, lrf_gain)
+    if map_obstacle_world is not None and map_obstacle_world[1] < lrf_threshold_m:
+        dir_b = world_to_body(map_obstacle_world[0], theta)
+        toward = float(vb @ dir_b)
+        if toward > 0.0:
+            vb = vb - toward * dir_b
+        vb = vb - lrf_gain * (lrf_threshold_m - map_obstacle_world[1]) * dir_b
     vb = saturate_norm(vb, s_x)
     return float(vb[0]), float(vb[1]), float(np.clip(u_theta, -s_theta, s_theta))
 
@@ -312,6 +355,9 @@ def exploration_setpoint(
     agent_radius_m: float = 0.8,
     agent_gain: float = 1.0,
     agent_swirl: float = 0.3,
+    grid: NDArray[np.uint8] | None = None,
+    cell_m: float = 0.1,
+    occupied_threshold: int = 90,
 ) -> tuple[float, float, float]:
     """One tick of steering: law → yaw mode → avoidance → body-frame setpoint.
 
@@ -322,6 +368,8 @@ def exploration_setpoint(
         ranges_m: ``(4,)`` front, back, left, right LRF ranges [m].
         others_xy: ``(K, 2)`` other agents' positions in this map frame [m].
         t_since_scan_s: time since the current scan turn began [s] (``inf``: none).
+        grid: optional SLAM map; its nearest believed wall within the LRF threshold acts as a
+            fifth, virtual beam (`map_obstacle`), covering corners between the real beams.
 
     Returns:
         (vx [m/s], vy [m/s], yaw_rate [rad/s, CCW]) in the body frame.
@@ -348,6 +396,11 @@ def exploration_setpoint(
         scan_turn_rate_rad_s=scan_turn_rate_rad_s,
     )
     rep = agent_repulsion(pose[:2], others_xy, agent_radius_m, agent_gain, agent_swirl)
+    obst = (
+        None
+        if grid is None
+        else map_obstacle(grid, cell_m, pose[:2], lrf_threshold_m, occupied_threshold)
+    )
     return combine_commands(
         u2,
         ut2,
@@ -356,6 +409,7 @@ def exploration_setpoint(
         lrf_threshold_m=lrf_threshold_m,
         lrf_gain=lrf_gain,
         repulsion_world=rep,
+        map_obstacle_world=obst,
         s_x=s_x,
         s_theta=s_theta,
     )

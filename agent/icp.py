@@ -239,7 +239,7 @@ def icp_point_to_point(
     tree = cKDTree(Q_)
     it = 0
     d = np.full(len(P_), np.inf)
-    for it in range(1, iters + 1):  # noqa: B007 - the count is reported
+    for it in range(1, iters + 1):
         X = _transform(P_, T)
         d, j = tree.query(X, k=1, distance_upper_bound=max_dist)
         m = np.isfinite(d)
@@ -441,15 +441,16 @@ def _refine(
     Each transformed point ``x = R p + t`` is matched to its closest point ``c`` on Q's
     polyline (within the current gate); the residual ``e = x − c`` costs ``ρ(eᵀ W e)`` with
     ``W = n nᵀ`` inside a segment (point-to-line) and ``I`` at a vertex (point-to-point), ``ρ``
-    Cauchy with scale ``cauchy_m``. The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over
+    Cauchy with a scale annealed from the gate down to ``cauchy_m`` (×0.6 per iteration). The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over
     all matches at once (``einsum``) and the step composed on the left. The gate shrinks
     through ``gates_m``, one stage per gate, each run to convergence.
     """
     T = T0.copy()
     total = 0
     for gate in gates_m:
-        for _ in range(iters):
+        for it in range(iters):
             total += 1
+            scale = max(cauchy_m, gate * 0.6**it)  # anneal: wide basin first, then robust
             X = _transform(P, T)
             c, dist, inside, k = _closest(X, model)
             m = dist <= gate
@@ -458,16 +459,17 @@ def _refine(
             x = X[m]
             e = x - c[m]
             W = _weights(model, inside[m], k[m])
-            We = np.einsum("nij,nj->ni", W, e)
-            r2 = np.einsum("ni,ni->n", e, We)
-            w = 1.0 / (1.0 + r2 / (cauchy_m * cauchy_m))
+            We = (W @ e[:, :, None])[:, :, 0]
+            r2 = (e * We).sum(axis=1)
+            w = 1.0 / (1.0 + r2 / (scale * scale))
             J = np.zeros((len(x), 2, 3))
             J[:, 0, 0] = 1.0
             J[:, 1, 1] = 1.0
             J[:, 0, 2] = -x[:, 1]
             J[:, 1, 2] = x[:, 0]
-            H = np.einsum("n,nji,njl,nlk->ik", w, J, W, J)
-            g = np.einsum("n,nji,nj->i", w, J, We)
+            wJt = J.transpose(0, 2, 1) * w[:, None, None]  # (n, 3, 2)
+            H = (wJt @ (W @ J)).sum(axis=0)
+            g = (wJt @ We[:, :, None]).sum(axis=0)[:, 0]
             H[np.diag_indices(3)] += 1e-6 * len(x)
             try:
                 delta = -np.linalg.solve(H, g)
@@ -511,10 +513,10 @@ def align(
     theta_step: float = np.deg2rad(2.0),
     sigma_m: float = 0.08,
     n_hypotheses: int = 5,
-    gates_m: tuple[float, ...] = (0.6, 0.35),
+    gates_m: tuple[float, ...] = (0.5,),
     cauchy_m: float = 0.05,
     iters: int = 30,
-    tol: float = 1e-5,
+    tol: float = 1e-4,
     inlier_m: float = 0.06,
     min_inliers: int = 12,
     min_overlap: float = 0.5,
@@ -565,7 +567,14 @@ def align(
     starts = [T0]
     if search_xy_m > 0 or search_theta > 0:
         starts += _coarse_search(
-            P_, model, T0, search_xy_m, search_theta, xy_step_m, theta_step, sigma_m,
+            P_,
+            model,
+            T0,
+            search_xy_m,
+            search_theta,
+            xy_step_m,
+            theta_step,
+            sigma_m,
             n_hypotheses,
         )
     sols: list[tuple[FloatArray, int, _Score]] = []

@@ -54,7 +54,9 @@ class Onboard:
         # 3. goal
         vx, vy, yaw_rate = self._goal.command(frame.t_s, beams)
         # 4. steer with LRF collision avoidance on top
-        v = np.array([vx, vy]) + lrf_repulsion(beams, self.p.avoid_threshold_m, self.p.avoid_gain_mps)
+        v = np.array([vx, vy]) + lrf_repulsion(
+            beams, self.p.avoid_threshold_m, self.p.avoid_gain_mps
+        )
         speed = float(np.hypot(*v))
         if speed > self.p.max_speed_mps:
             v *= self.p.max_speed_mps / speed

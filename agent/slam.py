@@ -456,7 +456,9 @@ class FourBeamSlam:
         self.ticks = 0
         self.last_score = float("nan")
 
-    def step(self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]) -> tuple[float, ...]:
+    def step(
+        self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]
+    ) -> tuple[float, ...]:
         """One tick. ``ranges_m``: (4,) front, back, left, right [m], nan = no return;
         ``odom_pose``: the estimator's (x, y, yaw) in its start frame. Returns the pose in the
         map frame (x [m], y [m], yaw [rad])."""

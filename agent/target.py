@@ -150,47 +150,54 @@ def candidate_mask(
 # --------------------------------------------------------------------------- graph
 
 
-def _grid_graph(trav: BoolGrid, cell_m: float) -> csr_matrix:
-    """Sparse symmetric 8-neighbour graph on all cells; edges only between traversable cells.
+def _grid_graph(trav: BoolGrid, cell_m: float) -> tuple[csr_matrix, NDArray[np.intp]]:
+    """Sparse symmetric 8-neighbour graph on the traversable cells.
 
-    Node id = row·size + col; edge weights are centre distances [m]. The edges come from four
-    shifted copies of the mask (E, S, SE, SW), so no Python loop over cells.
+    Node k is the k-th traversable cell in row-major order; the returned ``(rows, cols)``
+    array maps cells to node ids (−1 off the graph). Edge weights are centre distances [m];
+    the edges come from four shifted copies of the mask (E, S, SE, SW), no loop over cells,
+    and a diagonal edge needs both cells it cuts past traversable (no corner squeeze).
     """
     size_r, size_c = trav.shape
-    ids = np.arange(size_r * size_c).reshape(size_r, size_c)
+    ids = np.full(trav.shape, -1, dtype=np.intp)
+    n = int(trav.sum())
+    ids[trav] = np.arange(n)
     src: list[NDArray[np.intp]] = []
     dst: list[NDArray[np.intp]] = []
     wts: list[FloatArray] = []
     for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
         r0, r1 = 0, size_r - dr
         c0, c1 = max(0, -dc), size_c - max(0, dc)
-        a = trav[r0:r1, c0:c1]
-        b = trav[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        ok = a & b
-        if dr and dc:  # no diagonal squeeze between two blocked cells
+        ok = trav[r0:r1, c0:c1] & trav[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        if dr and dc:
             ok &= trav[r0:r1, c0 + dc : c1 + dc] & trav[r0 + dr : r1 + dr, c0:c1]
         s = ids[r0:r1, c0:c1][ok]
         t = ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
-        src += [s, t]
-        dst += [t, s]
-        wts += [np.full(s.size, math.hypot(dr, dc) * cell_m)] * 2
-    n = size_r * size_c
-    return csr_matrix(
-        (np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)
-    )
+        src.append(s)
+        dst.append(t)
+        wts.append(np.full(s.size, math.hypot(dr, dc) * cell_m))
+    g = csr_matrix((np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))), shape=(n, n))
+    return g, ids
 
 
 def distance_field(
     trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]
-) -> tuple[FloatArray, NDArray[np.int32]]:
-    """Shortest 8-connected path length [m] from ``start_rc`` to every traversable cell.
+) -> tuple[FloatArray, NDArray[np.intp]]:
+    """Shortest 8-connected path length [m] from traversable cell ``start_rc`` to every cell.
 
-    Returns the ``(rows, cols)`` distances (``inf`` where unreachable) and the flat
-    predecessor array of `scipy.sparse.csgraph.dijkstra` (−9999 for none).
+    Returns the ``(rows, cols)`` distances (``inf`` where unreachable) and the predecessor
+    of every cell as a flat cell index ``row·cols + col`` (−1 for none / the start).
     """
-    g = _grid_graph(trav, cell_m)
-    start = start_rc[0] * trav.shape[1] + start_rc[1]
-    dist, pred = dijkstra(g, directed=False, indices=start, return_predecessors=True)
+    g, ids = _grid_graph(trav, cell_m)
+    node_cells = np.flatnonzero(trav)
+    dist_n, pred_n = dijkstra(
+        g, directed=False, indices=int(ids[start_rc]), return_predecessors=True
+    )
+    dist = np.full(trav.size, np.inf)
+    dist[node_cells] = dist_n
+    pred = np.full(trav.size, -1, dtype=np.intp)
+    has = pred_n >= 0
+    pred[node_cells[has]] = node_cells[pred_n[has]]
     return dist.reshape(trav.shape), pred
 
 
@@ -441,7 +448,7 @@ def plan_path(
     chain = [g[0] * size_c + g[1]]
     start_id = s[0] * size_c + s[1]
     while chain[-1] != start_id:
-        chain.append(int(pred[chain[-1]]))
+        chain.append(int(pred[chain[-1]]))  # finite distance: the chain reaches the start
     ids = np.asarray(chain[::-1])
     size = trav.shape[0]
     cells = np.stack(

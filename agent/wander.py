@@ -14,8 +14,14 @@ from numpy.typing import NDArray
 class Wander:
     """Forward flight at ``speed`` [m/s]; a new random turn rate every ``period_s`` seconds."""
 
-    def __init__(self, rng: np.random.Generator, speed: float = 0.25, period_s: float = 4.0,
-                 max_turn: float = 0.5, clear_m: float = 0.8) -> None:
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        speed: float = 0.25,
+        period_s: float = 4.0,
+        max_turn: float = 0.5,
+        clear_m: float = 0.8,
+    ) -> None:
         self._rng = rng
         self.speed = speed
         self.period_s = period_s

@@ -26,29 +26,31 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
-class BadInput(ValueError):
-    pass
+class BadInputError(ValueError):
+    """A command-line value that cannot be used."""
 
 
 def _positive_int(name: str, text: str) -> int:
     try:
         v = int(text)
     except ValueError:
-        raise BadInput(f"{name} {text!r}: not an integer") from None
+        raise BadInputError(f"{name} {text!r}: not an integer") from None
     if v <= 0:
-        raise BadInput(f"{name} {text}: must be positive")
+        raise BadInputError(f"{name} {text}: must be positive")
     return v
 
 
-def _number(name: str, text: str, lo: float, hi: float, lo_open: bool = False, hi_open: bool = True) -> float:
+def _number(
+    name: str, text: str, lo: float, hi: float, lo_open: bool = False, hi_open: bool = True
+) -> float:
     try:
         v = float(text)
     except ValueError:
-        raise BadInput(f"{name} {text!r}: not a number") from None
+        raise BadInputError(f"{name} {text!r}: not a number") from None
     if not math.isfinite(v) or v < lo or (lo_open and v == lo) or v > hi or (hi_open and v == hi):
         lb = "(" if lo_open else "["
         rb = ")" if hi_open else "]"
-        raise BadInput(f"{name} {text}: must be in {lb}{lo:g}, {hi:g}{rb}")
+        raise BadInputError(f"{name} {text}: must be in {lb}{lo:g}, {hi:g}{rb}")
     return v
 
 
@@ -62,7 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--agents", default="3", help="number of UAVs (default 3)")
     r.add_argument("--seed", default="0", help="random seed (default 0)")
     r.add_argument("--duration", default="180", help="simulated seconds (default 180)")
-    r.add_argument("--speed", default="0", help="0 = lockstep, as fast as possible; X = X times real time")
+    r.add_argument(
+        "--speed", default="0", help="0 = lockstep, as fast as possible; X = X times real time"
+    )
     r.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
     r.add_argument("--loss", default="0", help="radio packet loss probability, 0 <= P < 1")
     r.add_argument("--faults", default=None, help="fault schedule (JSON)")
@@ -89,8 +93,12 @@ def _version() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    roles = {"router": "deploy.router", "world": "world.process", "agent": "agent.process",
-             "monitor": "deploy.monitor"}
+    roles = {
+        "router": "deploy.router",
+        "world": "world.process",
+        "agent": "agent.process",
+        "monitor": "deploy.monitor",
+    }
     if argv and argv[0] in roles:
         import importlib
 
@@ -108,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
 
             code = slam_log.main([args.file, "--out", args.out])
             return code
-    except (BadInput, WorldError) as exc:
+    except (BadInputError, WorldError) as exc:
         sys.stderr.write(f"nanoswarm: {exc}\n")
         return 2
     return 2
@@ -123,7 +131,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         seed = int(args.seed)
     except ValueError:
-        raise BadInput(f"--seed {args.seed!r}: not an integer") from None
+        raise BadInputError(f"--seed {args.seed!r}: not an integer") from None
     duration = _number("--duration", args.duration, 0.0, 1e6, lo_open=True, hi_open=False)
     speed = _number("--speed", args.speed, 0.0, 1e4, hi_open=False)
     loss = _number("--loss", args.loss, 0.0, 1.0)
@@ -131,16 +139,30 @@ def _run(args: argparse.Namespace) -> int:
     if args.faults is not None:
         faults = Path(args.faults)
         if not faults.is_file():
-            raise BadInput(f"--faults {args.faults}: no such file")
+            raise BadInputError(f"--faults {args.faults}: no such file")
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     opts = RunOptions(
-        world=args.world, agents=agents, seed=seed, duration=duration, speed=speed, out=out,
-        loss=loss, faults=faults, viewer=args.viewer, quiet=args.quiet,
+        world=args.world,
+        agents=agents,
+        seed=seed,
+        duration=duration,
+        speed=speed,
+        out=out,
+        loss=loss,
+        faults=faults,
+        viewer=args.viewer,
+        quiet=args.quiet,
     )
     status = run_mission(opts)
     summary = out / "summary.json"
     if summary.exists():
-        sys.stderr.write(f"nanoswarm: wrote {summary}\n")
+        import json
+
+        from deploy.terminal import summary_table
+
+        if not args.quiet:
+            sys.stderr.write(summary_table(json.loads(summary.read_text())) + "\n")
+        sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
     return status
 
 
@@ -151,7 +173,8 @@ def _worlds() -> int:
     for name in builtin_names():
         w = load_world(name)
         x0, y0, x1, y1 = w.bounds
-        print(f"{name:<12} {f'{x1 - x0:.1f} x {y1 - y0:.1f}':>12} {w.free.area_m2:>10.1f} {len(w.starts):>7}")
+        size = f"{x1 - x0:.1f} x {y1 - y0:.1f}"
+        print(f"{name:<12} {size:>12} {w.free.area_m2:>10.1f} {len(w.starts):>7}")
     return 0
 
 

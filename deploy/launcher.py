@@ -21,7 +21,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, TextIO, cast
 
 import zenoh
 
@@ -129,6 +129,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     t0 = time.monotonic()
     children: list[_Child] = []
     status = 1
+    stack = contextlib.ExitStack()
     try:
         router = _spawn("router", "deploy.router", ["--listen", loc], logs, 0, subprocess.PIPE)
         children.append(router)
@@ -136,26 +137,61 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
         common = ["--connect", loc, "--run", run]
         world_spec = opts.world
+        viewer_args: list[str] = []
+        if opts.viewer:
+            from deploy.viewer import open_viewer
+
+            viewer = stack.enter_context(open_viewer("auto", log_path=logs / "viewer.log"))
+            viewer_args = ["--viewer-url", viewer.grpc_url]
+            print(f"nanoswarm: live viewer ({viewer.mode}) at {viewer.url}", file=stream)
         monitor = _spawn(
             "monitor",
             "deploy.monitor",
-            [*common, "--world", world_spec, "--agents", str(opts.agents), "--seed", str(opts.seed),
-             "--out", str(out)],
+            [
+                *common,
+                "--world",
+                world_spec,
+                "--agents",
+                str(opts.agents),
+                "--seed",
+                str(opts.seed),
+                "--out",
+                str(out),
+                *viewer_args,
+            ],
             logs,
             pgid,
         )
         children.append(monitor)
         agents = [
-            _spawn(f"agent{i}", "agent.process", [*common, "--id", str(i), "--seed", str(opts.seed)],
-                   logs, pgid)
+            _spawn(
+                f"agent{i}",
+                "agent.process",
+                [*common, "--id", str(i), "--seed", str(opts.seed)],
+                logs,
+                pgid,
+            )
             for i in range(opts.agents)
         ]
         children.extend(agents)
         world_p = _spawn(
             "world",
             "world.process",
-            [*common, "--world", world_spec, "--agents", str(opts.agents), "--seed", str(opts.seed),
-             "--duration", str(opts.duration), "--speed", str(opts.speed), "--loss", str(opts.loss)],
+            [
+                *common,
+                "--world",
+                world_spec,
+                "--agents",
+                str(opts.agents),
+                "--seed",
+                str(opts.seed),
+                "--duration",
+                str(opts.duration),
+                "--speed",
+                str(opts.speed),
+                "--loss",
+                str(opts.loss),
+            ],
             logs,
             pgid,
         )
@@ -166,6 +202,11 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         status = 1
     finally:
         _teardown(children)
+        if opts.viewer and status == 0 and not interrupted.is_set() and sys.stdin.isatty():
+            print("nanoswarm: the viewer stays open; Ctrl-C to close it", file=stream)
+            interrupted.wait(24 * 3600.0)
+            interrupted.clear()
+        stack.close()
         signal.signal(signal.SIGINT, previous)
         signal.signal(signal.SIGTERM, prev_term)
         for c in children:
@@ -189,8 +230,10 @@ def _supervise(
     interrupted: threading.Event,
     stream: IO[str],
 ) -> int:
+    from deploy.terminal import Progress
+
     progress: dict[str, float] = {}
-    show = not opts.quiet
+    bar = Progress(opts.duration, stream=cast(TextIO, stream)) if not opts.quiet else None
 
     def on_progress(sample: zenoh.Sample) -> None:
         with contextlib.suppress(ValueError, TypeError):
@@ -203,31 +246,41 @@ def _supervise(
     with open_client(loc) as session:
         sub = session.declare_subscriber(progress_key(run), on_progress)
         _ = keys  # keys of the run are built by the children
-        last_print = 0.0
+        announced = False
         while not interrupted.is_set():
             if not world_p.alive():
                 break
             for c in (monitor, router):
                 if not c.alive():
-                    print(f"nanoswarm: {c.name} exited with status {c.proc.returncode}", file=stream)
+                    print(
+                        f"nanoswarm: {c.name} exited with status {c.proc.returncode}", file=stream
+                    )
                     return 1
             for c in agents:
                 if not c.alive() and not c.reported and world_p.alive():
                     c.reported = True
-                    print(f"nanoswarm: {c.name} died (exit status {c.proc.returncode}); "
-                          "the mission goes on", file=stream)
+                    print(
+                        f"nanoswarm: {c.name} died (exit status {c.proc.returncode}); "
+                        "the mission goes on",
+                        file=stream,
+                    )
             if time.monotonic() > deadline:
                 print("nanoswarm: the mission exceeded its wall-time budget", file=stream)
                 return 1
-            now = time.monotonic()
-            if show and progress and now - last_print > 0.5:
-                last_print = now
+            if progress and not announced:
+                announced = True
+                print(
+                    f"nanoswarm: mission started: {opts.agents} agents in {opts.world}, "
+                    f"router {loc}, output in {opts.out}",
+                    file=stream,
+                )
+            if bar is not None and progress:
                 t = progress.get("t_s", 0.0)
-                rtf = t / max(now - t0, 1e-6)
-                print(f"  t {t:6.1f}/{opts.duration:.0f} s   coverage {100 * progress.get('coverage', 0):5.1f} %"
-                      f"   {rtf:5.1f}x real time", file=stream)
+                bar.update(t, progress.get("coverage"), t / max(time.monotonic() - t0, 1e-6))
             interrupted.wait(0.1)
         sub.undeclare()
+        if bar is not None:
+            bar.close()
     if interrupted.is_set():
         return 130
     # the world has finished: let the monitor write its files

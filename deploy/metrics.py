@@ -43,7 +43,11 @@ class CoverageTruth:
     """Ground-truth camera coverage: free 10 cm cells seen inside a footprint, in line of sight."""
 
     def __init__(
-        self, world: World, r_c: float = R_C_M, w: float = W_M, l: float = L_M  # noqa: E741
+        self,
+        world: World,
+        r_c: float = R_C_M,
+        w: float = W_M,
+        l: float = L_M,  # noqa: E741
     ) -> None:
         self.world = world
         self.r_c, self.w, self.l = r_c, w, l
@@ -109,8 +113,8 @@ def map_cells_world(
 ) -> FloatArray:
     """World coordinates ``(K, 2)`` of a map's occupied cells (value < ``occupied_below``).
 
-    Map convention: ``grid[row, col]``, cell centre ``((col − S/2 + 0.5) cell_m, (row − S/2 + 0.5) cell_m)``
-    in the agent's map frame.
+    Map convention: ``grid[row, col]``; the cell centre in the agent's map frame is
+    ``((col − S/2 + 0.5) cell_m, (row − S/2 + 0.5) cell_m)``.
     """
     size = grid.shape[0]
     rows, cols = np.nonzero(grid < occupied_below)

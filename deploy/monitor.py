@@ -23,7 +23,14 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from deploy.metrics import CoverageTruth, map_scores, rmse, to_frame, transform_error, true_transform
+from deploy.metrics import (
+    CoverageTruth,
+    map_scores,
+    rmse,
+    to_frame,
+    transform_error,
+    true_transform,
+)
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, Telemetry, Truth, decode_as
@@ -108,7 +115,11 @@ class Scorer:
         if self.last_truth is None:
             return True
         for i, a in enumerate(self.agents):
-            if self.last_truth.alive[i] and a.alive and (a.last is None or a.last.tick < self.last_truth.tick):
+            if (
+                self.last_truth.alive[i]
+                and a.alive
+                and (a.last is None or a.last.tick < self.last_truth.tick)
+            ):
                 return False
         return True
 
@@ -121,13 +132,15 @@ class Scorer:
     def summary(self, wall_seconds: float) -> dict[str, Any]:
         lt = self.last_truth
         sim_seconds = lt.t_s if lt is not None else 0.0
-        per_agent = []
-        pairs = []
+        per_agent: list[dict[str, Any]] = []
+        pairs: list[dict[str, Any]] = []
         for i, a in enumerate(self.agents):
             ate, ate_odo = self._ate(i)
             precision = wall_cov = None
             if a.slam_map is not None and a.last is not None:
-                precision, wall_cov = map_scores(self.world, a.slam_map, a.last.cell_m, self.starts[i])
+                precision, wall_cov = map_scores(
+                    self.world, a.slam_map, a.last.cell_m, self.starts[i]
+                )
             last = a.last
             per_agent.append(
                 {
@@ -151,7 +164,14 @@ class Scorer:
                     if 0 <= j < self.n and j != i:
                         truth = true_transform(self.starts[i], self.starts[j])
                         te, re = transform_error(np.array([x, y, th]), truth)
-                        pairs.append({"i": i, "j": j, "trans_err_m": round(te, 4), "rot_err_deg": round(re, 3)})
+                        pairs.append(
+                            {
+                                "i": i,
+                                "j": j,
+                                "trans_err_m": round(te, 4),
+                                "rot_err_deg": round(re, 3),
+                            }
+                        )
         radio = lt.radio if lt is not None else (0,) * 7
         radio = tuple(radio) + (0,) * (7 - len(radio))
         return {
@@ -186,9 +206,12 @@ class Scorer:
             "safety": {
                 "wall_contacts": lt.wall_contacts if lt is not None else 0,
                 "uav_contacts": lt.uav_contacts if lt is not None else 0,
-                "uav_min_distance_m": round(self.min_dist, 4) if math.isfinite(self.min_dist) else None,
+                "uav_min_distance_m": round(self.min_dist, 4)
+                if math.isfinite(self.min_dist)
+                else None,
             },
-            "rejected_messages": self.rejected + sum(p["rejected_messages"] for p in per_agent),
+            "rejected_messages": self.rejected
+            + sum(int(p["rejected_messages"] or 0) for p in per_agent),
             "link": "direct",
         }
 
@@ -232,6 +255,97 @@ def write_summary(path: Path, summary: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+class _Outputs:
+    """The recording (always) and the report picture, fed as messages arrive."""
+
+    def __init__(self, world: World, n_agents: int, out: Path, viewer_url: str | None) -> None:
+        from deploy.recording import Recorder  # rerun costs ~0.7 s to import: only here
+
+        self.world = world
+        self.out = out
+        self.rec = Recorder(
+            out / "recording.rrd",
+            world_name=world.name,
+            walls=world.walls,
+            starts=world.starts[:n_agents],
+            n_agents=n_agents,
+            viewer_url=viewer_url,
+        )
+
+    def truth(self, msg: Truth, coverage: float) -> None:
+        poses = np.asarray(msg.poses, dtype=np.float64)
+        self.rec.log_truth(msg.tick, msg.t_s, poses, np.asarray(msg.alive, dtype=bool))
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 or msg.final:
+            r = tuple(msg.radio) + (0,) * (7 - len(msg.radio))
+            self.rec.log_scalars(
+                msg.tick,
+                msg.t_s,
+                {
+                    "coverage/truth": coverage,
+                    "radio/sent": float(r[0]),
+                    "radio/delivered": float(r[1]),
+                    "radio/dropped": float(r[2]),
+                    "safety/wall_contacts": float(msg.wall_contacts),
+                    "safety/uav_contacts": float(msg.uav_contacts),
+                },
+            )
+
+    def telemetry(self, msg: Telemetry, t_s: float, track: AgentTrack) -> None:
+        others = {int(o[0]): (o[1], o[2], o[3]) for o in msg.others}
+        self.rec.log_agent_pose(msg.tick, t_s, msg.uav, np.asarray(msg.pose), others)
+        if msg.slam_map is not None or msg.coverage_map is not None:
+            self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
+            if track.coverage_map is not None:
+                frac = float(np.count_nonzero(track.coverage_map)) / track.coverage_map.size
+                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": frac})
+
+    def close(self, scorer: Scorer, summary: dict[str, Any]) -> None:
+        self.rec.close()
+        from deploy.report import write_report
+
+        ticks = sorted(scorer.truth_poses)
+        agents: list[dict[str, Any]] = []
+        for i, a in enumerate(scorer.agents):
+            own = sorted(a.poses)
+            agents.append(
+                {
+                    "id": i,
+                    "slam_map": a.slam_map,
+                    "coverage_map": a.coverage_map,
+                    "path_map": np.array([a.poses[t] for t in own]).reshape(-1, 3),
+                    "path_true": np.array([scorer.truth_poses[t][i] for t in ticks]).reshape(-1, 3),
+                    "coverage_series": [],
+                }
+            )
+        cell = next((a.last.cell_m for a in scorer.agents if a.last is not None), 0.1)
+        size = next((a.slam_map.shape[0] for a in scorer.agents if a.slam_map is not None), 100)
+        write_report(
+            self.out / "report.png",
+            world_name=self.world.name,
+            seed=scorer.seed,
+            walls=self.world.walls,
+            starts=scorer.starts,
+            agents=agents,
+            map_size=size,
+            cell_m=cell,
+            coverage_truth=summary["coverage"]["series"],
+            metrics=_key_metrics(summary),
+        )
+
+
+def _key_metrics(summary: dict[str, Any]) -> dict[str, Any]:
+    per = summary["per_agent"]
+    ates = [a["ate_rmse_m"] for a in per if a["ate_rmse_m"] is not None]
+    return {
+        "coverage": summary["coverage"]["final"],
+        "t90_s": summary["coverage"]["t90_s"],
+        "ATE median [m]": float(np.median(ates)) if ates else None,
+        "ICP median [m]": summary["icp"]["trans_err_m_median"],
+        "wall contacts": summary["safety"]["wall_contacts"],
+        "UAV contacts": summary["safety"]["uav_contacts"],
+    }
+
+
 def run_monitor(
     session: zenoh.Session,
     run: str,
@@ -240,6 +354,7 @@ def run_monitor(
     seed: int,
     out: Path,
     stop: threading.Event,
+    viewer_url: str | None = None,
 ) -> int:
     scorer = Scorer(world, n_agents, seed)
     q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=8192)
@@ -266,13 +381,20 @@ def run_monitor(
     done = session.declare_publisher(keys.monitor_done(run))
     token = session.liveliness().declare_token(keys.alive(run, "monitor", 0))
     t0 = time.monotonic()
+    outputs: _Outputs | None = None
+    try:
+        outputs = _Outputs(world, n_agents, out, viewer_url)
+    except Exception as exc:  # a recording failure must not cost the summary
+        print(f"monitor: no recording ({type(exc).__name__}: {exc})", file=sys.stderr)
     last_truth_wall = time.monotonic()
     final_at: float | None = None
     last_progress = 0.0
     try:
         while not stop.is_set():
             now = time.monotonic()
-            if final_at is not None and (scorer.telemetry_caught_up() or now - final_at > FINAL_TELEMETRY_WAIT_S):
+            if final_at is not None and (
+                scorer.telemetry_caught_up() or now - final_at > FINAL_TELEMETRY_WAIT_S
+            ):
                 break
             if world_gone.is_set() and final_at is None:
                 final_at = now
@@ -297,17 +419,25 @@ def run_monitor(
                     msg = decode_as(item, Truth)
                     scorer.on_truth(msg)
                     last_truth_wall = now
+                    if outputs is not None:
+                        outputs.truth(msg, scorer.coverage.fraction)
                     if msg.final and final_at is None:
                         final_at = now
                         done.put(str(msg.tick))
                 else:
-                    scorer.on_telemetry(decode_as(item, Telemetry))
+                    tel = decode_as(item, Telemetry)
+                    scorer.on_telemetry(tel)
+                    if outputs is not None and tel.uav < n_agents:
+                        t_s = tel.tick * 0.1
+                        outputs.telemetry(tel, t_s, scorer.agents[tel.uav])
             except MessageError:
                 scorer.rejected += 1
                 continue
             if now - last_progress > 0.25 and scorer.last_truth is not None:
                 last_progress = now
-                progress.put(json.dumps({"t_s": scorer.last_truth.t_s, "coverage": scorer.coverage.fraction}))
+                progress.put(
+                    json.dumps({"t_s": scorer.last_truth.t_s, "coverage": scorer.coverage.fraction})
+                )
     finally:
         summary = scorer.summary(time.monotonic() - t0)
         out.mkdir(parents=True, exist_ok=True)
@@ -315,6 +445,14 @@ def run_monitor(
         token.undeclare()
         for s in subs:
             s.undeclare()
+    if outputs is not None:
+        try:
+            outputs.close(scorer, summary)
+        except Exception as exc:
+            print(
+                f"monitor: recording/report failed ({type(exc).__name__}: {exc})", file=sys.stderr
+            )
+            return 1
     return 0
 
 
@@ -326,6 +464,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--agents", type=int, default=3)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--viewer-url", default=None, help="gRPC URL of a live Rerun viewer")
     return p
 
 
@@ -339,7 +478,9 @@ def main(argv: list[str] | None = None) -> int:
         print(str(exc), file=sys.stderr)
         return 2
     with open_client(args.connect) as session:
-        return run_monitor(session, args.run, world, args.agents, args.seed, args.out, stop)
+        return run_monitor(
+            session, args.run, world, args.agents, args.seed, args.out, stop, args.viewer_url
+        )
 
 
 if __name__ == "__main__":

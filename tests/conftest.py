@@ -13,7 +13,9 @@ SHARED = REPO.parent / "shared"
 
 
 @pytest.fixture(autouse=True)
-def _keep_home_clean(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+def _keep_home_clean(
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Rerun and matplotlib write caches under $HOME/XDG dirs: keep them in a temp folder."""
     home = tmp_path_factory.getbasetemp() / "home"
     home.mkdir(exist_ok=True)

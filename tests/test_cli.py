@@ -29,12 +29,16 @@ def _bad(argv: list[str], capsys: pytest.CaptureFixture[str], needle: str) -> No
     assert needle in lines[0]
 
 
-def test_that_a_missing_world_file_is_bad_input(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_that_a_missing_world_file_is_bad_input(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     path = str(tmp_path / "nowhere.json")
     _bad(["run", "--world", path, "--out", str(tmp_path / "o")], capsys, path)
 
 
-def test_that_an_unknown_world_name_is_bad_input(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+def test_that_an_unknown_world_name_is_bad_input(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
     _bad(["run", "--world", "atlantis", "--out", str(tmp_path / "o")], capsys, "atlantis")
 
 
@@ -45,7 +49,10 @@ def test_that_an_unknown_world_name_is_bad_input(capsys: pytest.CaptureFixture[s
         ({"name": "x", "walls": [], "starts": [[1, 1, 0]]}, "no walls"),
         ({"name": "x", "walls": [[0, 0, 1]], "starts": [[1, 1, 0]]}, "walls[0]"),
         ({"name": "x", "walls": BOX, "starts": [[1, 1, 0], [9, 9, 0], [2, 2, 0]]}, "starts[1]"),
-        ({"name": "x", "walls": BOX, "starts": [[1, 1, 0], [2, 0.01, 0], [2, 2, 0]]}, "inside a wall"),
+        (
+            {"name": "x", "walls": BOX, "starts": [[1, 1, 0], [2, 0.01, 0], [2, 2, 0]]},
+            "inside a wall",
+        ),
         ({"name": "x", "walls": BOX, "starts": [[1, 1, 0], [2, 2, 0]]}, "fewer than --agents 3"),
         ({"name": "x", "walls": BOX[:3], "starts": [[1, 1, 0]] * 3}, "not enclosed"),
         ([1, 2, 3], "JSON object"),
@@ -63,8 +70,17 @@ def test_that_a_malformed_world_file_is_bad_input(
 
 @pytest.mark.parametrize(
     ("option", "value"),
-    [("--agents", "0"), ("--agents", "-2"), ("--agents", "three"), ("--duration", "0"),
-     ("--duration", "-5"), ("--loss", "1"), ("--loss", "-0.1"), ("--speed", "-1"), ("--seed", "x")],
+    [
+        ("--agents", "0"),
+        ("--agents", "-2"),
+        ("--agents", "three"),
+        ("--duration", "0"),
+        ("--duration", "-5"),
+        ("--loss", "1"),
+        ("--loss", "-0.1"),
+        ("--speed", "-1"),
+        ("--seed", "x"),
+    ],
 )
 def test_that_bad_options_are_bad_input(
     option: str, value: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
@@ -75,13 +91,18 @@ def test_that_bad_options_are_bad_input(
 def test_that_the_installed_cli_exits_2_with_one_line(tmp_path: Path) -> None:
     proc = subprocess.run(
         [*nanoswarm_cmd(), "run", "--world", "atlantis", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=60, env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=child_env(),
     )
     assert proc.returncode == 2
     assert proc.stderr.count("\n") == 1 and "atlantis" in proc.stderr
 
 
-def test_that_worlds_lists_every_builtin_world_with_its_free_area(capsys: pytest.CaptureFixture[str]) -> None:
+def test_that_worlds_lists_every_builtin_world_with_its_free_area(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     assert main(["worlds"]) == 0
     out = capsys.readouterr().out
     for name in ("two_rooms", "corridor", "office", "open_hall"):

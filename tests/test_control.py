@@ -160,8 +160,18 @@ def test_that_two_agents_flying_head_on_never_come_closer_than_0_3_m() -> None:
         for me, other, tgt in ((a, b, ta), (b, a, tb)):
             cmds.append(
                 exploration_setpoint(
-                    me, tgt, [np.inf] * 4, other[None, :2], math.inf, r_c=P.r_c, k_c=P.k_c,
-                    k_s=P.k_s, k_t=P.k_t, k_theta=P.k_theta, s_x=P.s_x, s_theta=P.s_theta,
+                    me,
+                    tgt,
+                    [np.inf] * 4,
+                    other[None, :2],
+                    math.inf,
+                    r_c=P.r_c,
+                    k_c=P.k_c,
+                    k_s=P.k_s,
+                    k_t=P.k_t,
+                    k_theta=P.k_theta,
+                    s_x=P.s_x,
+                    s_theta=P.s_theta,
                 )  # fmt: skip
             )
         for pose, (vx, vy, wz) in zip((a, b), cmds, strict=True):

@@ -15,28 +15,59 @@ import pytest
 
 from tests.conftest import child_env, nanoswarm_cmd
 
-TOP_KEYS = {"world", "agents", "seed", "sim_seconds", "wall_seconds", "realtime_factor",
-            "coverage", "per_agent", "icp", "radio", "safety"}
-AGENT_KEYS = {"id", "alive_at_end", "distance_m", "ate_rmse_m", "odometry_ate_rmse_m",
-              "map_precision", "map_wall_coverage", "radio_packets_sent", "radio_bytes_sent",
-              "radio_packets_received", "state_bytes"}
+TOP_KEYS = {
+    "world",
+    "agents",
+    "seed",
+    "sim_seconds",
+    "wall_seconds",
+    "realtime_factor",
+    "coverage",
+    "per_agent",
+    "icp",
+    "radio",
+    "safety",
+}
+AGENT_KEYS = {
+    "id",
+    "alive_at_end",
+    "distance_m",
+    "ate_rmse_m",
+    "odometry_ate_rmse_m",
+    "map_precision",
+    "map_wall_coverage",
+    "radio_packets_sent",
+    "radio_bytes_sent",
+    "radio_packets_received",
+    "state_bytes",
+}
 
 
 def assert_complete(s: dict[str, Any], agents: int) -> None:
-    assert TOP_KEYS <= s.keys()
+    assert s.keys() >= TOP_KEYS
     assert {"final", "t50_s", "t90_s", "series"} <= s["coverage"].keys()
     assert {"pairs", "trans_err_m_median", "rot_err_deg_median"} <= s["icp"].keys()
-    assert {"packets_sent", "packets_delivered", "packets_dropped", "oversize_dropped",
-            "max_bytes_per_s_per_agent"} <= s["radio"].keys()
+    assert {
+        "packets_sent",
+        "packets_delivered",
+        "packets_dropped",
+        "oversize_dropped",
+        "max_bytes_per_s_per_agent",
+    } <= s["radio"].keys()
     assert {"wall_contacts", "uav_contacts", "uav_min_distance_m"} <= s["safety"].keys()
     assert len(s["per_agent"]) == agents
     for a in s["per_agent"]:
-        assert AGENT_KEYS <= a.keys()
+        assert a.keys() >= AGENT_KEYS
 
 
 def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*nanoswarm_cmd(), "run", "--quiet", *args], capture_output=True,
-                          text=True, timeout=timeout, env=child_env())
+    return subprocess.run(
+        [*nanoswarm_cmd(), "run", "--quiet", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=child_env(),
+    )
 
 
 def leftover_processes(marker: str) -> list[str]:
@@ -54,10 +85,24 @@ def leftover_processes(marker: str) -> list[str]:
 
 
 @pytest.fixture(scope="module")
-def mission_60s(tmp_path_factory: pytest.TempPathFactory) -> tuple[subprocess.CompletedProcess[str], dict[str, Any], Path]:
+def mission_60s(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> tuple[subprocess.CompletedProcess[str], dict[str, Any], Path]:
     out = tmp_path_factory.mktemp("m60")
-    proc = run_cli(["--world", "two_rooms", "--agents", "3", "--duration", "60", "--seed", "1",
-                    "--out", str(out)])
+    proc = run_cli(
+        [
+            "--world",
+            "two_rooms",
+            "--agents",
+            "3",
+            "--duration",
+            "60",
+            "--seed",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     return proc, json.loads((out / "summary.json").read_text()), out
 
 
@@ -101,7 +146,9 @@ def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> N
     out = tmp_path / "int"
     with subprocess.Popen(
         [*nanoswarm_cmd(), "run", "--duration", "600", "--speed", "1", "--out", str(out)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=child_env(),
     ) as proc:
         marker = f"--run r{proc.pid}"
         code = _interrupt_when_flying(proc)
@@ -114,15 +161,15 @@ def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> N
 
 def _interrupt_when_flying(proc: subprocess.Popen[bytes]) -> int:
     try:
-        # readiness: the first progress line the launcher prints
+        # readiness: the launcher's line once the world steps
         assert proc.stderr is not None
         deadline = time.monotonic() + 60
         seen = b""
-        while b"coverage" not in seen and time.monotonic() < deadline:
+        while b"mission started" not in seen and time.monotonic() < deadline:
             r, _, _ = select.select([proc.stderr], [], [], 1.0)
             if r:
                 seen += os.read(proc.stderr.fileno(), 4096)
-        assert b"coverage" in seen, seen
+        assert b"mission started" in seen, seen
         proc.send_signal(signal.SIGINT)
         return proc.wait(timeout=90)
     finally:

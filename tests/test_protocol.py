@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import msgpack
 import pytest
 from hypothesis import given, settings
@@ -23,9 +25,18 @@ from protocol.zconfig import make_config
 SAMPLES = [
     SensorFrame(5, 0.5, 2, (100, 200, 300, 400, 2000, 32767), (0.1, -0.2, 0.3), (b"abc",)),
     Setpoint(5, 2, 0.1, -0.05, 0.4, (b"\x01" * 60,)),
-    Telemetry(5, 2, (0.0, 1.0, 2.0), others=((1.0, 0.5, 0.5, 0.0),), slam_map=bytes(10000),
-              coverage_map=bytes(range(256)) * 39 + bytes(16), map_size=100, state_bytes=20000,
-              transforms=((0.0, 0.1, 0.2, 0.01),), target=(1.0, 2.0)),
+    Telemetry(
+        5,
+        2,
+        (0.0, 1.0, 2.0),
+        others=((1.0, 0.5, 0.5, 0.0),),
+        slam_map=bytes(10000),
+        coverage_map=bytes(range(256)) * 39 + bytes(16),
+        map_size=100,
+        state_bytes=20000,
+        transforms=((0.0, 0.1, 0.2, 0.01),),
+        target=(1.0, 2.0),
+    ),
     Truth(5, 0.5, ((1.0, 2.0, 0.0),), ((0.0, 0.0, 0.0),), (True,), 0, 0, (1, 2, 3, 4, 5, 6, 7)),
 ]
 
@@ -71,23 +82,21 @@ def test_that_malformed_bytes_raise_message_error(raw: bytes) -> None:
 @settings(max_examples=400, deadline=None)
 @given(st.binary(max_size=512))
 def test_that_random_bytes_never_raise_anything_but_message_error(raw: bytes) -> None:
-    try:
+    with contextlib.suppress(MessageError):
         decode(raw)
-    except MessageError:
-        pass
 
 
 @settings(max_examples=200, deadline=None)
 @given(st.integers(0, len(SAMPLES) - 1), st.data())
-def test_that_corrupted_messages_never_raise_anything_but_message_error(i: int, data: st.DataObject) -> None:
+def test_that_corrupted_messages_never_raise_anything_but_message_error(
+    i: int, data: st.DataObject
+) -> None:
     raw = bytearray(SAMPLES[i].encode())
     for _ in range(data.draw(st.integers(1, 5))):
         pos = data.draw(st.integers(0, len(raw) - 1))
         raw[pos] = data.draw(st.integers(0, 255))
-    try:
+    with contextlib.suppress(MessageError):
         decode(bytes(raw))
-    except MessageError:
-        pass
 
 
 def test_that_every_config_disables_multicast_and_stays_on_loopback() -> None:

@@ -18,7 +18,9 @@ BOX4 = np.array([[0, 0, 4, 0], [4, 0, 4, 4], [4, 4, 0, 4], [0, 4, 0, 0]], dtype=
 BOX10 = BOX4 * 2.5
 
 
-def _beams(walls: np.ndarray, pose: tuple[float, float, float], n: int = 1, seed: int = 0) -> np.ndarray:
+def _beams(
+    walls: np.ndarray, pose: tuple[float, float, float], n: int = 1, seed: int = 0
+) -> np.ndarray:
     rng = np.random.default_rng(seed)
     poses = np.repeat(np.array([pose], dtype=float), n, axis=0)
     return read_ranger(walls, poses, np.full(n, 0.5), rng, RangerParams())

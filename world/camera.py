@@ -23,7 +23,7 @@ def in_footprint(
     w: float = W_M,
     l: float = L_M,  # noqa: E741
 ) -> NDArray[np.bool_]:
-    """Whether each point ``(K, 2)`` [m] lies in the field of view of a UAV at ``pose`` (x, y, θ)."""
+    """Whether each point ``(K, 2)`` [m] is in the view of a UAV at ``pose`` (x, y, θ)."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     c, s = np.cos(th), np.sin(th)
     d = np.asarray(points, dtype=np.float64).reshape(-1, 2) - (x + r_c * c, y + r_c * s)
@@ -34,11 +34,16 @@ def in_footprint(
 
 
 def footprint_corners(
-    pose: NDArray[np.float64], r_c: float = R_C_M, w: float = W_M, l: float = L_M  # noqa: E741
+    pose: NDArray[np.float64],
+    r_c: float = R_C_M,
+    w: float = W_M,
+    l: float = L_M,  # noqa: E741
 ) -> NDArray[np.float64]:
     """The rectangle's four corners ``(4, 2)`` [m], counter-clockwise."""
     x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
     v1 = np.array([np.cos(th), np.sin(th)])
     v2 = np.array([-np.sin(th), np.cos(th)])
     c = np.array([x, y]) + r_c * v1
-    return np.array([c + sa * w / 2 * v1 + sb * l / 2 * v2 for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+    return np.array(
+        [c + sa * w / 2 * v1 + sb * l / 2 * v2 for sa, sb in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    )

@@ -4,9 +4,9 @@ The Flow deck measures body-frame velocity (optical flow scaled by height) and t
 measures yaw rate; the filter integrates them, so its pose drifts. The model, per UAV, in its
 start frame (origin and heading of the start pose, as after ``kalman.resetEstimation``):
 
-* velocity: measured = (1 + s) · true + b(t) + n, with a fixed scale error s ~ N(0, ``scale_sigma``),
-  a slowly wandering bias b (Ornstein–Uhlenbeck, stationary σ ``bias_sigma_mps``, correlation
-  time ``bias_tau_s``) and white noise n ~ N(0, ``vel_noise_mps``) per tick;
+* velocity: measured = (1 + s) · true + b(t) + n, with a fixed scale error
+  s ~ N(0, ``scale_sigma``), a slowly wandering bias b (Ornstein–Uhlenbeck, stationary
+  σ ``bias_sigma_mps``, correlation time ``bias_tau_s``) and white noise n ~ N(0, ``vel_noise_mps``) per tick;
 * yaw: measured rate = true rate + g + n_g, with a fixed gyro bias g ~ N(0, ``gyro_bias_dps``)
   and white noise n_g ~ N(0, ``gyro_noise_dps``).
 
@@ -47,24 +47,26 @@ class FlowDeckEstimator:
         """Zero UAV ``i``'s estimate (a restart or ``kalman.resetEstimation``)."""
         self.pose[i] = 0.0
 
-    def step(
-        self, body_vel: NDArray[np.float64], yaw_rate: NDArray[np.float64], dt: float
-    ) -> None:
-        """Integrate one tick of true body-frame velocity ``(N, 2)`` [m/s] and yaw rate ``(N,)`` [rad/s]."""
+    def step(self, body_vel: NDArray[np.float64], yaw_rate: NDArray[np.float64], dt: float) -> None:
+        """Integrate one tick of true body velocity ``(N, 2)`` [m/s], yaw rate ``(N,)`` [rad/s]."""
         p = self._p
         n = len(self.pose)
         a = np.exp(-dt / p.bias_tau_s)
         self._bias = a * self._bias + np.sqrt(1.0 - a * a) * p.bias_sigma_mps * (
             self._rng.standard_normal((n, 2))
         )
-        meas = self._scale * body_vel + self._bias + self._rng.standard_normal((n, 2)) * (
-            p.vel_noise_mps
+        meas = (
+            self._scale * body_vel
+            + self._bias
+            + self._rng.standard_normal((n, 2)) * (p.vel_noise_mps)
         )
-        rate = yaw_rate + self._gyro_bias + np.radians(
-            self._rng.standard_normal(n) * p.gyro_noise_dps
+        rate = (
+            yaw_rate + self._gyro_bias + np.radians(self._rng.standard_normal(n) * p.gyro_noise_dps)
         )
         yaw = self.pose[:, 2] + 0.5 * rate * dt
         c, s = np.cos(yaw), np.sin(yaw)
         self.pose[:, 0] += (c * meas[:, 0] - s * meas[:, 1]) * dt
         self.pose[:, 1] += (s * meas[:, 0] + c * meas[:, 1]) * dt
-        self.pose[:, 2] = np.arctan2(np.sin(self.pose[:, 2] + rate * dt), np.cos(self.pose[:, 2] + rate * dt))
+        self.pose[:, 2] = np.arctan2(
+            np.sin(self.pose[:, 2] + rate * dt), np.cos(self.pose[:, 2] + rate * dt)
+        )

@@ -72,7 +72,7 @@ def segments_cross(walls: FloatArray, p0: FloatArray, p1: FloatArray) -> NDArray
         t = t_num / den
         s = s_num / den
     hit = (np.abs(den) > _EPS) & (t >= 0.0) & (t <= 1.0) & (s >= 0.0) & (s <= 1.0)
-    result: NDArray[np.bool_] = hit.any(axis=1)
+    result: NDArray[np.bool_] = np.asarray(hit.any(axis=1), dtype=bool)
     return result
 
 

@@ -42,9 +42,7 @@ LinkFilter = Callable[[int, int, int], float]
 class Medium:
     """The shared channel of N UAVs."""
 
-    def __init__(
-        self, n: int, dt: float, rng: np.random.Generator, params: MediumParams
-    ) -> None:
+    def __init__(self, n: int, dt: float, rng: np.random.Generator, params: MediumParams) -> None:
         self.n = n
         self.dt = dt
         self.p = params

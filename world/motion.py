@@ -53,7 +53,11 @@ class Motion:
         self.min_distance = float("inf")
 
     def step(
-        self, walls: NDArray[np.float64], cmd: NDArray[np.float64], active: NDArray[np.bool_], dt: float
+        self,
+        walls: NDArray[np.float64],
+        cmd: NDArray[np.float64],
+        active: NDArray[np.bool_],
+        dt: float,
     ) -> None:
         """Advance every ``active`` UAV by one tick of ``dt`` [s] under setpoints ``(N, 3)``."""
         p = self.p
@@ -65,8 +69,13 @@ class Motion:
         self.yaw_rate[~active] = 0.0
         yaw = self.pose[:, 2]
         c, s = np.cos(yaw), np.sin(yaw)
-        vw = np.stack([c * self.body_vel[:, 0] - s * self.body_vel[:, 1],
-                       s * self.body_vel[:, 0] + c * self.body_vel[:, 1]], axis=1)
+        vw = np.stack(
+            [
+                c * self.body_vel[:, 0] - s * self.body_vel[:, 1],
+                s * self.body_vel[:, 0] + c * self.body_vel[:, 1],
+            ],
+            axis=1,
+        )
         p0 = self.pose[:, :2]
         p1 = p0 + vw * dt
         moving = active & (np.hypot(vw[:, 0], vw[:, 1]) > 0.0)

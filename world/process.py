@@ -114,7 +114,7 @@ def run_world(
         return 1
     sim.alive[:] = alive
 
-    n_ticks = int(round(duration_s / params.dt))
+    n_ticks = round(duration_s / params.dt)
     t_start = time.monotonic()
     sent_final = False
     for tick in range(n_ticks + 1):

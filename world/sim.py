@@ -61,7 +61,8 @@ class Simulation:
         self.motion = Motion(world.starts[:n], self.p.motion)
         self.estimator = FlowDeckEstimator(n, r_est, self.p.estimator)
         self.medium = Medium(n, self.p.dt, r_radio, self.p.medium)
-        self.heights = self.p.base_height_m + self.p.height_step_m * np.arange(n)
+        steps = self.p.height_step_m * np.arange(n, dtype=np.float64)
+        self.heights: NDArray[np.float64] = self.p.base_height_m + steps
         self.alive = np.ones(n, dtype=bool)
         self.sensing = np.ones(n, dtype=bool)
         self.tick = 0

@@ -148,8 +148,8 @@ def free_space(
     ymin = min(walls[:, 1].min(), walls[:, 3].min()) - 1.5 * cell_m
     xmax = max(walls[:, 0].max(), walls[:, 2].max()) + 1.5 * cell_m
     ymax = max(walls[:, 1].max(), walls[:, 3].max()) + 1.5 * cell_m
-    w = int(math.ceil((xmax - xmin) / cell_m))
-    h = int(math.ceil((ymax - ymin) / cell_m))
+    w = math.ceil((xmax - xmin) / cell_m)
+    h = math.ceil((ymax - ymin) / cell_m)
     if w * h > 4_000_000:
         raise WorldError(f"world of {w * cell_m:.0f} m x {h * cell_m:.0f} m is too large")
     cx = xmin + (np.arange(w) + 0.5) * cell_m

@@ -1,0 +1,215 @@
+"""Coverage map, next camera point and path planning on constructed maps."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.coverage import (
+    coverage_fraction,
+    footprint_mask,
+    in_footprint,
+    new_coverage_map,
+    stamp,
+    stamp_poses,
+    time_step,
+)
+from agent.target import (
+    candidate_mask,
+    choose_target,
+    line_of_sight,
+    needs_retarget,
+    plan_path,
+    steer_point,
+    traversable_mask,
+)
+
+SIZE, CELL = 100, 0.1
+FREE, OCC, UNKNOWN = 255, 0, 127
+
+
+def _xy(row: int, col: int) -> tuple[float, float]:
+    return ((col - SIZE / 2 + 0.5) * CELL, (row - SIZE / 2 + 0.5) * CELL)
+
+
+def _cell(x: float, y: float) -> tuple[int, int]:
+    return math.floor(y / CELL + SIZE / 2), math.floor(x / CELL + SIZE / 2)
+
+
+def _box_room(r0: int = 30, r1: int = 70, c0: int = 30, c1: int = 70) -> np.ndarray:
+    """Unknown map with a free room [r0, r1) × [c0, c1) walled by one ring of occupied cells."""
+    g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
+    g[r0 - 1 : r1 + 1, c0 - 1 : c1 + 1] = OCC
+    g[r0:r1, c0:c1] = FREE
+    return g
+
+
+def test_that_time_step_is_floor_and_clipped() -> None:
+    assert time_step(0.0, 1.0) == 1
+    assert time_step(3.7, 1.0) == 3
+    assert time_step(7.9, 0.5) == 15
+    assert time_step(1e6, 1.0) == 255
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.4, 1.0, math.pi / 2, 2.7])
+def test_that_footprint_mask_area_is_w_times_l(theta: float) -> None:
+    m = footprint_mask(SIZE, CELL, (0.13, -0.21, theta), 0.5, 0.6, 0.8)
+    assert m.sum() * CELL**2 == pytest.approx(0.6 * 0.8, rel=0.15)
+
+
+def test_that_footprint_is_centred_r_c_ahead_along_heading() -> None:
+    m = footprint_mask(SIZE, CELL, (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
+    rows, cols = np.nonzero(m)
+    cx = ((cols - SIZE / 2 + 0.5) * CELL).mean()
+    cy = ((rows - SIZE / 2 + 0.5) * CELL).mean()
+    assert cx == pytest.approx(0.0, abs=0.02) and cy == pytest.approx(0.5, abs=0.02)
+    # along the heading (here y) the extent is w = 0.6, across it l = 0.8
+    assert np.ptp(rows) + 1 == 6 and np.ptp(cols) + 1 == 8
+    assert in_footprint((0.0, 0.5), (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
+    assert not in_footprint((0.0, -0.5), (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
+
+
+def test_that_occlusion_hides_cells_behind_a_wall() -> None:
+    g = np.full((SIZE, SIZE), FREE, dtype=np.uint8)
+    r, c = _cell(0.3, 0.0)
+    g[:, c] = OCC  # a wall across x = 0.3
+    pose = (0.0, 0.0, 0.0)
+    m = footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=g)
+    cols = np.nonzero(m)[1]
+    assert cols.max() <= c  # the wall itself is seen, nothing beyond
+    assert m.sum() > 0
+
+
+def test_that_stamping_self_and_others_marks_their_footprints() -> None:
+    m = new_coverage_map(SIZE)
+    stamp(m, footprint_mask(SIZE, CELL, (0.0, 0.0, 0.0), 0.5, 0.6, 0.8), 7)
+    stamp_poses(m, np.array([[-2.0, -2.0, 0.0], [2.0, 2.0, 1.0]]), 9, CELL, 0.5, 0.6, 0.8)
+    assert m[_cell(0.5, 0.0)] == 7
+    assert m[_cell(-1.5, -2.0)] == 9
+    assert coverage_fraction(m) == pytest.approx(3 * 48 / SIZE**2, rel=0.2)
+
+
+def test_that_the_stalest_reachable_cell_wins() -> None:
+    g = _box_room()
+    m = np.full((SIZE, SIZE), 50, dtype=np.uint8)
+    m[g != FREE] = 0  # walls and unknown: never seen, but never candidates
+    m[40, 60] = 5  # stale cell inside the room
+    m[35, 35] = 20  # less stale
+    tgt = choose_target(m, g, CELL, 60, (0.0, 0.0), None, (0.0, 0.0), 1.0, 0.5, 0.5)
+    assert tgt == pytest.approx(_xy(40, 60))
+
+
+def test_that_proximity_breaks_ties_between_equally_stale_cells() -> None:
+    g = _box_room()
+    m = np.zeros((SIZE, SIZE), dtype=np.uint8)  # everything equally unseen
+    cam = _xy(45, 62)
+    tgt = choose_target(m, g, CELL, 10, cam, None, _xy(50, 50), 0.1, 1.0, 0.0)
+    assert tgt == pytest.approx(cam)
+
+
+def test_that_unreachable_or_occupied_cells_never_win() -> None:
+    g = _box_room(30, 70, 30, 50)
+    # a second, sealed room to the right: free but unreachable
+    g[29:71, 51:71] = OCC
+    g[30:70, 52:70] = FREE
+    m = np.full((SIZE, SIZE), 200, dtype=np.uint8)
+    m[30:70, 52:70] = 0  # the sealed room is the stalest
+    m[g == OCC] = 0  # so are the walls
+    m[g == UNKNOWN] = 0  # and unknown space
+    rng = np.random.default_rng(4)
+    cand = candidate_mask(g, CELL, _xy(50, 40))
+    for _ in range(20):
+        cam = rng.uniform(-2.0, 2.0, 2)
+        lam = float(rng.uniform(0.0, 1.0))
+        tgt = choose_target(m, g, CELL, 210, cam, None, _xy(50, 40), lam, 0.5, 0.5)
+        assert tgt is not None
+        r, c = _cell(*tgt)
+        assert g[r, c] == FREE and 30 <= c < 50 and cand[r, c]
+
+
+def test_that_no_target_when_nothing_is_reachable() -> None:
+    g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
+    m = new_coverage_map(SIZE)
+    assert choose_target(m, g, CELL, 3, (0.0, 0.0), None, (0.0, 0.0), 0.5, 1.0, 1.0) is None
+
+
+def test_that_lambda_one_with_shared_maps_gives_every_agent_the_same_point() -> None:
+    g = _box_room()
+    rng = np.random.default_rng(5)
+    m = rng.integers(1, 100, size=(SIZE, SIZE)).astype(np.uint8)
+    points = set()
+    for _ in range(5):
+        uav = np.array(_xy(50, 50)) + rng.uniform(-1.0, 1.0, 2)
+        cam = uav + 0.5 * np.array([1.0, 0.0])
+        prev = rng.uniform(-1.5, 1.5, 2)
+        points.add(choose_target(m, g, CELL, 120, cam, prev, uav, 1.0, 2.0, 2.0))
+    assert len(points) == 1
+
+
+def test_that_geodesic_distance_prefers_the_room_you_are_in() -> None:
+    # two rooms split by a wall with a door far away at the top
+    g = _box_room(30, 70, 30, 70)
+    g[30:62, 50] = OCC  # door: rows 62…69
+    m = np.full((SIZE, SIZE), 100, dtype=np.uint8)
+    m[g != FREE] = 0
+    m[40, 53] = 0  # stale cell just across the wall (right room)
+    m[40, 38] = 0  # equally stale cell in our room, farther in straight line
+    uav = _xy(40, 47)
+    cam = (uav[0] + 0.5, uav[1])  # facing +x: the camera looks over the wall
+    straight = choose_target(m, g, CELL, 110, cam, None, uav, 0.0, 1.0, 0.0, geodesic=False)
+    geo = choose_target(m, g, CELL, 110, cam, None, uav, 0.0, 1.0, 0.0, geodesic=True)
+    assert straight == pytest.approx(_xy(40, 53))  # the paper's straight distance
+    assert geo == pytest.approx(_xy(40, 38))  # through free space the door is far
+
+
+def test_that_retarget_when_point_enters_footprint_or_becomes_invalid() -> None:
+    g = _box_room()
+    pose = (0.0, 0.0, 0.0)
+    kw = {"r_c": 0.5, "w": 0.6, "l": 0.8}
+    assert needs_retarget((0.5, 0.1), pose, g, CELL, **kw)  # inside footprint
+    assert not needs_retarget((1.5, 1.0), pose, g, CELL, **kw)  # valid, far
+    g2 = g.copy()
+    g2[_cell(1.5, 1.0)] = OCC
+    assert needs_retarget((1.5, 1.0), pose, g2, CELL, **kw)  # now occupied
+    assert needs_retarget((3.0, 3.0), pose, g, CELL, **kw)  # outside the known room
+    assert needs_retarget((1.5, 1.0), pose, g, CELL, elapsed_s=30.0, timeout_s=25.0, **kw)
+    assert needs_retarget(None, pose, g, CELL, **kw)
+
+
+def test_that_path_goes_around_a_wall_through_the_gap() -> None:
+    g = _box_room()
+    g[30:62, 50] = OCC  # wall from the bottom, gap at rows 62…69 (top)
+    start, goal = _xy(40, 40), _xy(40, 60)
+    assert not line_of_sight(traversable_mask(g, CELL), CELL, start, goal)
+    path = plan_path(g, start, goal, CELL)
+    assert path is not None
+    np.testing.assert_allclose(path[0], start)
+    np.testing.assert_allclose(path[-1], goal)
+    trav = traversable_mask(g, CELL)
+    for a, b in zip(path[1:-2], path[2:-1], strict=True):
+        assert line_of_sight(trav, CELL, a, b)
+    # it must pass the wall's end (row ≥ 62, i.e. y ≥ 1.2 m) ...
+    assert path[:, 1].max() >= _xy(62, 0)[1]
+    # ... and be about as short as the way around: 2·hypot(1.0, 2.2…2.4) ≈ 4.9 m
+    length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
+    assert 4.4 < length < 5.6
+
+
+def test_that_no_path_into_a_sealed_room() -> None:
+    g = _box_room()
+    g[30:70, 50] = OCC
+    assert plan_path(g, _xy(40, 40), _xy(40, 60), CELL) is None
+
+
+def test_that_steer_point_follows_the_path_when_target_is_hidden() -> None:
+    g = _box_room()
+    g[30:62, 50] = OCC
+    uav, goal = _xy(40, 40), _xy(40, 60)
+    path = plan_path(g, uav, goal, CELL)
+    sp = steer_point(g, CELL, uav, goal, path, r_c=0.5)
+    assert sp != pytest.approx(goal)
+    assert sp[1] > uav[1] + 0.5  # heads up towards the gap
+    g_open = _box_room()
+    assert steer_point(g_open, CELL, uav, goal, None, r_c=0.5) == pytest.approx(goal)
