@@ -176,7 +176,7 @@ class TransformChain:
             del self._edges[key]
 
     def expire(self, now: int) -> int:
-        """Drop edges older than ``max_age_ticks`` at tick ``now``; returns how many were dropped."""
+        """Drop edges older than ``max_age_ticks`` at tick ``now``; returns how many."""
         if self.max_age_ticks is None:
             return 0
         old = [k for k, e in self._edges.items() if now - e.tick > self.max_age_ticks]
@@ -200,9 +200,9 @@ class TransformChain:
         """For each node a: (b, cost, T_a<-b) using each edge in both directions."""
         adj: dict[int, list[tuple[int, float, FloatArray]]] = {}
         for e in self._edges.values():
-            if now is not None and self.max_age_ticks is not None:
-                if now - e.tick > self.max_age_ticks:
-                    continue
+            stale = now is not None and self.max_age_ticks is not None
+            if stale and now - e.tick > self.max_age_ticks:  # type: ignore[operator]
+                continue
             c = self._cost(e, now)
             adj.setdefault(e.to, []).append((e.frm, c, e.T))
             adj.setdefault(e.frm, []).append((e.to, c, invert(e.T)))

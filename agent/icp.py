@@ -395,9 +395,9 @@ def _coarse_search(
     S, lo = _score_field(model, res, sigma_m, margin_m=search_xy_m + 4 * sigma_m)
     S = np.pad(S, 1)  # zero border: out-of-field points land here after clipping
     lo = lo - res
-    n_t = int(round(search_theta / theta_step))
+    n_t = round(search_theta / theta_step)
     thetas = init[2] + theta_step * np.arange(-n_t, n_t + 1)
-    n_s = int(round(search_xy_m / xy_step_m))
+    n_s = round(search_xy_m / xy_step_m)
     steps = np.arange(-n_s, n_s + 1)
     c, s = np.cos(thetas), np.sin(thetas)
     X = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + init[0]  # (R, K)
@@ -441,16 +441,15 @@ def _refine(
     Each transformed point ``x = R p + t`` is matched to its closest point ``c`` on Q's
     polyline (within the current gate); the residual ``e = x − c`` costs ``ρ(eᵀ W e)`` with
     ``W = n nᵀ`` inside a segment (point-to-line) and ``I`` at a vertex (point-to-point), ``ρ``
-    Cauchy with a scale annealed from the gate down to ``cauchy_m`` (×0.6 per iteration). The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over
+    Cauchy with scale ``cauchy_m``. The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over
     all matches at once (``einsum``) and the step composed on the left. The gate shrinks
     through ``gates_m``, one stage per gate, each run to convergence.
     """
     T = T0.copy()
     total = 0
     for gate in gates_m:
-        for it in range(iters):
+        for _ in range(iters):
             total += 1
-            scale = max(cauchy_m, gate * 0.6**it)  # anneal: wide basin first, then robust
             X = _transform(P, T)
             c, dist, inside, k = _closest(X, model)
             m = dist <= gate
@@ -461,7 +460,7 @@ def _refine(
             W = _weights(model, inside[m], k[m])
             We = (W @ e[:, :, None])[:, :, 0]
             r2 = (e * We).sum(axis=1)
-            w = 1.0 / (1.0 + r2 / (scale * scale))
+            w = 1.0 / (1.0 + r2 / (cauchy_m * cauchy_m))
             J = np.zeros((len(x), 2, 3))
             J[:, 0, 0] = 1.0
             J[:, 1, 1] = 1.0
@@ -515,7 +514,7 @@ def align(
     n_hypotheses: int = 5,
     gates_m: tuple[float, ...] = (0.5,),
     cauchy_m: float = 0.05,
-    iters: int = 30,
+    iters: int = 20,
     tol: float = 1e-4,
     inlier_m: float = 0.06,
     min_inliers: int = 12,

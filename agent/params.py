@@ -38,7 +38,7 @@ class ExplorationParams:
     )
     # --- next camera point (paper eq. argmin; Ganganath et al. 2016) ---
     lam: float = _p(
-        0.1, "λ", "—", "0…1: weight of pure staleness vs staleness × proximity (1: all agree)"
+        0.3, "λ", "—", "0…1: weight of pure staleness vs staleness × proximity (1: all agree)"
     )
     sigma1: float = _p(0.8, "σ1", "1/m", "proximity decay with distance to own camera centre")
     sigma2: float = _p(0.3, "σ2", "1/m", "proximity decay with distance to the previous target")
@@ -58,7 +58,7 @@ class ExplorationParams:
     # --- position and heading laws (paper eqs. modified, utheta) ---
     k_c: float = _p(0.3, "k_c", "m/s", "position law gain (translational speed bound)")
     k_s: float = _p(1.5, "k_s", "1/rad", "sech² width: translation fades as |e_θ| grows")
-    k_t: float = _p(3.0, "k_t", "1/m", "tanh slope: speed ramps down within ~1/k_t of target")
+    k_t: float = _p(6.0, "k_t", "1/m", "tanh slope: speed ramps down within ~1/k_t of target")
     k_theta: float = _p(0.7, "k_θ", "rad/s", "heading law gain (peak rate √2·k_θ at e_θ = π)")
     s_x: float = _p(0.3, "S_x", "m/s", "saturation of the commanded planar speed ‖u‖")
     s_theta: float = _p(1.0, "S_θ", "rad/s", "saturation of the commanded yaw rate |u_θ|")

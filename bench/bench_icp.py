@@ -148,9 +148,14 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
         P2, _, _, _ = make_pair(w2, s2, rng)
         unrelated += int(align(P2, Q, init).accepted)
     # one ICP (refinement only, no hypothesis search) on 48 points each side
-    walls, starts = plans[1]
-    P, Q, _, T = make_pair(walls, starts, rng)
-    P, Q = P[:48], Q[:48]
+    best: tuple[FloatArray, FloatArray, FloatArray] | None = None
+    for k in range(100):  # a pair with the full 48 points on both sides
+        P, Q, _, T = make_pair(*plans[k % len(plans)], rng)
+        if best is None or min(len(P), len(Q)) > min(len(best[0]), len(best[1])):
+            best = (P, Q, T)
+        if min(len(P), len(Q)) >= MAX_POINTS:
+            break
+    P, Q, T = best  # type: ignore[misc]
     init = T + np.array([0.1, -0.1, 0.05])
     times = []
     for _ in range(50):

@@ -134,7 +134,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         router = _spawn("router", "deploy.router", ["--listen", loc], logs, 0, subprocess.PIPE)
         children.append(router)
         pgid = router.proc.pid
-        _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
+        # the others start while the router comes up: a client retries its connection for
+        # a few seconds (protocol.zconfig), so their imports overlap the router's start-up
         common = ["--connect", loc, "--run", run]
         world_spec = opts.world
         viewer_args: list[str] = []
@@ -196,6 +197,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             pgid,
         )
         children.append(world_p)
+        _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
         status = _supervise(opts, loc, run, world_p, monitor, router, agents, interrupted, stream)
     except LaunchError as exc:
         print(f"nanoswarm: {exc}", file=stream)

@@ -11,7 +11,6 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from world.camera import L_M, R_C_M, W_M
 from world.geometry import distance_to_walls, segments_cross
@@ -131,6 +130,8 @@ def map_scores(
     wall coverage: share of the true reachable wall length (walls sampled every 5 cm, kept when
     within 0.15 m of free space) that has an occupied cell within 0.15 m.
     """
+    from scipy.spatial import cKDTree  # scipy costs ~0.5 s to import: only when scoring maps
+
     occ = map_cells_world(grid, cell_m, start)
     if len(occ) == 0:
         return None, 0.0
@@ -150,6 +151,8 @@ def wall_samples(world: World, step_m: float = 0.05) -> FloatArray:
         t = (np.arange(n) + 0.5) / n
         pts.append(np.stack([x1 + t * (x2 - x1), y1 + t * (y2 - y1)], axis=1))
     samples = np.concatenate(pts)
+    from scipy.spatial import cKDTree
+
     d, _ = cKDTree(world.free.centres()).query(samples, k=1)
     out: FloatArray = samples[d <= 0.15]
     return out

@@ -182,7 +182,7 @@ class TransformPacket:
         return cls(sender, tick, from_id, to_id, _mm(x_m), _mm(y_m), _cdeg(theta_rad), res, ov)
 
     @property
-    def T(self) -> tuple[float, float, float]:
+    def T(self) -> tuple[float, float, float]:  # noqa: N802 - T, as in agent.icp
         """``(x [m], y [m], theta [rad])``."""
         return self.x_mm / 1000.0, self.y_mm / 1000.0, math.radians(self.theta_cdeg / 100.0)
 

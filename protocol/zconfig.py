@@ -47,6 +47,8 @@ def make_config(
     cfg.insert_json5("scouting/gossip/enabled", "false" if mode == "client" else "true")
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect or [])))
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen or [])))
+    # no multicast to wait for: open at once instead of after the default scouting delay
+    cfg.insert_json5("scouting/delay", "0")
     cfg.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     cfg.insert_json5("transport/link/tx/keep_alive", "4")
     if mode == "client":

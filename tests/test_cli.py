@@ -108,4 +108,4 @@ def test_that_worlds_lists_every_builtin_world_with_its_free_area(
     for name in ("two_rooms", "corridor", "office", "open_hall"):
         assert name in out
     two = next(line for line in out.splitlines() if line.startswith("two_rooms"))
-    assert "8.0 x 4.0" in two
+    assert "7.2 x 4.0" in two

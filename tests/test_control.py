@@ -56,7 +56,7 @@ def test_that_error_dynamics_converge_from_random_initial_conditions_including_n
 
 
 def test_that_heading_error_exactly_pi_is_the_only_non_converging_point() -> None:
-    de_c, de_t = error_dynamics(np.zeros(2), math.pi, 0.0, r_c=P.r_c, **GAINS)
+    _, de_t = error_dynamics(np.zeros(2), math.pi, 0.0, r_c=P.r_c, **GAINS)
     # at e_θ = π the law rotates at its peak rate: π is repelling, not an equilibrium
     assert float(de_t) == pytest.approx(-math.sqrt(2) * P.k_theta)
 
@@ -172,7 +172,7 @@ def test_that_two_agents_flying_head_on_never_come_closer_than_0_3_m() -> None:
                     k_theta=P.k_theta,
                     s_x=P.s_x,
                     s_theta=P.s_theta,
-                )  # fmt: skip
+                )
             )
         for pose, (vx, vy, wz) in zip((a, b), cmds, strict=True):
             c, s = math.cos(pose[2]), math.sin(pose[2])
@@ -198,3 +198,18 @@ def test_that_scan_turn_hovers_and_turns_then_releases() -> None:
     assert scan_turn_due(0.0, None, True, 20.0)
     assert not scan_turn_due(10.0, 0.0, True, 20.0)
     assert not scan_turn_due(30.0, 0.0, False, 20.0)
+
+
+def test_that_a_wall_corner_seen_only_in_the_map_stops_motion_toward_it() -> None:
+    from agent.control import map_obstacle
+
+    grid = np.full((100, 100), 255, dtype=np.uint8)
+    grid[52, 52] = 0  # a wall end at (0.25, 0.25) m, diagonal from the UAV: no beam sees it
+    obst = map_obstacle(grid, 0.1, (0.1, 0.1), 0.35)
+    assert obst is not None
+    np.testing.assert_allclose(obst[0], [math.sqrt(0.5)] * 2, atol=1e-9)
+    vx, vy, _ = combine_commands(
+        [0.2, 0.2], 0.0, 0.0, [np.inf] * 4, lrf_threshold_m=0.35, lrf_gain=1.5,
+        map_obstacle_world=obst, s_x=0.3, s_theta=1.0,
+    )  # fmt: skip
+    assert vx * obst[0][0] + vy * obst[0][1] < 0.0

@@ -174,6 +174,11 @@ def test_that_align_recovers_known_transforms_between_independent_samples_of_rea
     assert np.median(e[:, 0]) <= 0.06 and np.median(e[:, 1]) <= np.deg2rad(0.5)
 
 
+def _within(T: FloatArray, truth: FloatArray) -> bool:
+    et, er = transform_error(T, truth)
+    return et <= TOL_M and er <= TOL_RAD
+
+
 def test_that_align_does_better_than_the_papers_icp_from_poor_guesses() -> None:
     plans = _plans()
     rng = np.random.default_rng(11)
@@ -273,7 +278,7 @@ def test_that_the_chain_composes_along_a_path_and_survives_a_missing_link() -> N
     ch.add(3, 0, _rel(F, 3, 0), tick=12)  # another link appears
     T = ch.resolve(0, 2)
     assert T is not None and transform_error(T, _rel(F, 0, 2))[0] < 1e-9
-    assert list(ch.reachable(0)) == [1, 2, 3] if ch.resolve(0, 1) is not None else True
+    assert list(ch.reachable(0)) == [1, 2, 3]
 
 
 def test_that_the_chain_prefers_fresh_low_residual_edges_and_expires_old_ones() -> None:

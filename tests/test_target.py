@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -73,7 +74,7 @@ def test_that_footprint_is_centred_r_c_ahead_along_heading() -> None:
 
 def test_that_occlusion_hides_cells_behind_a_wall() -> None:
     g = np.full((SIZE, SIZE), FREE, dtype=np.uint8)
-    r, c = _cell(0.3, 0.0)
+    _, c = _cell(0.3, 0.0)
     g[:, c] = OCC  # a wall across x = 0.3
     pose = (0.0, 0.0, 0.0)
     m = footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=g)
@@ -188,7 +189,7 @@ def test_that_path_goes_around_a_wall_through_the_gap() -> None:
     np.testing.assert_allclose(path[0], start)
     np.testing.assert_allclose(path[-1], goal)
     trav = traversable_mask(g, CELL)
-    for a, b in zip(path[1:-2], path[2:-1], strict=True):
+    for a, b in itertools.pairwise(path[1:-1]):
         assert line_of_sight(trav, CELL, a, b)
     # it must pass the wall's end (row ≥ 62, i.e. y ≥ 1.2 m) ...
     assert path[:, 1].max() >= _xy(62, 0)[1]

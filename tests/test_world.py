@@ -166,8 +166,8 @@ def test_that_loss_drops_about_the_asked_share() -> None:
 
 def test_that_two_rooms_free_space_spans_both_rooms_through_the_door() -> None:
     w = load_world("two_rooms")
-    assert w.free.contains(np.array([[1.0, 1.0], [6.0, 3.0], [4.0, 2.0]])).all()
-    assert 28.0 < w.free.area_m2 < 32.0
+    assert w.free.contains(np.array([[1.0, 1.0], [6.0, 3.0], [3.6, 2.0]])).all()
+    assert 26.0 < w.free.area_m2 < 28.8
 
 
 @pytest.mark.parametrize("name", ["two_rooms", "corridor", "office", "open_hall"])

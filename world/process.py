@@ -82,10 +82,10 @@ def run_world(
     ]
     block = zenoh.CongestionControl.BLOCK
     sensor_pubs = [
-        session.declare_publisher(keys.sensor(run, i), congestion_control=block)
+        session.declare_publisher(keys.sensor(run, i), congestion_control=block, express=True)
         for i in range(n_agents)
     ]
-    truth_pub = session.declare_publisher(keys.truth(run), congestion_control=block)
+    truth_pub = session.declare_publisher(keys.truth(run), congestion_control=block, express=True)
     token = session.liveliness().declare_token(keys.alive(run, "world", 0))
     alive = np.zeros(n_agents, dtype=bool)
     monitor_up = False

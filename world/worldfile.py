@@ -21,8 +21,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from world.geometry import distance_to_walls, segments_cross
 
@@ -161,20 +159,42 @@ def free_space(
     a = np.concatenate([idx[:, :-1].ravel(), idx[:-1, :].ravel()])
     b = np.concatenate([idx[:, 1:].ravel(), idx[1:, :].ravel()])
     blocked = np.zeros(len(a), dtype=bool)
-    # only edges near some wall can be blocked: test those in chunks
-    near = distance_to_walls(walls, 0.5 * (centres[a] + centres[b])) <= cell_m
-    cand = np.nonzero(near)[0]
+    # only edges next to a cell a wall passes through can be blocked: test those, in chunks
+    touched = np.zeros((h, w), dtype=bool)
+    for x1, y1, x2, y2 in walls:
+        k = max(int(math.hypot(x2 - x1, y2 - y1) / (0.25 * cell_m)), 1)
+        t = np.linspace(0.0, 1.0, k + 1)
+        cols = np.clip(((x1 + t * (x2 - x1)) - xmin) // cell_m, 0, w - 1).astype(np.int64)
+        rows = np.clip(((y1 + t * (y2 - y1)) - ymin) // cell_m, 0, h - 1).astype(np.int64)
+        touched[rows, cols] = True
+    near_cells = touched.copy()
+    near_cells[1:, :] |= touched[:-1, :]
+    near_cells[:-1, :] |= touched[1:, :]
+    near_cells[:, 1:] |= touched[:, :-1]
+    near_cells[:, :-1] |= touched[:, 1:]
+    flat = near_cells.ravel()
+    cand = np.nonzero(flat[a] | flat[b])[0]
     for s in range(0, len(cand), 4096):
         k = cand[s : s + 4096]
         blocked[k] = segments_cross(walls, centres[a[k]], centres[b[k]])
-    keep = ~blocked
-    graph = coo_matrix((np.ones(int(keep.sum())), (a[keep], b[keep])), shape=(w * h, w * h))
-    _, labels = connected_components(graph, directed=False)
+    n_h = h * (w - 1)
+    open_x = ~blocked[:n_h].reshape(h, w - 1)  # between (r, c) and (r, c + 1)
+    open_y = ~blocked[n_h:].reshape(h - 1, w)  # between (r, c) and (r + 1, c)
     seed_c = int((seed_xy[0] - xmin) // cell_m)
     seed_r = int((seed_xy[1] - ymin) // cell_m)
     if not (0 <= seed_r < h and 0 <= seed_c < w):
         return None
-    mask = (labels == labels[idx[seed_r, seed_c]]).reshape(h, w)
+    mask = np.zeros((h, w), dtype=bool)
+    mask[seed_r, seed_c] = True
+    for _ in range(4 * (w + h) + w * h // 8):  # bounded; a fill ends far sooner
+        grown = mask.copy()
+        grown[:, 1:] |= mask[:, :-1] & open_x
+        grown[:, :-1] |= mask[:, 1:] & open_x
+        grown[1:, :] |= mask[:-1, :] & open_y
+        grown[:-1, :] |= mask[1:, :] & open_y
+        if (grown == mask).all():
+            break
+        mask = grown
     if mask[0, :].any() or mask[-1, :].any() or mask[:, 0].any() or mask[:, -1].any():
         return None
     return FreeSpace(origin=(float(xmin), float(ymin)), cell_m=cell_m, mask=mask)
