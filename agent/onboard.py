@@ -1,18 +1,27 @@
 """One UAV's onboard software, free of I/O: a sensor frame in, a setpoint out.
 
-The tick reads as the paper's pipeline: sense, localise, (align), choose a goal, steer with
-collision avoidance, transmit. Later stages plug in here as they are built.
+The tick reads as the paper's pipeline:
+
+1. sense — the four horizontal Multi-ranger beams, the flow-deck estimate, the radio;
+2. localise — tinySLAM corrects the estimate and maps (:class:`agent.slam.FourBeamSlam`);
+3. align — ICP on the neighbours' sparse points, the transform chain (:class:`agent.swarm.Swarm`);
+4. cover — stamp own and others' camera footprints in the coverage map;
+5. choose a target and steer — next camera point, control law, LRF and inter-agent
+   avoidance (:class:`agent.explorer.Explorer`);
+6. transmit — pose, points and transforms over the radio; telemetry for the monitor.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.avoidance import lrf_repulsion
-from agent.wander import Wander
+from agent.explorer import Explorer
+from agent.params import ExplorationParams
+from agent.slam import FourBeamSlam
+from agent.swarm import Swarm
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
 TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz)
@@ -27,9 +36,11 @@ def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float
 
 @dataclass(frozen=True)
 class AgentParams:
-    avoid_threshold_m: float = 0.45  # LRF avoidance: react to obstacles closer than this
-    avoid_gain_mps: float = 0.35  # push at contact
-    max_speed_mps: float = 0.3
+    """The agent's configuration: map geometry and the exploration parameters."""
+
+    map_size: int = 100
+    cell_m: float = 0.1
+    exploration: ExplorationParams = field(default_factory=ExplorationParams)
 
 
 class Onboard:
@@ -38,42 +49,72 @@ class Onboard:
     def __init__(self, uav: int, seed: int, params: AgentParams | None = None) -> None:
         self.uav = uav
         self.p = params or AgentParams()
-        self._rng = np.random.default_rng([seed, uav])
-        self._goal = Wander(self._rng)
+        size, cell = self.p.map_size, self.p.cell_m
+        self.slam = FourBeamSlam(size=size, cell_m=cell, seed=int(seed) * 1000 + uav)
+        self.swarm = Swarm(uav, size, cell)
+        self.explorer = Explorer(size, cell, self.p.exploration)
         self.pose = np.zeros(3)
         self.radio_sent = 0
         self.radio_bytes = 0
         self.radio_received = 0
+        self.rejected = 0
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry]:
+        tick, t_s = frame.tick, frame.t_s
         # 1. sense
         beams = ranges_m(frame.ranges_mm)
         self.radio_received += len(frame.radio)
-        # 2. localise: the flow-deck estimate (tinySLAM corrects it when it lands)
-        self.pose = np.asarray(frame.est, dtype=np.float64)
-        # 3. goal
-        vx, vy, yaw_rate = self._goal.command(frame.t_s, beams)
-        # 4. steer with LRF collision avoidance on top
-        v = np.array([vx, vy]) + lrf_repulsion(
-            beams, self.p.avoid_threshold_m, self.p.avoid_gain_mps
+        self.swarm.receive(frame.radio, tick)
+        # 2. localise and map
+        self.pose = np.asarray(
+            self.slam.step(np.where(np.isfinite(beams), beams, np.nan), frame.est),
+            dtype=np.float64,
         )
-        speed = float(np.hypot(*v))
-        if speed > self.p.max_speed_mps:
-            v *= self.p.max_speed_mps / speed
-        # 5. transmit (radio packets come with the radio issue)
-        radio: tuple[bytes, ...] = ()
-        sp = Setpoint(frame.tick, self.uav, float(v[0]), float(v[1]), float(yaw_rate), radio)
-        tel = Telemetry(
-            tick=frame.tick,
+        grid = self.slam.grid
+        # 3. align with the neighbours
+        if (tick + self.uav) % 10 == 0:
+            self.swarm.update_own_points(grid)
+        self.swarm.align_one(tick)
+        others = self.swarm.others(tick)
+        # 4. cover: own footprint and the others' through the chain
+        poses = np.array([self.pose, *others.values()], dtype=np.float64).reshape(-1, 3)
+        self.explorer.stamp(t_s, poses, grid)
+        # 5. choose a target and steer
+        vx, vy, yaw_rate = self.explorer.step(t_s, self.pose, beams, grid, poses[1:, :2])
+        # 6. transmit
+        own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
+        radio = tuple(self.swarm.outgoing(tick, own))
+        self.radio_sent += len(radio)
+        self.radio_bytes += sum(len(r) for r in radio)
+        sp = Setpoint(tick, self.uav, float(vx), float(vy), float(yaw_rate), radio)
+        return sp, self._telemetry(tick, own, others)
+
+    def _telemetry(
+        self, tick: int, own: tuple[float, float, float], others: dict[int, tuple[float, float, float]]
+    ) -> Telemetry:
+        with_maps = (tick + self.uav) % TELEMETRY_MAP_EVERY == 0
+        target = self.explorer.target
+        return Telemetry(
+            tick=tick,
             uav=self.uav,
-            pose=(float(self.pose[0]), float(self.pose[1]), float(self.pose[2])),
+            pose=own,
+            others=tuple((float(j), *p) for j, p in others.items()),
+            slam_map=self.slam.grid.tobytes() if with_maps else None,
+            coverage_map=self.explorer.coverage.tobytes() if with_maps else None,
+            map_size=self.p.map_size,
+            cell_m=self.p.cell_m,
             state_bytes=self.state_bytes(),
+            transforms=tuple(
+                (float(j), float(T[0]), float(T[1]), float(T[2]))
+                for j, T in self.swarm.transforms(tick).items()
+            ),
             radio_packets_sent=self.radio_sent,
             radio_bytes_sent=self.radio_bytes,
             radio_packets_received=self.radio_received,
+            target=(float(target[0]), float(target[1])) if target is not None else None,
+            rejected_messages=self.rejected + self.swarm.rejected,
         )
-        return sp, tel
 
     def state_bytes(self) -> int:
         """Bytes of algorithm state that would live in the Crazyflie's RAM."""
-        return int(self.pose.nbytes)
+        return int(self.slam.state_bytes() + self.explorer.state_bytes() + self.swarm.state_bytes())

@@ -12,6 +12,7 @@ import argparse
 import queue
 import sys
 import threading
+import time
 
 import zenoh
 
@@ -42,8 +43,8 @@ def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threa
     tel_pub = session.declare_publisher(keys.telemetry(run, uav), congestion_control=block, express=True)
     token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
     onboard = Onboard(uav, seed)
-    rejected = 0
     idle = 0.0
+    timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
         while not stop.is_set() and not world_gone.is_set() and idle < IDLE_TIMEOUT_S:
             try:
@@ -55,15 +56,21 @@ def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threa
             try:
                 frame = decode_as(data, SensorFrame)
             except MessageError:
-                rejected += 1
+                onboard.rejected += 1
                 continue
             if frame.uav != uav:
-                rejected += 1
+                onboard.rejected += 1
                 continue
+            t0 = time.perf_counter()
             sp, tel = onboard.tick(frame)
+            t1 = time.perf_counter()
             sp_pub.put(sp.encode())
             tel_pub.put(tel.encode())
+            timing["tick_s"] += t1 - t0
+            timing["publish_s"] += time.perf_counter() - t1
+            timing["ticks"] += 1
     finally:
+        print("agent: " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()), file=sys.stderr)
         token.undeclare()
         sub.undeclare()
         wsub.undeclare()

@@ -166,7 +166,7 @@ def update_map(
         a_f = alpha // 4 if alpha_free is None else alpha_free
         st = transform_points(pose, free_origins_body)
         en = transform_points(pose, free_ends_body)
-        ix, iy, _frac, mask = _ray_cells(grid.shape, cell_m, st, en)  # type: ignore[arg-type]
+        ix, iy, _frac, mask = _ray_cells(grid.shape, cell_m, st, en)
         flat = (iy * grid.shape[1] + ix)[mask]
         _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), a_f)
     if len(hits_body) == 0:
@@ -177,7 +177,7 @@ def update_map(
     ends_body = hits_body + v * (half / r_safe)[:, None]
     st = transform_points(pose, origins_body)
     en = transform_points(pose, ends_body)
-    ix, iy, t, mask = _ray_cells(grid.shape, cell_m, st, en)  # type: ignore[arg-type]
+    ix, iy, t, mask = _ray_cells(grid.shape, cell_m, st, en)
     front = np.minimum(half, r)[:, None]  # compressed front slope for short ranges
     dt = t - r[:, None]
     prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
@@ -245,7 +245,7 @@ def score_poses(
         fx = X - x0
         fy = Y - y0
         i00 = y0 * wp + x0
-        g = flat_grid.astype(np.float64)
+        g = flat_grid if flat_grid.dtype == np.float64 else flat_grid.astype(np.float64)
         v0 = g[i00] * (1.0 - fx) + g[i00 + 1] * fx
         v1 = g[i00 + wp] * (1.0 - fx) + g[i00 + wp + 1] * fx
         out = (v0 * (1.0 - fy) + v1 * fy).mean(axis=1)
@@ -301,6 +301,8 @@ def match_scan(
         ``(best_pose, best_score)``; the start pose when nothing scored better.
     """
     gp = padded(grid)
+    if interp != "nearest":  # the interpolating scores read floats: convert once, not per batch
+        gp = gp.astype(np.float64)
     best = np.array(start_pose[:3], dtype=np.float64)
     best_s = float(score_poses(gp, cell_m, points_body, best[None, :], interp)[0])
     sig = np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
@@ -403,21 +405,43 @@ class FourBeamSlam:
        ``T = matched * inv(odom)``;
     4. map -- integrate this tick's four beams from the corrected pose (eq. (1), hole function).
 
-    Parameters (defaults measured in the closed-loop two-room simulation of
-    ``tests/test_slam.py``; see the module README in the report / docstring below):
+    Parameters (defaults chosen by measurement, see below):
         size, cell_m: map cells and cell size [m] (100 x 10 cm = the paper's 10,000 bytes).
-        k: ticks accumulated into one scan.
-        alpha: eq. (1) confidence for hit rays.
-        hole_width_m: trough width [m].
-        clear_no_return: whether no-return beams clear free space up to ``max_range_m``.
-        sigma_xy_m, sigma_theta_rad, n_steps, batch: the random-walk search.
-        interpolate: bilinear score.
-        warmup: ticks of pure odometry mapping before the first match.
-        min_points: fewest accumulated hits for a match.
+        k: ticks accumulated into one scan (20 = 2 s, up to 80 points).
+        alpha: eq. (1) confidence for hit rays (40).
+        hole_width_m: trough width [m] (0.3: one cell either side of the wall's cell).
+        clear_no_return: no-return beams clear free space to ``max_range_m`` (off).
+        sigma_xy_m, sigma_theta_rad, n_steps, batch: the random walk (5 cm, 3 deg, 200 in
+            4 rounds of 50 -- per tick the flow deck is off by millimetres only).
+        interp: map read between cells, ``"bilinear"``.
+        warmup: ticks of pure odometry mapping before the first match (20).
+        match_every: match every n-th tick (1).
+        min_points: fewest accumulated hits for a match (12).
+        gain: share of the match's correction applied (1.0).
+        accept_margin: score improvement needed to accept a match (0).
         seed: the matcher's random generator.
 
-    Rotation needed: SLAM only beats the flow deck when the beams sweep; see the
-    ``ROTATION`` note at the bottom of this docstring.
+    Measurements (``tests/test_slam.py``'s two-room simulation, 180 s at 0.3 m/s, 6 seeds,
+    odometry ATE 0.10-0.35 m; mean / max SLAM ATE):
+        * score: bilinear 0.054 / 0.104 (hole 0.4); nearest 0.163 / 0.323; quadratic
+          B-spline 0.067 / 0.136 (hole 0.3) -- the B-spline is the only unbiased one when the
+          map is built from the true poses (1 cm rms against 2.5 cm), but in closed loop it
+          loses contrast and costs 2x.
+        * hole width (bilinear): 0.3 m 0.038 / 0.067; 0.4 m 0.054 / 0.104; 0.6 m worse.
+        * k (bilinear, hole 0.3): 15 0.038 / 0.066; 20 0.038 / 0.067; 30-40 worse and
+          slower (the odometry's error inside the window grows); 10 worse (too few points).
+        * alpha: 20 and 40 alike, 80 worse; gain 0.5 / accept margin 1.0: no better;
+          warm-up 60 ticks no better than 20; no-return clearing: worse (0.081 vs 0.074).
+        * Known floor: with walls exactly on cell boundaries (a start pose at round
+          coordinates in a world of round coordinates) the estimate snaps half a cell in
+          x and y early on: a constant ~7 cm offset (bilinear's minimum sits on a cell centre).
+
+    ROTATION: the four beams only form a scan when they sweep. The tour in the test turns
+    90-180 degrees at every waypoint at up to 1 rad/s (about every 5-10 s) and that suffices;
+    flying straight the SLAM tracks no better than the flow deck (and into unmapped space it
+    follows it). The exploration controller should turn the UAV by at least 90 degrees (so the
+    four beams cover every direction) at >= 0.5 rad/s -- within one 2 s accumulation window --
+    at least every ~10 s, e.g. by rotating before it translates as the paper's control does.
     """
 
     def __init__(
@@ -426,14 +450,14 @@ class FourBeamSlam:
         cell_m: float = 0.1,
         k: int = 20,
         alpha: int = 40,
-        hole_width_m: float = 0.4,
+        hole_width_m: float = 0.3,
         clear_no_return: bool = False,
         max_range_m: float = 4.0,
         sigma_xy_m: float = 0.05,
         sigma_theta_rad: float = math.radians(3.0),
         n_steps: int = 200,
         batch: int = 50,
-        interp: str = "bspline",
+        interp: str = "bilinear",
         warmup: int = 20,
         match_every: int = 1,
         min_points: int = 12,
@@ -486,22 +510,17 @@ class FourBeamSlam:
                     self.batch,
                     interp=self.interp,
                 )
-                s0 = float(
-                    score_poses(
-                        padded(self.grid),
-                        self.cell_m,
-                        hits,
-                        np.array([pose]),
-                        self.interp,
-                    )[0]
-                )
-                g = self.gain if s0 - self.last_score > self.accept_margin else 0.0
+                g = self.gain
+                if self.accept_margin > 0.0:
+                    gp = padded(self.grid)
+                    s0 = float(score_poses(gp, self.cell_m, hits, np.array([pose]), self.interp)[0])
+                    g = g if s0 - self.last_score > self.accept_margin else 0.0
                 pose = (
                     pose[0] + g * (matched[0] - pose[0]),
                     pose[1] + g * (matched[1] - pose[1]),
                     pose[2] + g * wrap_angle(matched[2] - pose[2]),
                 )
-                self.correction = compose(pose, invert(odom))  # type: ignore[arg-type,assignment]
+                self.correction = compose(pose, invert(odom))  # type: ignore[assignment]
         self.pose = (pose[0], pose[1], pose[2])
         # 4. map: this tick's beams from the corrected pose
         ok = np.isfinite(r)

@@ -62,8 +62,27 @@ def traversable_mask(
 ) -> BoolGrid:
     """Cells believed free and farther than ``inflate_m`` [m] from any believed-occupied cell.
 
-    Distances are centre-to-centre (Euclidean distance transform).
+    Distances are centre-to-centre (Euclidean distance transform). The result is memoised on
+    the map's bytes: callers that plan on one map snapshot pay for the transform once.
     """
+    key = (hash(grid.tobytes()), grid.shape, cell_m, free_threshold, occupied_threshold, inflate_m)
+    hit = _TRAV_CACHE.get(key)
+    if hit is not None:
+        return hit
+    trav = _traversable(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    trav.setflags(write=False)
+    if len(_TRAV_CACHE) >= 8:
+        _TRAV_CACHE.pop(next(iter(_TRAV_CACHE)))
+    _TRAV_CACHE[key] = trav
+    return trav
+
+
+_TRAV_CACHE: dict[tuple[object, ...], BoolGrid] = {}
+
+
+def _traversable(
+    grid: U8Grid, cell_m: float, free_threshold: int, occupied_threshold: int, inflate_m: float
+) -> BoolGrid:
     free = grid >= free_threshold
     occ = grid <= occupied_threshold
     if not occ.any():

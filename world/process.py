@@ -117,9 +117,11 @@ def run_world(
     n_ticks = round(duration_s / params.dt)
     t_start = time.monotonic()
     sent_final = False
+    timing = {"sense_publish_s": 0.0, "wait_s": 0.0, "step_s": 0.0}
     for tick in range(n_ticks + 1):
         if stop.is_set():
             break
+        t_a = time.perf_counter()
         reading = sim.sense()
         live_ids = [i for i in range(n_agents) if alive[i]]
         for i in live_ids:
@@ -135,6 +137,8 @@ def run_world(
         final = tick == n_ticks
         truth_pub.put(_truth(sim, tick, final, reading.est).encode())
         sent_final = final
+        t_b = time.perf_counter()
+        timing["sense_publish_s"] += t_b - t_a
         if not final:
             pending = set(live_ids)
             if speed > 0:
@@ -158,14 +162,23 @@ def run_world(
                 if sp.tick == tick and sp.uav in pending:
                     sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
                     pending.discard(sp.uav)
+            t_c = time.perf_counter()
+            timing["wait_s"] += t_c - t_b
             sim.alive[:] = alive
             sim.step()
+            timing["step_s"] += time.perf_counter() - t_c
         if speed > 0 and not final:
             wait = t_start + (tick + 1) * params.dt / speed - time.monotonic()
             if wait > 0:
                 stop.wait(wait)
     if not sent_final:
         truth_pub.put(_truth(sim, sim.tick, True, sim.estimator.pose).encode())
+    print(
+        "world: "
+        + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
+        + f", ticks {sim.tick}, missed setpoints {int(sim.missed_setpoints.sum())}",
+        file=sys.stderr,
+    )
     # the session may drop what is still queued when it closes: wait for the monitor's word
     if monitor_up:
         acked.wait(FINAL_ACK_TIMEOUT_S)

@@ -1,0 +1,188 @@
+"""The exploration layer of one agent: coverage map, next camera point, steering.
+
+It holds the state the paper's exploration needs between ticks — the camera coverage map m,
+the current desired camera point, the path to it, the scan-turn clock and the points given
+up on — and calls the pure functions of :mod:`agent.coverage`, :mod:`agent.target` and
+:mod:`agent.control` with the numbers of :class:`~agent.params.ExplorationParams`.
+
+Per tick: stamp the footprints (own, and the others' through the transform chain); re-choose
+the camera point when it entered the footprint or became invalid (every ``CANDIDATE_EVERY``
+ticks, when the SLAM map may have changed); re-plan the path every second; steer.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent import control as ct
+from agent import coverage as cov
+from agent import target as tg
+from agent.params import ExplorationParams
+
+CANDIDATE_EVERY = 5  # ticks between map snapshots for planning and target checks
+PLAN_EVERY_S = 1.0
+
+
+class Explorer:
+    """Coverage-driven exploration on one agent's SLAM map (map frame, metres, radians)."""
+
+    def __init__(self, size: int, cell_m: float, params: ExplorationParams | None = None) -> None:
+        self.p = params or ExplorationParams()
+        self.size = size
+        self.cell_m = cell_m
+        self.coverage = cov.new_coverage_map(size)
+        self.target: tuple[float, float] | None = None
+        self._chosen_at = 0.0
+        self._path: NDArray[np.float64] | None = None
+        self._planned_at = -math.inf
+        self._scan_at: float | None = None
+        self._exclude = np.zeros((size, size), dtype=bool)
+        self._tick = 0
+        self._plan_grid: NDArray[np.uint8] | None = None
+        c = (np.arange(size) - size / 2 + 0.5) * cell_m
+        self._gx, self._gy = np.meshgrid(c, c)
+        self.targets_chosen = 0
+
+    def _thresholds(self) -> dict[str, float | int]:
+        p = self.p
+        return {
+            "free_threshold": p.free_threshold,
+            "occupied_threshold": p.occupied_threshold,
+            "inflate_m": p.inflate_m,
+        }
+
+    def stamp(self, t_s: float, poses: NDArray[np.float64], grid: NDArray[np.uint8]) -> None:
+        """Stamp the footprints of ``poses`` ``(K, 3)`` (own first, then others) at time ``t_s``."""
+        p = self.p
+        k = cov.time_step(t_s, p.dt_stamp_s)
+        cov.stamp_poses(
+            self.coverage,
+            poses,
+            k,
+            self.cell_m,
+            p.r_c,
+            p.w,
+            p.l,
+            occlusion_grid=grid if p.occlude_footprint else None,
+            occupied_threshold=p.occupied_threshold,
+        )
+
+    def step(
+        self,
+        t_s: float,
+        pose: NDArray[np.float64],
+        beams_m: NDArray[np.float64],
+        grid: NDArray[np.uint8],
+        others_xy: NDArray[np.float64],
+    ) -> tuple[float, float, float]:
+        """The body-frame setpoint (vx [m/s], vy [m/s], yaw rate [rad/s]) for this tick."""
+        p = self.p
+        self._tick += 1
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        th_kw = self._thresholds()
+        refresh = self._plan_grid is None or self._tick % CANDIDATE_EVERY == 0
+        if refresh:
+            # plan on a snapshot of the map, refreshed twice a second: the planners' distance
+            # transforms are then computed once per snapshot (agent.target memoises them)
+            self._plan_grid = grid.copy()
+        grid = self._plan_grid
+        assert grid is not None
+        if self.target is None or refresh:
+            cand = tg.candidate_mask(grid, self.cell_m, (x, y), snap_m=p.snap_m, **th_kw)  # type: ignore[arg-type]
+            elapsed = t_s - self._chosen_at
+            if tg.needs_retarget(
+                self.target,
+                pose,
+                grid,
+                self.cell_m,
+                r_c=p.r_c,
+                w=p.w,
+                l=p.l,
+                elapsed_s=elapsed,
+                timeout_s=p.retarget_timeout_s,
+                candidates=cand,
+                snap_m=p.snap_m,
+                **th_kw,  # type: ignore[arg-type]
+            ):
+                self._retarget(t_s, pose, grid, elapsed)
+        if self.target is None:
+            # nothing known to explore yet: turn in place so the beams sweep the room
+            return 0.0, 0.0, 0.5 * p.s_theta
+        if t_s - self._planned_at >= PLAN_EVERY_S:
+            self._path = tg.plan_path(grid, (x, y), self.target, self.cell_m, snap_m=p.snap_m, **th_kw)  # type: ignore[arg-type]
+            self._planned_at = t_s
+        steer = tg.steer_point(
+            grid, self.cell_m, (x, y), self.target, self._path, r_c=p.r_c, **th_kw  # type: ignore[arg-type]
+        )
+        since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
+        return ct.exploration_setpoint(
+            pose,
+            steer,
+            beams_m,
+            others_xy,
+            since_scan,
+            r_c=p.r_c,
+            k_c=p.k_c,
+            k_s=p.k_s,
+            k_t=p.k_t,
+            k_theta=p.k_theta,
+            s_x=p.s_x,
+            s_theta=p.s_theta,
+            near_guard=p.near_guard,
+            yaw_mode=p.yaw_mode,
+            sweep_rate_rad_s=p.sweep_rate_rad_s,
+            scan_turn_rad=p.scan_turn_rad,
+            scan_turn_rate_rad_s=p.scan_turn_rate_rad_s,
+            lrf_threshold_m=p.lrf_threshold_m,
+            lrf_gain=p.lrf_gain,
+            agent_radius_m=p.agent_radius_m,
+            agent_gain=p.agent_gain,
+            agent_swirl=p.agent_swirl,
+            grid=grid,
+            cell_m=self.cell_m,
+            occupied_threshold=p.occupied_threshold,
+        )
+
+    def _retarget(
+        self, t_s: float, pose: NDArray[np.float64], grid: NDArray[np.uint8], elapsed: float
+    ) -> None:
+        p = self.p
+        if self.target is not None and elapsed > p.retarget_timeout_s:
+            d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
+            self._exclude |= d <= p.exclude_radius_m
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+        cam = (x + p.r_c * math.cos(th), y + p.r_c * math.sin(th))
+        k = cov.time_step(t_s, p.dt_stamp_s)
+        new = tg.choose_target(
+            self.coverage,
+            grid,
+            self.cell_m,
+            k,
+            cam,
+            self.target,
+            (x, y),
+            p.lam,
+            p.sigma1,
+            p.sigma2,
+            free_threshold=p.free_threshold,
+            occupied_threshold=p.occupied_threshold,
+            inflate_m=p.inflate_m,
+            snap_m=p.snap_m,
+            geodesic=p.geodesic,
+            exclude=self._exclude,
+        )
+        if new is not None and new != self.target:
+            self._chosen_at = t_s
+            self.targets_chosen += 1
+            if ct.scan_turn_due(t_s, self._scan_at, True, p.scan_interval_s):
+                self._scan_at = t_s
+        self.target = new
+        self._path = None
+        self._planned_at = -math.inf
+
+    def state_bytes(self) -> int:
+        """Bytes of exploration state on the UAV: the coverage map and the excluded cells (bits)."""
+        return int(self.coverage.nbytes + self._exclude.size // 8 + 64)

@@ -1,0 +1,223 @@
+"""What one agent knows of the others: radio traffic, map alignment and the transform chain.
+
+The paper's "Relative localization": each agent broadcasts its pose in its own map frame
+(every tick), a few dozen sparse obstacle points of its map (about once a second) and the
+map transforms it holds (so that transforms chain). From another agent's points it finds,
+by ICP (:func:`agent.icp.align`), the transform from that agent's map frame into its own.
+
+Beyond the paper:
+
+* *dynamic neighbours*: it aligns with every agent whose points it hears, round robin, one
+  alignment per tick at most, not only with a predetermined neighbour; the chain
+  (:class:`agent.chain.TransformChain`) composes the rest and survives a missing link;
+* *confirmation*: a first alignment becomes a held transform only when a second one, from a
+  later point set, agrees with it (within ``CONFIRM_M`` and ``CONFIRM_RAD``) — floor plans
+  full of right angles make a single fit wrong a few percent of the time;
+* *re-alignment as maps grow*: once held, a transform is refined every ``REALIGN_EVERY``
+  ticks from its current value (no search), and replaced only by an accepted result close
+  to it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent import chain
+from agent.icp import align, extract_points, indices_to_points, points_to_indices
+from protocol.radio import (
+    PointSetAssembler,
+    PointsChunk,
+    PosePacket,
+    RadioDecodeError,
+    TransformPacket,
+    decode_radio,
+    encode_points,
+    encode_pose,
+    encode_transform,
+)
+
+POINT_SPACING_M = 0.35  # sparse points sent over the radio: spacing [m] and count
+MAX_POINTS = 48
+OWN_SPACING_M = 0.2  # the receiver's own points (Q) are denser: it has its whole map
+OWN_MAX_POINTS = 160
+POINTS_EVERY = 10  # ticks between point sets (1 s)
+TRANSFORMS_EVERY = 10
+ALIGN_EVERY = 20  # ticks between alignment attempts with one neighbour before it is held
+REALIGN_EVERY = 100  # ticks between refinements of a held transform
+CONFIRM_M = 0.15
+CONFIRM_RAD = math.radians(3.0)
+REFINE_JUMP_M = 0.3
+REFINE_JUMP_RAD = math.radians(5.0)
+POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
+MIN_OWN_POINTS = 12
+
+
+@dataclass
+class _Neighbour:
+    pose: tuple[float, float, float] | None = None
+    pose_tick: int = -(10**9)
+    candidate: NDArray[np.float64] | None = None
+    candidate_set: int | None = None
+    tried_at: int = -(10**9)
+    aligned_set: int | None = None
+
+
+class Swarm:
+    """Agent ``uav``'s view of the swarm, in its own map frame (metres, radians)."""
+
+    def __init__(self, uav: int, size: int, cell_m: float) -> None:
+        self.uav = uav
+        self.size = size
+        self.cell_m = cell_m
+        self.chain = chain.TransformChain(uav)
+        self.assembler = PointSetAssembler()
+        self.neighbours: dict[int, _Neighbour] = {}
+        self.own_points = np.zeros((0, 2))
+        self._q_points = np.zeros((0, 2))
+        self._set_id = 0
+        self._rr = 0
+        self.rejected = 0
+        self.alignments = 0
+        self.accepted = 0
+        self.confirmed = 0
+
+    # -- receive ---------------------------------------------------------------------------
+
+    def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
+        """Take in this tick's radio packets; malformed ones are counted and dropped."""
+        for data in packets:
+            try:
+                pkt = decode_radio(data)
+            except RadioDecodeError:
+                self.rejected += 1
+                continue
+            if pkt.sender == self.uav:
+                continue
+            nb = self.neighbours.setdefault(pkt.sender, _Neighbour())
+            if isinstance(pkt, PosePacket):
+                nb.pose = (pkt.x_m, pkt.y_m, pkt.theta_rad)
+                nb.pose_tick = tick
+            elif isinstance(pkt, PointsChunk):
+                self.assembler.add(pkt)
+            elif (
+                isinstance(pkt, TransformPacket)
+                and pkt.to_id != self.uav
+                and pkt.from_id != self.uav
+            ):
+                # a transform another agent holds: it chains ours to agents we cannot align
+                self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
+
+    # -- align -----------------------------------------------------------------------------
+
+    def update_own_points(self, grid: NDArray[np.uint8]) -> None:
+        """Re-extract this agent's sparse points (sent) and its denser ones (ICP target)."""
+        self.own_points = extract_points(grid, self.cell_m, POINT_SPACING_M, max_points=MAX_POINTS)
+        self._q_points = extract_points(grid, self.cell_m, OWN_SPACING_M, max_points=OWN_MAX_POINTS)
+
+    def align_one(self, tick: int) -> None:
+        """At most one ICP per tick: the neighbour whose turn it is, if it is due."""
+        senders = [s for s in self.assembler.senders() if s != self.uav]
+        if not senders or len(self._q_points) < MIN_OWN_POINTS:
+            return
+        for k in range(len(senders)):
+            j = senders[(self._rr + k) % len(senders)]
+            nb = self.neighbours.setdefault(j, _Neighbour())
+            held = self.chain.direct(self.uav, j)
+            due = REALIGN_EVERY if held is not None else ALIGN_EVERY
+            set_id = self.assembler.set_id(j)
+            if tick - nb.tried_at < due or set_id == nb.aligned_set:
+                continue
+            cells = self.assembler.cells(j)
+            if len(cells) < MIN_OWN_POINTS:
+                continue
+            self._rr = (self._rr + k + 1) % len(senders)
+            nb.tried_at = tick
+            nb.aligned_set = set_id
+            P = indices_to_points(np.asarray(cells, dtype=np.int64), self.size, self.cell_m)
+            self._align(j, nb, P, held.T if held is not None else None, tick, set_id)
+            return
+
+    def _align(
+        self,
+        j: int,
+        nb: _Neighbour,
+        P: NDArray[np.float64],
+        held: NDArray[np.float64] | None,
+        tick: int,
+        set_id: int | None,
+    ) -> None:
+        self.alignments += 1
+        if held is not None:
+            a = align(P, self._q_points, held, search_xy_m=0.0, search_theta=0.0)
+            if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
+                self.accepted += 1
+                self.chain.add(self.uav, j, a.T, tick, a.residual_m)
+            return
+        init = self.chain.resolve(self.uav, j, tick)
+        a = align(P, self._q_points, init if init is not None else chain.identity())
+        if not a.accepted:
+            return
+        self.accepted += 1
+        if nb.candidate is not None and nb.candidate_set != set_id and _close(
+            a.T, nb.candidate, CONFIRM_M, CONFIRM_RAD
+        ):
+            self.confirmed += 1
+            self.chain.add(self.uav, j, a.T, tick, a.residual_m)
+            nb.candidate = None
+        else:
+            nb.candidate = np.asarray(a.T, dtype=np.float64)
+            nb.candidate_set = set_id
+
+    # -- use -------------------------------------------------------------------------------
+
+    def others(self, tick: int) -> dict[int, tuple[float, float, float]]:
+        """Where the others are, in this agent's map frame (fresh poses with a known transform)."""
+        out: dict[int, tuple[float, float, float]] = {}
+        for j, nb in self.neighbours.items():
+            if nb.pose is None or tick - nb.pose_tick > POSE_FRESH_TICKS:
+                continue
+            T = self.chain.resolve(self.uav, j, tick)
+            if T is None:
+                continue
+            p = chain.apply_poses(T, np.asarray([nb.pose]))[0]
+            out[j] = (float(p[0]), float(p[1]), float(p[2]))
+        return out
+
+    def transforms(self, tick: int) -> dict[int, NDArray[np.float64]]:
+        """Every transform T_self<-j this agent can compose, direct or chained."""
+        return {j: T for j, T in self.chain.resolve_all(self.uav, tick).items() if j != self.uav}
+
+    # -- transmit --------------------------------------------------------------------------
+
+    def outgoing(self, tick: int, pose: tuple[float, float, float]) -> list[bytes]:
+        """This tick's packets: pose always; points and held transforms once a second."""
+        out = [encode_pose(PosePacket.from_si(self.uav, tick, *pose))]
+        phase = tick + self.uav
+        if phase % POINTS_EVERY == 0 and len(self.own_points) >= MIN_OWN_POINTS:
+            self._set_id = (self._set_id + 1) % 256
+            cells = points_to_indices(self.own_points, self.size, self.cell_m)
+            out += encode_points(self.uav, self._set_id, [int(c) for c in cells])
+        if phase % TRANSFORMS_EVERY == TRANSFORMS_EVERY // 2:
+            for e in self.chain.edges():
+                if e.to == self.uav:
+                    x, y, th = chain.as_tuple(e.T)
+                    pkt = TransformPacket.from_si(
+                        self.uav, tick, e.frm, e.to, x, y, th, e.residual_m, 1.0
+                    )
+                    out.append(encode_transform(pkt))
+        return out
+
+    def state_bytes(self) -> int:
+        """Bytes on the UAV: point sets (2 B a cell), neighbours' poses, the chain's edges."""
+        held = sum(len(self.assembler.cells(s)) for s in self.assembler.senders())
+        return int(2 * (len(self.own_points) + held) + 16 * len(self.neighbours)
+                   + 24 * len(self.chain.edges()))
+
+
+def _close(a: NDArray[np.float64], b: NDArray[np.float64], dist_m: float, rad: float) -> bool:
+    da = math.atan2(math.sin(a[2] - b[2]), math.cos(a[2] - b[2]))
+    return math.hypot(a[0] - b[0], a[1] - b[1]) <= dist_m and abs(da) <= rad

@@ -1,0 +1,187 @@
+"""tinySLAM core: map update, matcher, scan accumulation, closed loop on a two-room layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agent.slam import (
+    BEAM_ANGLES,
+    FourBeamSlam,
+    ScanAccumulator,
+    eq1,
+    match_scan,
+    new_map,
+    update_map,
+)
+from world.geometry import cast_rays
+
+# Two 4 m x 4 m rooms side by side with a 1 m door, and a pillar in the first room [m].
+TWO_ROOMS = np.array(
+    [
+        [0, 0, 8, 0],
+        [8, 0, 8, 4],
+        [8, 4, 0, 4],
+        [0, 4, 0, 0],
+        [4, 0, 4, 1.5],
+        [4, 2.5, 4, 4],
+        [1.8, 2.6, 2.4, 2.6],
+        [2.4, 2.6, 2.4, 3.0],
+        [2.4, 3.0, 1.8, 3.0],
+        [1.8, 3.0, 1.8, 2.6],
+    ],
+    dtype=float,
+)
+WAYPOINTS = [
+    (3.0, 1.0), (3.0, 3.2), (1.0, 3.2), (1.0, 1.0), (3.3, 2.0), (5.0, 2.0), (7.0, 1.0),
+    (7.0, 3.0), (5.0, 3.0), (5.0, 1.0), (4.6, 2.0), (3.0, 2.0), (1.0, 2.0),
+]  # fmt: skip
+
+
+def simulate(
+    seed: int, duration_s: float = 180.0, start: tuple[float, float, float] = (3.537, 1.023, 0.0)
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Fly a turning waypoint tour at 0.3 m/s; returns (truth, odometry, ranges), start frame.
+
+    Odometry: a 0.5 % scale error, a slowly wandering velocity bias, velocity noise, a
+    wandering gyro bias: a few tenths of a metre and a few degrees of drift in 180 s.
+    Ranges: cast from the true pose, noise 2 mm + 0.4 % of range, nan beyond 4 m.
+    """
+    rng = np.random.default_rng(seed)
+    dt, n = 0.1, round(duration_s / 0.1)
+    truth, odom, ranges = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4))
+    x, y, th = start
+    o = np.zeros(3)
+    bias, gbias = np.zeros(2), 0.0
+    scale = 1.0 + rng.normal(0, 0.005)
+    wi = 0
+    for i in range(n):
+        tx, ty = WAYPOINTS[wi % len(WAYPOINTS)]
+        if math.hypot(tx - x, ty - y) < 0.15:
+            wi += 1
+            tx, ty = WAYPOINTS[wi % len(WAYPOINTS)]
+        err = math.remainder(math.atan2(ty - y, tx - x) - th, math.tau)
+        w = max(-1.0, min(1.0, 2.0 * err))
+        v = 0.3 * math.cos(err) ** 2 if abs(err) < math.pi / 2 else 0.0
+        v = min(v, 0.5 * math.hypot(tx - x, ty - y) + 0.05)
+        x, y, th = x + v * math.cos(th) * dt, y + v * math.sin(th) * dt, th + w * dt
+        c, s = math.cos(start[2]), math.sin(start[2])
+        dx, dy = x - start[0], y - start[1]
+        truth[i] = (c * dx + s * dy, -s * dx + c * dy, th - start[2])
+        bias = 0.999 * (bias + rng.normal(0, 0.0004, 2))
+        gbias = 0.999 * (gbias + rng.normal(0, 0.00002))
+        vm = np.array([v * scale, 0.0]) + bias + rng.normal(0, 0.01, 2)
+        wm = w + gbias + rng.normal(0, 0.005)
+        o[0] += (math.cos(o[2]) * vm[0] - math.sin(o[2]) * vm[1]) * dt
+        o[1] += (math.sin(o[2]) * vm[0] + math.cos(o[2]) * vm[1]) * dt
+        o[2] += wm * dt
+        odom[i] = o
+        r = cast_rays(TWO_ROOMS, np.full((4, 2), (x, y)), th + BEAM_ANGLES)
+        r = r + rng.normal(0, 1, 4) * (0.002 + 0.004 * np.minimum(r, 10.0))
+        r[~(r <= 4.0)] = np.nan
+        ranges[i] = r
+    return truth, odom, ranges
+
+
+def ate(est: np.ndarray, truth: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum((est[:, :2] - truth[:, :2]) ** 2, axis=1))))
+
+
+def test_that_eq1_is_the_papers_integer_arithmetic_exactly() -> None:
+    rng = np.random.default_rng(1)
+    n = rng.integers(0, 256, 500).astype(np.uint8)
+    y = rng.choice([0, 255], 500).astype(np.uint8)
+    for alpha in (0, 1, 50, 128, 255):
+        expected = [
+            ((255 - alpha) * int(a) + alpha * int(b)) // 255 for a, b in zip(n, y, strict=True)
+        ]
+        assert eq1(n, y, alpha).tolist() == expected
+    assert eq1(np.array([254]), np.array([255]), 50)[0] == 254  # floor: free saturates below 255
+
+
+def test_that_a_hit_ray_clears_free_cells_and_darkens_the_hit_with_the_hole_profile() -> None:
+    g = new_map(20)  # 0.1 m cells, map centre at the corner of cells 9 and 10
+    hit = np.array([[0.55, 0.0]])  # at the centre of cell 15
+    update_map(g, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), hit, alpha=255, hole_width_m=0.4)
+    row = g[10].tolist()
+    assert row[10:14] == [255, 255, 255, 255]  # free up to hole/2 before the hit
+    assert abs(row[14] - 128) <= 1 and row[15] == 0 and abs(row[16] - 128) <= 1  # V trough
+    assert row[17] == 255  # hole/2 behind the hit the trough is back to free
+    assert row[18:] == [127, 127] and row[:10] == [127] * 10  # beyond the ray: unknown
+    assert (g[np.arange(20) != 10] == 127).all()
+
+    g2 = new_map(20)
+    update_map(g2, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), hit, alpha=50, hole_width_m=0.4)
+    assert (g2[10, 10:14] > 127).all() and g2[10, 15] < 127  # one update only moves a little
+    assert g2[10, 15] == eq1(np.array([127]), np.array([0]), 50)[0]
+
+
+def test_that_a_short_range_is_drawn_not_dropped() -> None:
+    g = new_map(20)
+    hit = np.array([[0.0, 0.2]])  # 20 cm, under half the 0.6 m hole: cell (10, 12)
+    update_map(g, 0.1, (0.05, 0.05, 0.0), np.array([[0.0, 0.0]]), hit, 255, 0.6)
+    assert g[12, 10] < 20  # the hit cell is dark
+    assert g[10, 10] > 200  # the sensor's own cell stays free
+
+
+def _room_scan(pose: tuple[float, float, float], n: int = 360) -> np.ndarray:
+    walls = np.array([[-2, -1.5, 3, -1.5], [3, -1.5, 3, 2], [3, 2, -2, 2], [-2, 2, -2, -1.5],
+                      [0.5, 0.3, 1.0, 0.3], [1.0, 0.3, 1.0, 0.9]])  # fmt: skip
+    ang = np.linspace(-math.pi, math.pi, n, endpoint=False)
+    r = cast_rays(walls, np.full((n, 2), pose[:2]), pose[2] + ang)
+    return np.stack([r * np.cos(ang), r * np.sin(ang)], axis=1)
+
+
+@pytest.mark.parametrize(
+    ("cell_m", "interp", "tol_m"), [(0.05, "nearest", 0.03), (0.1, "bilinear", 0.03)]
+)
+def test_that_the_matcher_recovers_a_known_pose_offset(
+    cell_m: float, interp: str, tol_m: float
+) -> None:
+    g = new_map(round(8 / cell_m))
+    for _ in range(5):
+        pts = _room_scan((0.0, 0.0, 0.0))
+        update_map(g, cell_m, (0.0, 0.0, 0.0), np.zeros_like(pts), pts, 100, 0.3)
+    true_pose = (0.3, -0.2, math.radians(10.0))
+    scan = _room_scan(true_pose)
+    start = (0.3 + 0.12, -0.2 - 0.08, math.radians(10.0 + 6.0))  # the odometry's guess
+    rng = np.random.default_rng(3)
+    pose, _ = match_scan(
+        g, cell_m, scan, start, rng, 0.1, math.radians(10), 1000, 50, interp=interp
+    )
+    assert math.hypot(pose[0] - true_pose[0], pose[1] - true_pose[1]) < tol_m
+    assert abs(math.degrees(pose[2] - true_pose[2])) < 1.0
+
+
+def test_that_the_accumulated_scan_is_built_from_the_known_motion() -> None:
+    acc = ScanAccumulator(3)
+    # Tick 0 at the origin facing +x, tick 1 at (1, 0) facing +y, tick 2 at (1, 1) facing +y.
+    acc.push(np.array([2.0, np.nan, np.nan, np.nan]), (0.0, 0.0, 0.0))  # front beam hits (2, 0)
+    acc.push(np.array([np.nan, np.nan, 0.5, np.nan]), (1.0, 0.0, math.pi / 2))  # left: (0.5, 0)
+    acc.push(np.array([np.nan, 1.0, np.nan, np.nan]), (1.0, 1.0, math.pi / 2))  # back: (1, 0)
+    origins, hits, free_o, free_d = acc.scan()
+    # Latest body frame: origin (1, 1), x along world +y, y along world -x.
+    world = np.array([[1.0, 0.0], [0.5, 0.0], [2.0, 0.0]])  # newest first
+    expected = np.stack([world[:, 1] - 1.0, -(world[:, 0] - 1.0)], axis=1)
+    np.testing.assert_allclose(hits, expected, atol=1e-6)
+    np.testing.assert_allclose(origins, [[0, 0], [-1, 0], [-1, 1]], atol=1e-6)
+    assert len(free_o) == 9 and np.allclose(np.hypot(*free_d.T), 1.0)
+    acc.push(np.array([3.0, np.nan, np.nan, np.nan]), (1.0, 1.0, math.pi / 2))
+    assert len(acc.scan()[1]) == 3  # the oldest tick fell out of the window
+
+
+def test_that_four_beam_slam_beats_drifting_odometry_in_two_rooms() -> None:
+    errs, odom_errs = [], []
+    for seed in (0, 1):
+        truth, odom, ranges = simulate(seed)
+        slam = FourBeamSlam(seed=seed)
+        est = np.array([slam.step(ranges[i], tuple(odom[i])) for i in range(len(truth))])
+        errs.append(ate(est, truth))
+        odom_errs.append(ate(odom, truth))
+        assert slam.state_bytes() < 29_000
+        assert slam.grid.dtype == np.uint8 and slam.grid.shape == (100, 100)
+    assert min(odom_errs) > 0.12  # the flow deck alone drifts tens of centimetres
+    for e, o in zip(errs, odom_errs, strict=True):
+        assert e < 0.07 and e < 0.4 * o
