@@ -25,6 +25,9 @@ from agent.swarm import Swarm
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
 TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz)
+SYNC_MAX_S = 20.0  # the initial SLAM and ICP phase lasts at most this long
+ALONE_AFTER_S = 3.0  # heard no other agent by then: explore alone
+SYNC_YAW_RATE = 0.5  # rad/s: turning in place lets four beams map all round
 
 
 def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float64]:
@@ -58,6 +61,7 @@ class Onboard:
         self.radio_bytes = 0
         self.radio_received = 0
         self.rejected = 0
+        self.synced = False
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry]:
         tick, t_s = frame.tick, frame.t_s
@@ -79,8 +83,14 @@ class Onboard:
         # 4. cover: own footprint and the others' through the chain
         poses = np.array([self.pose, *others.values()], dtype=np.float64).reshape(-1, 3)
         self.explorer.stamp(t_s, poses, grid)
-        # 5. choose a target and steer
-        vx, vy, yaw_rate = self.explorer.step(t_s, self.pose, beams, grid, poses[1:, :2])
+        # 5. choose a target and steer — after the initial SLAM and ICP phase (the paper's
+        # "after the initial SLAM and ICP phases, the UAVs start to explore"): turning in
+        # place near the start wall until aligned with a neighbour, so that the others'
+        # positions are known before anyone moves
+        if self._syncing(t_s, tick):
+            vx, vy, yaw_rate = 0.0, 0.0, SYNC_YAW_RATE
+        else:
+            vx, vy, yaw_rate = self.explorer.step(t_s, self.pose, beams, grid, poses[1:, :2])
         # 6. transmit
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         radio = tuple(self.swarm.outgoing(tick, own))
@@ -114,6 +124,18 @@ class Onboard:
             target=(float(target[0]), float(target[1])) if target is not None else None,
             rejected_messages=self.rejected + self.swarm.rejected,
         )
+
+    def _syncing(self, t_s: float, tick: int) -> bool:
+        """Whether the initial phase goes on: until every agent heard is placed in this map."""
+        if not self.synced:
+            heard = set(self.swarm.neighbours)
+            placed = set(self.swarm.transforms(tick))
+            self.synced = (
+                (bool(heard) and heard <= placed)
+                or t_s >= SYNC_MAX_S
+                or (t_s >= ALONE_AFTER_S and not heard)
+            )
+        return not self.synced
 
     def state_bytes(self) -> int:
         """Bytes of algorithm state that would live in the Crazyflie's RAM."""

@@ -126,13 +126,21 @@ def _ray_cells(
 
 
 def _apply(grid: MapArray, flat: NDArray[np.int64], y: NDArray[np.int64], alpha: int) -> None:
-    """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it."""
+    """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it.
+
+    The darkest ``y`` per cell comes from one sort of the keys ``cell * 512 + y`` (``y`` in
+    0..255): the first key of each cell's run holds its minimum.
+    """
     if len(flat) == 0 or alpha <= 0:
         return
-    scratch = np.full(grid.size, 256, dtype=np.int16)
-    np.minimum.at(scratch, flat, y.astype(np.int16))
+    keys = np.sort(flat * 512 + y)
+    cells = keys >> 9
+    first = np.empty(len(keys), dtype=bool)
+    first[0] = True
+    np.not_equal(cells[1:], cells[:-1], out=first[1:])
+    cells, ymin = cells[first], keys[first] & 511
     g = grid.reshape(-1)
-    g[flat] = eq1(g[flat], scratch[flat], alpha)
+    g[cells] = eq1(g[cells], ymin, alpha)
 
 
 def update_map(
@@ -194,7 +202,115 @@ _PAD = 2
 
 def padded(grid: MapArray) -> MapArray:
     """``grid`` with a border of unknown cells, so off-map hit points score 127."""
-    return np.pad(grid, _PAD, constant_values=UNKNOWN)
+    out = np.full((grid.shape[0] + 2 * _PAD, grid.shape[1] + 2 * _PAD), UNKNOWN, dtype=grid.dtype)
+    out[_PAD:-_PAD, _PAD:-_PAD] = grid
+    return out
+
+
+def _bilinear_table(grid_padded: NDArray[np.generic]) -> FloatArray:
+    """Per-cell coefficients of the bilinear patch whose lower-left sample is that cell.
+
+    Column ``i`` of the ``(4, H*W)`` result holds ``a, b, c, d`` with ``a = g00``,
+    ``b = g01 - g00``, ``c = g10 - g00``, ``d = g11 - g10 - g01 + g00`` (``g01`` one column
+    right, ``g10`` one row up), so the map between the four cell centres reads
+    ``a + b fx + fy (c + d fx)``: four gathers and six products and sums per point. The last
+    row and column hold partial coefficients; :func:`score_poses` clips points off them.
+    """
+    wp = grid_padded.shape[1]
+    g = grid_padded.reshape(-1).astype(np.float64)
+    out = np.zeros((4, g.size))
+    out[0] = g
+    np.subtract(g[1:], g[:-1], out=out[1, :-1])
+    np.subtract(g[wp:], g[:-wp], out=out[2, :-wp])
+    np.subtract(out[1, wp:-1], out[1, : -wp - 1], out=out[3, : -wp - 1])
+    return out
+
+
+class _Scorer:
+    """tinySLAM's score of candidate poses for one fixed scan on one fixed padded map.
+
+    Holds what does not change between the random walk's rounds: the homogeneous points
+    ``[px/c, py/c, 1]`` and, for bilinear reads, the coefficient table of
+    :func:`_bilinear_table`. One call stacks the x and y rows of every candidate's transform
+    into one ``(2C, 3)`` matrix, so a single matrix product gives all ``(C, P)`` cell
+    coordinates.
+    """
+
+    def __init__(
+        self, grid_padded: NDArray[np.generic], cell_m: float, points_body: FloatArray, interp: str
+    ) -> None:
+        if interp not in ("nearest", "bilinear", "bspline"):
+            raise ValueError(f"unknown interp {interp!r}")
+        self.hp, self.wp = grid_padded.shape
+        self.cell_m, self.interp = cell_m, interp
+        self.n_points = len(points_body)
+        P = np.empty((3, self.n_points))
+        P[0:2] = np.asarray(points_body, dtype=np.float64).T / cell_m
+        P[2] = 1.0
+        self.P = P
+        self.flat = grid_padded.reshape(-1)
+        self.table = _bilinear_table(grid_padded) if interp == "bilinear" else None
+        # cell coordinates of the map-frame origin; bilinear and B-spline read from the cell
+        # centres, i.e. half a cell lower
+        half = 0.5 if interp != "nearest" else 0.0
+        self.ox = (self.wp - 2 * _PAD) / 2.0 + _PAD - half
+        self.oy = (self.hp - 2 * _PAD) / 2.0 + _PAD - half
+
+    def _coords(self, poses: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """``(C, P)`` x and y of every candidate's hit points [cells of the padded map]."""
+        n = len(poses)
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        A = np.empty((2 * n, 3))
+        A[:n, 0] = c
+        A[:n, 1] = -s
+        A[:n, 2] = poses[:, 0] / self.cell_m + self.ox
+        A[n:, 0] = s
+        A[n:, 1] = c
+        A[n:, 2] = poses[:, 1] / self.cell_m + self.oy
+        XY = A @ self.P
+        return XY[:n], XY[n:]
+
+    def __call__(self, poses: FloatArray) -> FloatArray:
+        """``(C,)`` scores in 0..255 of the ``(C, 3)`` candidate poses (lower = better)."""
+        X, Y = self._coords(poses)
+        hp, wp = self.hp, self.wp
+        npts = max(self.n_points, 1)
+        if self.interp == "nearest":
+            ix = np.clip(X, 0, wp - 1).astype(np.intp)
+            iy = np.clip(Y, 0, hp - 1).astype(np.intp)
+            vals = self.flat[iy * wp + ix]
+            out: FloatArray = vals.sum(axis=1, dtype=np.int64) / npts
+            return out
+        if self.table is not None:  # bilinear
+            np.minimum(np.maximum(X, 0.0, out=X), wp - 2.000001, out=X)  # np.clip's wrapper
+            np.minimum(np.maximum(Y, 0.0, out=Y), hp - 2.000001, out=Y)  # costs more than this
+            x0 = np.floor(X)
+            y0 = np.floor(Y)
+            fx = X - x0
+            fy = Y - y0
+            i00 = (y0 * wp + x0).astype(np.intp)
+            a, b, c, d = self.table
+            v = a[i00] + fx * b[i00] + fy * (c[i00] + fx * d[i00])
+            out = v.sum(axis=1) / npts
+            return out
+        # quadratic B-spline on the cell centres: C1-smooth, so a wall between two cell
+        # centres is not pulled onto one of them (bilinear's minimum always sits on a centre).
+        X = np.clip(X, 1, wp - 2)
+        Y = np.clip(Y, 1, hp - 2)
+        xi = np.rint(X)
+        yi = np.rint(Y)
+        tx = X - xi
+        ty = Y - yi
+        wx = ((0.5 - tx) ** 2 * 0.5, 0.75 - tx**2, (0.5 + tx) ** 2 * 0.5)
+        wy = ((0.5 - ty) ** 2 * 0.5, 0.75 - ty**2, (0.5 + ty) ** 2 * 0.5)
+        i0 = yi.astype(np.intp) * wp + xi.astype(np.intp)
+        g = self.flat.astype(np.float64)
+        acc = np.zeros_like(X)
+        for j in (-1, 0, 1):
+            row = i0 + j * wp
+            acc += wy[j + 1] * (wx[0] * g[row - 1] + wx[1] * g[row] + wx[2] * g[row + 1])
+        out = acc.sum(axis=1) / npts
+        return out
 
 
 def score_poses(
@@ -207,7 +323,7 @@ def score_poses(
     """tinySLAM's score of each candidate pose: mean map value at the hit points (lower = better).
 
     Args:
-        grid_padded: the map from :func:`padded`.
+        grid_padded: the map from :func:`padded` (uint8, or the same values as floats).
         cell_m: cell size [m].
         points_body: ``(P, 2)`` hit points in the body frame [m].
         poses: ``(C, 3)`` candidate poses in the map frame.
@@ -219,55 +335,10 @@ def score_poses(
 
     All candidates at once: rows of ``A = [cos, -sin, x/c + off]`` times the homogeneous
     points ``[px/c, py/c, 1]`` give the ``(C, P)`` cell coordinates in one matrix product.
+    :func:`match_scan` keeps the per-map and per-scan parts between its rounds.
     """
-    hp, wp = grid_padded.shape
-    w, h = wp - 2 * _PAD, hp - 2 * _PAD
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    P = np.empty((3, len(points_body)))
-    P[0:2] = points_body.T / cell_m
-    P[2] = 1.0
-    ax = np.stack([c, -s, poses[:, 0] / cell_m + w / 2.0 + _PAD], axis=1)
-    ay = np.stack([s, c, poses[:, 1] / cell_m + h / 2.0 + _PAD], axis=1)
-    X = ax @ P
-    Y = ay @ P
-    flat_grid = grid_padded.reshape(-1)
-    if interp == "nearest":
-        ix = np.clip(X, 0, wp - 1).astype(np.intp)
-        iy = np.clip(Y, 0, hp - 1).astype(np.intp)
-        vals = flat_grid[iy * wp + ix]
-        out: FloatArray = vals.sum(axis=1, dtype=np.int64) / max(len(points_body), 1)
-        return out
-    if interp == "bilinear":
-        X = np.clip(X - 0.5, 0, wp - 2.000001)
-        Y = np.clip(Y - 0.5, 0, hp - 2.000001)
-        x0 = X.astype(np.intp)
-        y0 = Y.astype(np.intp)
-        fx = X - x0
-        fy = Y - y0
-        i00 = y0 * wp + x0
-        g = flat_grid if flat_grid.dtype == np.float64 else flat_grid.astype(np.float64)
-        v0 = g[i00] * (1.0 - fx) + g[i00 + 1] * fx
-        v1 = g[i00 + wp] * (1.0 - fx) + g[i00 + wp + 1] * fx
-        out = (v0 * (1.0 - fy) + v1 * fy).mean(axis=1)
-        return out
-    # quadratic B-spline on the cell centres: C1-smooth, so a wall between two cell centres
-    # is not pulled onto one of them (bilinear's minimum always sits on a cell centre).
-    X = np.clip(X - 0.5, 1, wp - 2)
-    Y = np.clip(Y - 0.5, 1, hp - 2)
-    xi = np.rint(X)
-    yi = np.rint(Y)
-    tx = X - xi
-    ty = Y - yi
-    wx = ((0.5 - tx) ** 2 * 0.5, 0.75 - tx**2, (0.5 + tx) ** 2 * 0.5)
-    wy = ((0.5 - ty) ** 2 * 0.5, 0.75 - ty**2, (0.5 + ty) ** 2 * 0.5)
-    i0 = yi.astype(np.intp) * wp + xi.astype(np.intp)
-    g = flat_grid.astype(np.float64)
-    acc = np.zeros_like(X)
-    for j in (-1, 0, 1):
-        row = i0 + j * wp
-        acc += wy[j + 1] * (wx[0] * g[row - 1] + wx[1] * g[row] + wx[2] * g[row + 1])
-    out = acc.mean(axis=1)
-    return out
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    return _Scorer(grid_padded, cell_m, points_body, interp)(poses)
 
 
 def match_scan(
@@ -299,18 +370,23 @@ def match_scan(
 
     Returns:
         ``(best_pose, best_score)``; the start pose when nothing scored better.
+
+    The start pose is scored together with the first round (row 0 of one batch), which gives
+    the same numbers as scoring it alone first: candidates do not depend on scores.
     """
-    gp = padded(grid)
-    if interp != "nearest":  # the interpolating scores read floats: convert once, not per batch
-        gp = gp.astype(np.float64)
+    score = _Scorer(padded(grid), cell_m, points_body, interp)
     best = np.array(start_pose[:3], dtype=np.float64)
-    best_s = float(score_poses(gp, cell_m, points_body, best[None, :], interp)[0])
     sig = np.array([sigma_xy_m, sigma_xy_m, sigma_theta_rad])
-    done, stalled = 1, 0
-    while done < n_steps:
+    n_rounds = max(0, -(-(n_steps - 1) // batch))  # the start pose counts as one step
+    best_s = math.inf
+    stalled = 0
+    for r in range(n_rounds):
         cand = best + rng.standard_normal((batch, 3)) * sig
-        sc = score_poses(gp, cell_m, points_body, cand, interp)
-        done += batch
+        if r == 0:
+            both = score(np.concatenate([best[None, :], cand]))
+            best_s, sc = float(both[0]), both[1:]
+        else:
+            sc = score(cand)
         k = int(np.argmin(sc))
         if sc[k] < best_s:
             best, best_s, stalled = cand[k], float(sc[k]), 0
@@ -319,6 +395,8 @@ def match_scan(
             if stalled >= patience:
                 sig *= 0.5
                 stalled = 0
+    if n_rounds == 0:
+        best_s = float(score(best[None, :])[0])
     return (float(best[0]), float(best[1]), wrap_angle(float(best[2]))), best_s
 
 
@@ -369,23 +447,27 @@ class ScanAccumulator:
         last = (self.count - 1) % self.k
         idx = (last - np.arange(n)) % self.k  # newest first
         poses = self.poses[idx].astype(np.float64)
+        r = self.ranges[idx].astype(np.float64)
         ref = poses[0]
         c0, s0 = math.cos(ref[2]), math.sin(ref[2])
         dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
         rel_x = c0 * dx + s0 * dy
         rel_y = -s0 * dx + c0 * dy
         rel_t = poses[:, 2] - ref[2]
-        ang = rel_t[:, None] + self.beam_angles[None, :]  # (n, beams)
-        r = self.ranges[idx].astype(np.float64)
-        ox = np.broadcast_to(rel_x[:, None], r.shape)
-        oy = np.broadcast_to(rel_y[:, None], r.shape)
-        dirx, diry = np.cos(ang), np.sin(ang)
         ok = np.isfinite(r)
-        origins = np.stack([ox[ok], oy[ok]], axis=1)
-        hits = origins + np.stack([dirx[ok], diry[ok]], axis=1) * r[ok][:, None]
-        nok = ~ok
-        free_o = np.stack([ox[nok], oy[nok]], axis=1)
-        free_d = np.stack([dirx[nok], diry[nok]], axis=1)
+        out = []
+        for sel in (ok, ~ok):  # beams with a return, then without (row-major order)
+            tick, beam = np.nonzero(sel)
+            ang = rel_t[tick] + self.beam_angles[beam]
+            o = np.empty((len(tick), 2))
+            o[:, 0] = rel_x[tick]
+            o[:, 1] = rel_y[tick]
+            d = np.empty((len(tick), 2))
+            d[:, 0] = np.cos(ang)
+            d[:, 1] = np.sin(ang)
+            out += [o, d]
+        origins, dirs, free_o, free_d = out
+        hits = origins + dirs * r[ok][:, None]
         return origins, hits, free_o, free_d
 
     def nbytes(self) -> int:

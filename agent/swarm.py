@@ -46,7 +46,7 @@ OWN_SPACING_M = 0.2  # the receiver's own points (Q) are denser: it has its whol
 OWN_MAX_POINTS = 160
 POINTS_EVERY = 10  # ticks between point sets (1 s)
 TRANSFORMS_EVERY = 10
-ALIGN_EVERY = 20  # ticks between alignment attempts with one neighbour before it is held
+ALIGN_EVERY = 10  # ticks between alignment attempts with one neighbour before it is held
 REALIGN_EVERY = 100  # ticks between refinements of a held transform
 CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
@@ -54,6 +54,7 @@ REFINE_JUMP_M = 0.3
 REFINE_JUMP_RAD = math.radians(5.0)
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
 MIN_OWN_POINTS = 12
+OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
 
 
 @dataclass
@@ -115,8 +116,12 @@ class Swarm:
 
     def update_own_points(self, grid: NDArray[np.uint8]) -> None:
         """Re-extract this agent's sparse points (sent) and its denser ones (ICP target)."""
-        self.own_points = extract_points(grid, self.cell_m, POINT_SPACING_M, max_points=MAX_POINTS)
-        self._q_points = extract_points(grid, self.cell_m, OWN_SPACING_M, max_points=OWN_MAX_POINTS)
+        self.own_points = extract_points(
+            grid, self.cell_m, POINT_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=MAX_POINTS
+        )
+        self._q_points = extract_points(
+            grid, self.cell_m, OWN_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=OWN_MAX_POINTS
+        )
 
     def align_one(self, tick: int) -> None:
         """At most one ICP per tick: the neighbour whose turn it is, if it is due."""

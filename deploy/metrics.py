@@ -108,7 +108,7 @@ def rmse(errors_xy: FloatArray) -> float | None:
 
 
 def map_cells_world(
-    grid: NDArray[np.uint8], cell_m: float, start: FloatArray, occupied_below: int = 64
+    grid: NDArray[np.uint8], cell_m: float, start: FloatArray, occupied_below: int = 90
 ) -> FloatArray:
     """World coordinates ``(K, 2)`` of a map's occupied cells (value < ``occupied_below``).
 

@@ -1,0 +1,85 @@
+"""A whole mission in one process, without Zenoh: for tests, benchmarks and algorithm work.
+
+The same world simulation (:class:`world.sim.Simulation`), the same onboard software
+(:class:`agent.onboard.Onboard`) and the same scoring (:class:`deploy.monitor.Scorer`) as a
+real run, stepped in lockstep in one loop, with the same messages between them. What it
+leaves out is the transport: processes, the router, liveliness. A real run with the same seed
+gives the same poses as long as every agent answers every tick.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from agent.onboard import AgentParams, Onboard
+from deploy.monitor import Scorer
+from protocol.messages import SensorFrame, Truth
+from world.sim import SimParams, Simulation
+from world.worldfile import World
+
+
+@dataclass
+class LocalRun:
+    """The result of :func:`fly_local`: the summary and the objects, for inspection."""
+
+    summary: dict[str, Any]
+    sim: Simulation
+    agents: list[Onboard]
+    scorer: Scorer
+
+
+def fly_local(
+    world: World,
+    n_agents: int,
+    seed: int,
+    duration_s: float,
+    sim_params: SimParams | None = None,
+    agent_params: AgentParams | None = None,
+) -> LocalRun:
+    """Fly ``n_agents`` for ``duration_s`` simulated seconds; score like the monitor."""
+    sim = Simulation(world, n_agents, seed, sim_params)
+    agents = [Onboard(i, seed, agent_params) for i in range(n_agents)]
+    scorer = Scorer(world, n_agents, seed)
+    for a in scorer.agents:
+        a.alive = True
+    n_ticks = round(duration_s / sim.p.dt)
+    for tick in range(n_ticks + 1):
+        reading = sim.sense()
+        final = tick == n_ticks
+        scorer.on_truth(_truth(sim, tick, final, reading.est))
+        for i, agent in enumerate(agents):
+            frame = SensorFrame(
+                tick,
+                sim.t_s,
+                i,
+                tuple(int(v) for v in reading.ranges_mm[i]),
+                (float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2])),
+                tuple(reading.inbox[i]),
+            )
+            sp, tel = agent.tick(frame)
+            scorer.on_telemetry(tel)
+            if not final:
+                sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
+        if not final:
+            sim.step()
+    return LocalRun(scorer.summary(wall_seconds=0.0), sim, agents, scorer)
+
+
+def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
+    m = sim.motion
+    return Truth(
+        tick=tick,
+        t_s=sim.t_s,
+        poses=tuple(tuple(float(v) for v in p) for p in m.pose),
+        est=tuple(tuple(float(v) for v in p) for p in est),
+        alive=tuple(bool(a) for a in sim.alive),
+        wall_contacts=m.wall_contacts,
+        uav_contacts=m.uav_contacts,
+        radio=sim.medium.counters(),
+        final=final,
+        radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
+    )
+
