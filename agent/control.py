@@ -331,6 +331,72 @@ def combine_commands(
     return float(vb[0]), float(vb[1]), float(np.clip(u_theta, -s_theta, s_theta))
 
 
+def _wrap1(a: float) -> float:
+    """`wrap_angle` of one float (Python's ``%`` takes the divisor's sign, as ``np.mod``)."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
+def _command_one(
+    pose: XY,
+    target_xy: XY,
+    r_c: float,
+    k_c: float,
+    k_s: float,
+    k_t: float,
+    k_theta: float,
+    s_x: float,
+    s_theta: float,
+    near_guard: bool,
+) -> tuple[FloatArray, float]:
+    """`exploration_command` for one pose, in float math (the same formulas, term by term).
+
+    Numpy's per-call overhead dominates on 2-vectors: this is ~10x cheaper per tick.
+    """
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    tx, ty = float(target_xy[0]), float(target_xy[1])
+    c, s = math.cos(th), math.sin(th)
+    ex, ey = tx - x - r_c * c, ty - y - r_c * s
+    e_th = _wrap1(math.atan2(ey, ex) - th)
+    n = math.sqrt(ex * ex + ey * ey)
+    if n > 0.0:
+        mag = k_c * (1.0 / math.cosh(k_s * e_th) ** 2) * math.tanh(k_t * n)
+        ux, uy = mag * (ex / n), mag * (ey / n)
+        ut = SQRT2 * k_theta * math.sin(0.5 * _wrap1(e_th))
+    else:
+        ux = uy = ut = 0.0
+    if near_guard:
+        rx, ry = tx - x, ty - y
+        d = math.sqrt(rx * rx + ry * ry)
+        if d < r_c:
+            ax, ay = (-rx / d, -ry / d) if d > 1e-9 else (-c, -s)
+            push = k_c * math.tanh(k_t * (r_c - d))
+            ux, uy = push * ax, push * ay
+            e_face = _wrap1(math.atan2(ry, rx) - th)
+            ut = SQRT2 * k_theta * math.sin(0.5 * _wrap1(e_face)) if d > 1e-9 else 0.0
+    nu = math.sqrt(ux * ux + uy * uy)
+    if nu > s_x:
+        ux, uy = ux * (s_x / nu), uy * (s_x / nu)
+    return np.array([ux, uy]), min(max(ut, -s_theta), s_theta)
+
+
+def _repulsion_one(
+    own_xy: XY, others_xy: ArrayLike, radius: float, gain: float, swirl: float
+) -> FloatArray:
+    """`agent_repulsion` in float math over the (few) neighbours, same sums in the same order."""
+    o = np.asarray(others_xy, dtype=np.float64).reshape(-1, 2)
+    if o.shape[0] == 0:
+        return np.zeros(2)
+    x, y = float(own_xy[0]), float(own_xy[1])
+    rx = ry = 0.0
+    for ox, oy in o.tolist():
+        dx, dy = x - ox, y - oy
+        d = math.sqrt(dx * dx + dy * dy)
+        ux, uy = (dx / d, dy / d) if d > 1e-9 else (1.0, 0.0)
+        mag = gain * max(radius - d, 0.0)
+        rx, ry = rx + mag * ux, ry + mag * uy
+    return np.array([rx + swirl * -ry, ry + swirl * rx])
+
+
 def exploration_setpoint(
     pose: XY,
     steer_xy: XY,
@@ -374,18 +440,23 @@ def exploration_setpoint(
     Returns:
         (vx [m/s], vy [m/s], yaw_rate [rad/s, CCW]) in the body frame.
     """
-    u, ut = exploration_command(
-        pose,
-        steer_xy,
-        r_c=r_c,
-        k_c=k_c,
-        k_s=k_s,
-        k_t=k_t,
-        k_theta=k_theta,
-        s_x=s_x,
-        s_theta=s_theta,
-        near_guard=near_guard,
-    )
+    u: FloatArray
+    ut: float | FloatArray
+    if np.ndim(pose) == 1 and np.ndim(steer_xy) == 1:  # one UAV: plain float math
+        u, ut = _command_one(pose, steer_xy, r_c, k_c, k_s, k_t, k_theta, s_x, s_theta, near_guard)
+    else:
+        u, ut = exploration_command(
+            pose,
+            steer_xy,
+            r_c=r_c,
+            k_c=k_c,
+            k_s=k_s,
+            k_t=k_t,
+            k_theta=k_theta,
+            s_x=s_x,
+            s_theta=s_theta,
+            near_guard=near_guard,
+        )
     u2, ut2 = apply_yaw_mode(
         u,
         float(ut),
@@ -395,7 +466,7 @@ def exploration_setpoint(
         scan_turn_rad=scan_turn_rad,
         scan_turn_rate_rad_s=scan_turn_rate_rad_s,
     )
-    rep = agent_repulsion(pose[:2], others_xy, agent_radius_m, agent_gain, agent_swirl)
+    rep = _repulsion_one(pose, others_xy, agent_radius_m, agent_gain, agent_swirl)
     obst = (
         None
         if grid is None

@@ -64,6 +64,39 @@ def cell_to_xy(row: int, col: int, size: int, cell_m: float) -> tuple[float, flo
     return ((col - size / 2 + 0.5) * cell_m, (row - size / 2 + 0.5) * cell_m)
 
 
+def _footprint_cells(
+    size: int,
+    cell_m: float,
+    pose: Sequence[float] | FloatArray,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(rows, cols) of the cells whose centre lies in the footprint, in row-major order.
+
+    Only the rectangle's bounding box (clipped to the map) is tested, in one expression.
+    """
+    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
+    c, s = math.cos(th), math.sin(th)
+    xc, yc = x + r_c * c, y + r_c * s
+    half_diag = 0.5 * math.hypot(w, l)
+    # Bounding box of the rectangle in cell indices, clipped to the map.
+    c0 = max(math.floor((xc - half_diag) / cell_m + size / 2), 0)
+    c1 = min(math.floor((xc + half_diag) / cell_m + size / 2) + 1, size)
+    r0 = max(math.floor((yc - half_diag) / cell_m + size / 2), 0)
+    r1 = min(math.floor((yc + half_diag) / cell_m + size / 2) + 1, size)
+    if c0 >= c1 or r0 >= r1:
+        empty = np.zeros(0, dtype=np.intp)
+        return empty, empty
+    dx = (np.arange(c0, c1, dtype=np.float64) - size / 2 + 0.5) * cell_m - xc  # (C,)
+    dy = (np.arange(r0, r1, dtype=np.float64) - size / 2 + 0.5) * cell_m - yc  # (R,)
+    a1 = dx[None, :] * c + dy[:, None] * s  # projection on v1
+    a2 = -dx[None, :] * s + dy[:, None] * c  # projection on v2
+    eps = 1e-9
+    rr, cc = np.nonzero((np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps))
+    return rr + r0, cc + c0
+
+
 def footprint_mask(
     size: int,
     cell_m: float,
@@ -89,26 +122,14 @@ def footprint_mask(
     Returns:
         ``(size, size)`` bool grid.
     """
-    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(th), math.sin(th)
-    xc, yc = x + r_c * c, y + r_c * s
-    half_diag = 0.5 * math.hypot(w, l)
     mask = np.zeros((size, size), dtype=bool)
-    # Bounding box of the rectangle in cell indices, clipped to the map.
-    c0 = max(math.floor((xc - half_diag) / cell_m + size / 2), 0)
-    c1 = min(math.floor((xc + half_diag) / cell_m + size / 2) + 1, size)
-    r0 = max(math.floor((yc - half_diag) / cell_m + size / 2), 0)
-    r1 = min(math.floor((yc + half_diag) / cell_m + size / 2) + 1, size)
-    if c0 >= c1 or r0 >= r1:
-        return mask
-    dx = (np.arange(c0, c1, dtype=np.float64) - size / 2 + 0.5) * cell_m - xc  # (C,)
-    dy = (np.arange(r0, r1, dtype=np.float64) - size / 2 + 0.5) * cell_m - yc  # (R,)
-    a1 = dx[None, :] * c + dy[:, None] * s  # projection on v1
-    a2 = -dx[None, :] * s + dy[:, None] * c  # projection on v2
-    eps = 1e-9
-    mask[r0:r1, c0:c1] = (np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps)
-    if occlusion_grid is not None:
-        mask &= visible_cells(occlusion_grid, cell_m, (x, y), mask, occupied_threshold)
+    rows, cols = _footprint_cells(size, cell_m, pose, r_c, w, l)
+    if occlusion_grid is not None and rows.size:
+        keep = _visible(
+            occlusion_grid, cell_m, (float(pose[0]), float(pose[1])), rows, cols, occupied_threshold
+        )
+        rows, cols = rows[keep], cols[keep]
+    mask[rows, cols] = True
     return mask
 
 
@@ -141,11 +162,30 @@ def visible_cells(
     ≤ ``occupied_threshold``. All rays are sampled at
     once at a quarter-cell spacing ((cells, samples) index arrays).
     """
-    size = grid.shape[0]
     rows, cols = np.nonzero(mask)
     out = np.zeros_like(mask)
     if rows.size == 0:
         return out
+    keep = _visible(grid, cell_m, origin_xy, rows, cols, occupied_threshold)
+    out[rows[keep], cols[keep]] = True
+    return out
+
+
+def _visible(
+    grid: U8Grid,
+    cell_m: float,
+    origin_xy: Sequence[float] | FloatArray,
+    rows: NDArray[np.intp],
+    cols: NDArray[np.intp],
+    occupied_threshold: int,
+) -> NDArray[np.bool_]:
+    """Which of the (non-empty) cells ``(rows, cols)`` `visible_cells` keeps.
+
+    Samples are compared by flat cell index ``row * size + col``; a sample outside the map
+    (where flat indices would alias other cells) never blocks, and an origin outside the map
+    owns no cell.
+    """
+    size = grid.shape[0]
     ox, oy = float(origin_xy[0]), float(origin_xy[1])
     tx = (cols - size / 2 + 0.5) * cell_m
     ty = (rows - size / 2 + 0.5) * cell_m
@@ -156,16 +196,18 @@ def visible_cells(
     py = oy + f[None, :] * (ty - oy)[:, None]
     pc = np.floor(px / cell_m + size / 2).astype(np.intp)
     pr = np.floor(py / cell_m + size / 2).astype(np.intp)
-    inside = (pc >= 0) & (pc < size) & (pr >= 0) & (pr < size)
+    # unsigned view: negative indices become huge, so one compare per axis tests both bounds
+    inside = (pc.view(np.uintp) < size) & (pr.view(np.uintp) < size)
+    flat = pr * size + pc
+    occ = grid.reshape(-1).take(flat, mode="clip") <= occupied_threshold
+    occ &= inside
     # Samples in the target cell itself or in the origin's cell never block.
-    own = (pr == rows[:, None]) & (pc == cols[:, None])
+    occ &= flat != (rows * size + cols)[:, None]
     o_r, o_c = math.floor(oy / cell_m + size / 2), math.floor(ox / cell_m + size / 2)
-    own |= (pr == o_r) & (pc == o_c)
-    occ = np.zeros(pc.shape, dtype=bool)
-    occ[inside] = grid[pr[inside], pc[inside]] <= occupied_threshold
-    blocked = (occ & ~own).any(axis=1)
-    out[rows[~blocked], cols[~blocked]] = True
-    return out
+    if 0 <= o_r < size and 0 <= o_c < size:
+        occ &= flat != o_r * size + o_c
+    keep: NDArray[np.bool_] = ~occ.any(axis=1)
+    return keep
 
 
 def stamp(m: U8Grid, mask: BoolGrid, k: int) -> None:
@@ -191,21 +233,21 @@ def stamp_poses(
     caller has carried into this agent's frame through the transform chain.
     """
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    for pose in poses:
-        stamp(
-            m,
-            footprint_mask(
-                m.shape[0],
+    size = m.shape[0]
+    value = np.uint8(min(max(int(k), K_MIN), K_MAX))
+    for pose in poses:  # the cells of footprint_mask, stamped without building a full mask
+        rows, cols = _footprint_cells(size, cell_m, pose, r_c, w, l)
+        if occlusion_grid is not None and rows.size:
+            keep = _visible(
+                occlusion_grid,
                 cell_m,
-                pose,
-                r_c,
-                w,
-                l,
-                occlusion_grid=occlusion_grid,
-                occupied_threshold=occupied_threshold,
-            ),
-            k,
-        )
+                (float(pose[0]), float(pose[1])),
+                rows,
+                cols,
+                occupied_threshold,
+            )
+            rows, cols = rows[keep], cols[keep]
+        m[rows, cols] = value
 
 
 def coverage_fraction(m: U8Grid, region: BoolGrid | None = None) -> float:

@@ -24,6 +24,8 @@ from agent.params import ExplorationParams
 
 CANDIDATE_EVERY = 5  # ticks between map snapshots for planning and target checks
 PLAN_EVERY_S = 1.0
+STUCK_S = 1.5  # commanded to move but no progress for this long [s]: stuck
+ESCAPE_S = 1.5  # then back away for this long [s]
 
 
 class Explorer:
@@ -42,6 +44,13 @@ class Explorer:
         self._exclude = np.zeros((size, size), dtype=bool)
         self._tick = 0
         self._plan_grid: NDArray[np.uint8] | None = None
+        self._bumps = np.zeros((size, size), dtype=bool)
+        self.bumps = 0
+        self._last_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._progress_at = 0.0
+        self._progress_xy = (0.0, 0.0)
+        self._escape_until = -math.inf
+        self._escape_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
         c = (np.arange(size) - size / 2 + 0.5) * cell_m
         self._gx, self._gy = np.meshgrid(c, c)
         self.targets_chosen = 0
@@ -83,11 +92,16 @@ class Explorer:
         self._tick += 1
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         th_kw = self._thresholds()
+        if self._escape_until > t_s:
+            return self._escape_cmd
+        if self._stuck(t_s, pose):
+            return self._escape(t_s, pose)
         refresh = self._plan_grid is None or self._tick % CANDIDATE_EVERY == 0
         if refresh:
             # plan on a snapshot of the map, refreshed twice a second: the planners' distance
-            # transforms are then computed once per snapshot (agent.target memoises them)
-            self._plan_grid = grid.copy()
+            # transforms are then computed once per snapshot (agent.target memoises them);
+            # places where the UAV got stuck stay obstacles
+            self._plan_grid = np.where(self._bumps, np.uint8(0), grid)
         grid = self._plan_grid
         assert grid is not None
         if self.target is None or refresh:
@@ -118,7 +132,7 @@ class Explorer:
             grid, self.cell_m, (x, y), self.target, self._path, r_c=p.r_c, **th_kw  # type: ignore[arg-type]
         )
         since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
-        return ct.exploration_setpoint(
+        cmd = ct.exploration_setpoint(
             pose,
             steer,
             beams_m,
@@ -145,6 +159,39 @@ class Explorer:
             cell_m=self.cell_m,
             occupied_threshold=p.occupied_threshold,
         )
+        self._last_cmd = cmd
+        return cmd
+
+    def _stuck(self, t_s: float, pose: NDArray[np.float64]) -> bool:
+        """Commanded to fly for ``STUCK_S`` but not moving: something the beams miss (a door
+        jamb between two beams, a wall end) holds the UAV."""
+        vx, vy, _ = self._last_cmd
+        if math.hypot(vx, vy) < 0.1:
+            self._progress_at, self._progress_xy = t_s, (float(pose[0]), float(pose[1]))
+            return False
+        if math.hypot(pose[0] - self._progress_xy[0], pose[1] - self._progress_xy[1]) > 0.05:
+            self._progress_at, self._progress_xy = t_s, (float(pose[0]), float(pose[1]))
+            return False
+        return t_s - self._progress_at > STUCK_S
+
+    def _escape(self, t_s: float, pose: NDArray[np.float64]) -> tuple[float, float, float]:
+        """Mark the blocked place as an obstacle, back away from it, choose a new target."""
+        vx, vy, _ = self._last_cmd
+        speed = math.hypot(vx, vy)
+        th = float(pose[2])
+        # the obstacle lies where the UAV was pushing: one UAV radius and a half ahead
+        wx = (vx * math.cos(th) - vy * math.sin(th)) / speed
+        wy = (vx * math.sin(th) + vy * math.cos(th)) / speed
+        bx, by = float(pose[0]) + 0.08 * wx, float(pose[1]) + 0.08 * wy
+        self._bumps |= np.hypot(self._gx - bx, self._gy - by) <= 0.1
+        self.bumps += 1
+        self._escape_until = t_s + ESCAPE_S
+        self._escape_cmd = (-0.15 * vx / speed, -0.15 * vy / speed, 0.0)
+        self._progress_at, self._progress_xy = t_s + ESCAPE_S, (float(pose[0]), float(pose[1]))
+        self._last_cmd = self._escape_cmd
+        self.target = None
+        self._plan_grid = None
+        return self._escape_cmd
 
     def _retarget(
         self, t_s: float, pose: NDArray[np.float64], grid: NDArray[np.uint8], elapsed: float
@@ -184,5 +231,5 @@ class Explorer:
         self._planned_at = -math.inf
 
     def state_bytes(self) -> int:
-        """Bytes of exploration state on the UAV: the coverage map and the excluded cells (bits)."""
-        return int(self.coverage.nbytes + self._exclude.size // 8 + 64)
+        """Bytes on the UAV: the coverage map, excluded and bumped cells (bits), target state."""
+        return int(self.coverage.nbytes + 2 * (self._exclude.size // 8) + 64)

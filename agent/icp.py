@@ -74,6 +74,34 @@ def indices_to_points(indices: ArrayLike, size: int, cell_m: float) -> FloatArra
     return cells_to_points(idx // size, idx % size, size, cell_m)
 
 
+def refine_subcell(points: ArrayLike, grid: NDArray[np.uint8], cell_m: float) -> FloatArray:
+    """Move each point to the darkness-weighted centroid of the 3 × 3 cells around it.
+
+    tinySLAM draws a wall as a trough a few cells wide (the hole function); its darkest line
+    lies anywhere within a cell, not on cell centres. The centroid of ``255 − value`` over
+    the cells around an extracted obstacle cell recovers that sub-cell position, removing
+    most of the up-to-half-a-cell bias that quantised points carry into ICP.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return p.copy()
+    size = grid.shape[0]
+    r, c, _ = points_to_cells(p, size, cell_m)
+    offs = np.arange(-1, 2)
+    rr = np.clip(r[:, None, None] + offs[None, :, None], 0, size - 1)
+    cc = np.clip(c[:, None, None] + offs[None, None, :], 0, size - 1)
+    w = 255.0 - grid[rr, cc].astype(np.float64)  # (K, 3, 3) darkness
+    w = np.maximum(w - (255.0 - 127.0), 0.0)  # only darker than unknown counts
+    total = w.sum(axis=(1, 2))
+    cx = (cc - size / 2.0 + 0.5) * cell_m
+    cy = (rr - size / 2.0 + 0.5) * cell_m
+    ok = total > 0
+    out = p.copy()
+    out[ok, 0] = (w * cx).sum(axis=(1, 2))[ok] / total[ok]
+    out[ok, 1] = (w * cy).sum(axis=(1, 2))[ok] / total[ok]
+    return out
+
+
 # --------------------------------------------------------------------------------------------
 # Sparse point extraction (the paper)
 # --------------------------------------------------------------------------------------------
@@ -320,20 +348,27 @@ def _closest(
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
     """For each point of X: the closest point on Q's polyline, the distance [m], whether it
     falls inside a segment (not at a vertex), and the segment index. Vectorised over the
-    ``(len(X), M)`` point-segment pairs."""
-    a = model.segments[:, :2]
-    dv = model.segments[:, 2:] - a
-    L2 = (dv * dv).sum(axis=1)
-    w = X[:, None, :] - a[None, :, :]
-    u = np.clip((w * dv[None]).sum(axis=2) / np.maximum(L2, 1e-12), 0.0, 1.0)
-    c = a[None] + u[..., None] * dv[None]
-    e = X[:, None, :] - c
-    d2 = (e * e).sum(axis=2)
+    ``(len(X), M)`` point-segment pairs, x and y as separate ``(len(X), M)`` planes (the same
+    arithmetic as on ``(len(X), M, 2)`` arrays, without reductions over a length-2 axis)."""
+    seg = model.segments
+    ax, ay = seg[:, 0], seg[:, 1]
+    dvx, dvy = seg[:, 2] - ax, seg[:, 3] - ay
+    L2 = dvx * dvx + dvy * dvy
+    xx, xy = X[:, 0:1], X[:, 1:2]
+    wx, wy = xx - ax, xy - ay
+    u = wx * dvx
+    u += wy * dvy
+    u /= np.maximum(L2, 1e-12)
+    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
+    ex = xx - (ax + u * dvx)
+    ey = xy - (ay + u * dvy)
+    d2 = ex * ex
+    d2 += ey * ey
     k = np.argmin(d2, axis=1)
     r = np.arange(len(X))
     uk = u[r, k]
     inside = (uk > 1e-9) & (uk < 1.0 - 1e-9) & (L2[k] > 0)
-    cp: FloatArray = c[r, k]
+    cp: FloatArray = np.stack([ax[k] + uk * dvx[k], ay[k] + uk * dvy[k]], axis=1)
     dist: FloatArray = np.sqrt(d2[r, k])
     return cp, dist, inside, k
 

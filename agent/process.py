@@ -46,10 +46,13 @@ def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threa
     idle = 0.0
     timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
-        while not stop.is_set() and not world_gone.is_set() and idle < IDLE_TIMEOUT_S:
+        while not stop.is_set() and idle < IDLE_TIMEOUT_S:
             try:
-                data = frames.get(timeout=0.25)
+                # once the world is gone, answer what is queued (its final frame) and stop
+                data = frames.get(timeout=0.0 if world_gone.is_set() else 0.25)
             except queue.Empty:
+                if world_gone.is_set():
+                    break
                 idle += 0.25
                 continue
             idle = 0.0

@@ -27,7 +27,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent import chain
-from agent.icp import align, extract_points, indices_to_points, points_to_indices
+from agent.icp import (
+    align,
+    extract_points,
+    indices_to_points,
+    points_to_indices,
+    refine_subcell,
+)
 from protocol.radio import (
     PointSetAssembler,
     PointsChunk,
@@ -54,6 +60,9 @@ REFINE_JUMP_M = 0.3
 REFINE_JUMP_RAD = math.radians(5.0)
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
 MIN_OWN_POINTS = 12
+MIN_INLIERS = 8  # sparse sets early on are small; confirmation guards against wrong fits
+RADIO_LATTICE = 2  # points travel as cell indices of a lattice this many times finer than
+# the map (5 cm for 10 cm cells; 200 × 200 indices still fit the packets' uint16)
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
 
 
@@ -116,12 +125,14 @@ class Swarm:
 
     def update_own_points(self, grid: NDArray[np.uint8]) -> None:
         """Re-extract this agent's sparse points (sent) and its denser ones (ICP target)."""
-        self.own_points = extract_points(
+        sparse = extract_points(
             grid, self.cell_m, POINT_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=MAX_POINTS
         )
-        self._q_points = extract_points(
+        dense = extract_points(
             grid, self.cell_m, OWN_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=OWN_MAX_POINTS
         )
+        self.own_points = refine_subcell(sparse, grid, self.cell_m)
+        self._q_points = refine_subcell(dense, grid, self.cell_m)
 
     def align_one(self, tick: int) -> None:
         """At most one ICP per tick: the neighbour whose turn it is, if it is due."""
@@ -142,7 +153,11 @@ class Swarm:
             self._rr = (self._rr + k + 1) % len(senders)
             nb.tried_at = tick
             nb.aligned_set = set_id
-            P = indices_to_points(np.asarray(cells, dtype=np.int64), self.size, self.cell_m)
+            P = indices_to_points(
+                np.asarray(cells, dtype=np.int64),
+                self.size * RADIO_LATTICE,
+                self.cell_m / RADIO_LATTICE,
+            )
             self._align(j, nb, P, held.T if held is not None else None, tick, set_id)
             return
 
@@ -157,13 +172,20 @@ class Swarm:
     ) -> None:
         self.alignments += 1
         if held is not None:
-            a = align(P, self._q_points, held, search_xy_m=0.0, search_theta=0.0)
+            a = align(
+                P, self._q_points, held, search_xy_m=0.0, search_theta=0.0, min_inliers=MIN_INLIERS
+            )
             if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
                 self.accepted += 1
                 self.chain.add(self.uav, j, a.T, tick, a.residual_m)
             return
         init = self.chain.resolve(self.uav, j, tick)
-        a = align(P, self._q_points, init if init is not None else chain.identity())
+        a = align(
+            P,
+            self._q_points,
+            init if init is not None else chain.identity(),
+            min_inliers=MIN_INLIERS,
+        )
         if not a.accepted:
             return
         self.accepted += 1
@@ -204,7 +226,9 @@ class Swarm:
         phase = tick + self.uav
         if phase % POINTS_EVERY == 0 and len(self.own_points) >= MIN_OWN_POINTS:
             self._set_id = (self._set_id + 1) % 256
-            cells = points_to_indices(self.own_points, self.size, self.cell_m)
+            cells = points_to_indices(
+                self.own_points, self.size * RADIO_LATTICE, self.cell_m / RADIO_LATTICE
+            )
             out += encode_points(self.uav, self._set_id, [int(c) for c in cells])
         if phase % TRANSFORMS_EVERY == TRANSFORMS_EVERY // 2:
             for e in self.chain.edges():

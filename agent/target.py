@@ -78,6 +78,24 @@ def traversable_mask(
 
 
 _TRAV_CACHE: dict[tuple[object, ...], BoolGrid] = {}
+_MEMO: dict[tuple[object, ...], object] = {}
+_MEMO_SIZE = 16
+
+
+def _grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
+    """A key for memoising on a map's content (bytes hash and shape)."""
+    return (hash(grid.tobytes()), grid.shape, grid.dtype.str)
+
+
+def _memo_get(key: tuple[object, ...]) -> object | None:
+    return _MEMO.get(key)
+
+
+def _memo_put(key: tuple[object, ...], value: object) -> None:
+    """Keep the last ``_MEMO_SIZE`` results (planners reuse one map snapshot for a tick)."""
+    if len(_MEMO) >= _MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[key] = value
 
 
 def _traversable(
@@ -145,16 +163,27 @@ def candidate_mask(
 
     ``reachable`` may pass a precomputed `reachable_mask` to save its cost.
     """
+    key: tuple[object, ...] | None = None
     if reachable is None:
-        reachable = reachable_mask(
-            grid,
-            cell_m,
-            uav_xy,
-            free_threshold=free_threshold,
-            occupied_threshold=occupied_threshold,
-            inflate_m=inflate_m,
-            snap_m=snap_m,
-        )
+        # The result depends on the UAV only through the component it snaps into: memoise
+        # on (map, thresholds, that component's seed-independent id).
+        trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+        seed = snap_to_mask(trav, uav_xy, cell_m, snap_m)
+        if seed is None:
+            return np.zeros_like(trav)
+        gk = (_grid_key(grid), cell_m, free_threshold, occupied_threshold, inflate_m)
+        labels8 = _memo_get(("label8", *gk))
+        if labels8 is None:
+            labels8, _ = ndimage.label(trav, structure=_EIGHT)
+            _memo_put(("label8", *gk), labels8)
+        assert isinstance(labels8, np.ndarray)
+        comp = int(labels8[seed])
+        key = ("cand", *gk, comp)
+        hit = _memo_get(key)
+        if hit is not None:
+            assert isinstance(hit, np.ndarray)
+            return hit.copy()  # callers may edit the mask in place
+        reachable = labels8 == comp
     if not reachable.any():
         return np.zeros_like(reachable)
     free = grid >= free_threshold
@@ -163,6 +192,8 @@ def candidate_mask(
     comps = comps[comps > 0]
     d = ndimage.distance_transform_edt(~reachable) * cell_m
     out: BoolGrid = free & np.isin(labels, comps) & (d <= inflate_m + cell_m + 1e-9)
+    if key is not None:
+        _memo_put(key, out.copy())
     return out
 
 
@@ -207,6 +238,11 @@ def distance_field(
     Returns the ``(rows, cols)`` distances (``inf`` where unreachable) and the predecessor
     of every cell as a flat cell index ``row·cols + col`` (−1 for none / the start).
     """
+    key = ("dist", _grid_key(trav), cell_m, int(start_rc[0]), int(start_rc[1]))
+    hit = _memo_get(key)
+    if hit is not None:  # choose_target and plan_path search from the same cell in one tick
+        assert isinstance(hit, tuple)
+        return hit[0].copy(), hit[1].copy()
     g, ids = _grid_graph(trav, cell_m)
     node_cells = np.flatnonzero(trav)
     dist_n, pred_n = dijkstra(
@@ -217,7 +253,9 @@ def distance_field(
     pred = np.full(trav.size, -1, dtype=np.intp)
     has = pred_n >= 0
     pred[node_cells[has]] = node_cells[pred_n[has]]
-    return dist.reshape(trav.shape), pred
+    dist2d = dist.reshape(trav.shape)
+    _memo_put(key, (dist2d.copy(), pred.copy()))
+    return dist2d, pred
 
 
 def geodesic_distance(

@@ -114,7 +114,17 @@ def main() -> int:
         file=sys.stderr,
         flush=True,
     )
-    results["mission_two_rooms_3_agents_180s"] = mission()
+    results["mission_two_rooms_3_agents_180s"] = mission(seeds=(0, 1, 2, 3, 4))
+    shared = HERE.parent.parent / "shared" / "worlds" / "houseexpo"
+    others = ["office"] + [
+        str(shared / f"houseexpo_{h}.json")
+        for h in ("4debe413", "604846b5", "f841045c")
+        if (shared / f"houseexpo_{h}.json").exists()
+    ]
+    for world in others:
+        name = Path(world).stem
+        print(f"bench: {name} (4 agents, 240 s) ...", file=sys.stderr, flush=True)
+        results[f"mission_{name}_4_agents_240s"] = mission(world, 4, 240.0, seeds=(0,))
     out = HERE / "results.json"
     out.write_text(json.dumps(results, indent=2) + "\n")
     print(json.dumps(results, indent=2))

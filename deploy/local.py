@@ -61,8 +61,7 @@ def fly_local(
             )
             sp, tel = agent.tick(frame)
             scorer.on_telemetry(tel)
-            if not final:
-                sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
+            sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
         if not final:
             sim.step()
     return LocalRun(scorer.summary(wall_seconds=0.0), sim, agents, scorer)
