@@ -213,3 +213,24 @@ def test_that_a_wall_corner_seen_only_in_the_map_stops_motion_toward_it() -> Non
         map_obstacle_world=obst, s_x=0.3, s_theta=1.0,
     )  # fmt: skip
     assert vx * obst[0][0] + vy * obst[0][1] < 0.0
+
+
+def test_that_the_one_uav_setpoint_path_matches_the_batched_law() -> None:
+    # exploration_setpoint evaluates one pose in float math; it must equal the numpy laws.
+    from agent.control import agent_repulsion, combine_commands, exploration_command
+
+    rng = np.random.default_rng(7)
+    kw = {"r_c": 0.5, "k_c": 0.3, "k_s": 1.5, "k_t": 6.0, "k_theta": 0.7, "s_x": 0.3}
+    for i in range(300):
+        pose = rng.uniform(-3.0, 3.0, 3)
+        target = pose[:2] + rng.normal(0.0, 0.3 if i % 2 else 2.0, 2)
+        ranges = rng.uniform(0.1, 2.0, 4)
+        others = rng.uniform(-3.0, 3.0, (i % 3, 2))
+        got = exploration_setpoint(pose, target, ranges, others, np.inf, s_theta=1.0, **kw)
+        u, ut = exploration_command(pose, target, s_theta=1.0, **kw)
+        rep = agent_repulsion(pose[:2], others, 0.8, 1.0, 0.3)
+        want = combine_commands(
+            u, float(ut), float(pose[2]), ranges, lrf_threshold_m=0.35, lrf_gain=1.5,
+            repulsion_world=rep, s_x=0.3, s_theta=1.0,
+        )  # fmt: skip
+        np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)

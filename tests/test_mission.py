@@ -176,3 +176,24 @@ def _interrupt_when_flying(proc: subprocess.Popen[bytes]) -> int:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_that_the_run_leaves_a_recording_and_a_report_with_every_agent(mission_60s: Any) -> None:
+    from rerun.chunk import RrdReader
+
+    _, _, out = mission_60s
+    paths = {c.entity_path.lstrip("/") for c in RrdReader(out / "recording.rrd").stream().to_chunks()}
+    for i in range(3):
+        assert f"world/uav/{i}" in paths
+        assert f"agent/{i}/map" in paths
+        assert f"agent/{i}/pose" in paths
+    assert (out / "report.png").stat().st_size > 20_000
+
+
+def test_that_every_agent_hears_the_others_and_places_them(mission_60s: Any) -> None:
+    _, s, _ = mission_60s
+    for a in s["per_agent"]:
+        assert a["radio_packets_sent"] > 500
+        assert a["radio_packets_received"] > 500
+    assert s["radio"]["packets_delivered"] > 0
+    assert len(s["icp"]["pairs"]) >= 4

@@ -185,3 +185,26 @@ def test_that_four_beam_slam_beats_drifting_odometry_in_two_rooms() -> None:
     assert min(odom_errs) > 0.12  # the flow deck alone drifts tens of centimetres
     for e, o in zip(errs, odom_errs, strict=True):
         assert e < 0.07 and e < 0.4 * o
+
+
+def test_that_the_bilinear_score_is_the_mean_of_per_point_bilinear_reads() -> None:
+    from agent.slam import padded, score_poses
+
+    rng = np.random.default_rng(4)
+    g = rng.integers(0, 256, (20, 20)).astype(np.uint8)
+    gp = padded(g).astype(np.float64)
+    pts = rng.uniform(-0.5, 0.5, (7, 2))  # inside the map: no clipping
+    poses = rng.normal(0.0, 0.1, (5, 3))
+    got = score_poses(padded(g), 0.1, pts, poses, "bilinear")
+    for pose, s in zip(poses, got, strict=True):
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        vals = []
+        for px, py in pts:  # cell coordinates of the padded map, centres at +0.5
+            x = (pose[0] + c * px - sn * py) / 0.1 + 10 + 2 - 0.5
+            y = (pose[1] + sn * px + c * py) / 0.1 + 10 + 2 - 0.5
+            x0, y0 = math.floor(x), math.floor(y)
+            fx, fy = x - x0, y - y0
+            v0 = gp[y0, x0] * (1 - fx) + gp[y0, x0 + 1] * fx
+            v1 = gp[y0 + 1, x0] * (1 - fx) + gp[y0 + 1, x0 + 1] * fx
+            vals.append(v0 * (1 - fy) + v1 * fy)
+        assert abs(s - float(np.mean(vals))) < 1e-3  # float32 reads: ~1e-5 of a level
