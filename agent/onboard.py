@@ -62,8 +62,15 @@ class Onboard:
         self.radio_received = 0
         self.rejected = 0
         self.synced = False
+        self._others: dict[int, tuple[float, float, float]] = {}
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry]:
+        """One whole tick: :meth:`decide`, then :meth:`finish`."""
+        sp = self.decide(frame)
+        return sp, self.finish(frame)
+
+    def decide(self, frame: SensorFrame) -> Setpoint:
+        """Steps 1–2 and 4–6: what the UAV must be told this tick, as soon as possible."""
         tick, t_s = frame.tick, frame.t_s
         # 1. sense
         beams = ranges_m(frame.ranges_mm)
@@ -75,11 +82,10 @@ class Onboard:
             dtype=np.float64,
         )
         grid = self.slam.grid
-        # 3. align with the neighbours
-        if (tick + self.uav) % 10 == 0:
-            self.swarm.update_own_points(grid)
-        self.swarm.align_one(tick)
+        # 3. (alignment runs in `finish`, after the setpoint has gone: the others' positions
+        # come from the transforms held at the end of the previous tick)
         others = self.swarm.others(tick)
+        self._others = others
         # 4. cover: own footprint and the others' through the chain
         poses = np.array([self.pose, *others.values()], dtype=np.float64).reshape(-1, 3)
         self.explorer.stamp(t_s, poses, grid)
@@ -96,8 +102,16 @@ class Onboard:
         radio = tuple(self.swarm.outgoing(tick, own))
         self.radio_sent += len(radio)
         self.radio_bytes += sum(len(r) for r in radio)
-        sp = Setpoint(tick, self.uav, float(vx), float(vy), float(yaw_rate), radio)
-        return sp, self._telemetry(tick, own, others)
+        return Setpoint(tick, self.uav, float(vx), float(vy), float(yaw_rate), radio)
+
+    def finish(self, frame: SensorFrame) -> Telemetry:
+        """Step 3 — align with the neighbours (at most one ICP) — and the telemetry."""
+        tick = frame.tick
+        if (tick + self.uav) % 10 == 0:
+            self.swarm.update_own_points(self.slam.grid)
+        self.swarm.align_one(tick)
+        own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
+        return self._telemetry(tick, own, self._others)
 
     def _telemetry(
         self, tick: int, own: tuple[float, float, float], others: dict[int, tuple[float, float, float]]

@@ -65,10 +65,10 @@ def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threa
                 onboard.rejected += 1
                 continue
             t0 = time.perf_counter()
-            sp, tel = onboard.tick(frame)
+            sp = onboard.decide(frame)
             t1 = time.perf_counter()
-            sp_pub.put(sp.encode())
-            tel_pub.put(tel.encode())
+            sp_pub.put(sp.encode())  # the world waits for this; the rest can follow
+            tel_pub.put(onboard.finish(frame).encode())
             timing["tick_s"] += t1 - t0
             timing["publish_s"] += time.perf_counter() - t1
             timing["ticks"] += 1
