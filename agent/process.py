@@ -16,7 +16,7 @@ import time
 
 import zenoh
 
-from agent.onboard import Onboard
+from agent.onboard import AgentParams, Onboard
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, decode_as
@@ -25,7 +25,14 @@ from protocol.zconfig import open_client
 IDLE_TIMEOUT_S = 30.0
 
 
-def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threading.Event) -> int:
+def run_agent(
+    session: zenoh.Session,
+    run: str,
+    uav: int,
+    seed: int,
+    stop: threading.Event,
+    map_size: int = 100,
+) -> int:
     frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
     world_gone = threading.Event()
 
@@ -42,7 +49,7 @@ def run_agent(session: zenoh.Session, run: str, uav: int, seed: int, stop: threa
     sp_pub = session.declare_publisher(keys.setpoint(run, uav), congestion_control=block, express=True)
     tel_pub = session.declare_publisher(keys.telemetry(run, uav), congestion_control=block, express=True)
     token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
-    onboard = Onboard(uav, seed)
+    onboard = Onboard(uav, seed, AgentParams(map_size=map_size))
     idle = 0.0
     timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
@@ -86,6 +93,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--run", required=True)
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--map-size", type=int, default=100, help="SLAM map side [cells of 10 cm]")
     return p
 
 
@@ -94,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     die_with_parent()
     stop = stop_on_signals()
     with open_client(args.connect) as session:
-        return run_agent(session, args.run, args.id, args.seed, stop)
+        return run_agent(session, args.run, args.id, args.seed, stop, args.map_size)
 
 
 if __name__ == "__main__":

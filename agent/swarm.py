@@ -61,8 +61,13 @@ REFINE_JUMP_RAD = math.radians(5.0)
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
 MIN_OWN_POINTS = 12
 MIN_INLIERS = 8  # sparse sets early on are small; confirmation guards against wrong fits
-RADIO_LATTICE = 2  # points travel as cell indices of a lattice this many times finer than
-# the map (5 cm for 10 cm cells; 200 × 200 indices still fit the packets' uint16)
+LATTICE_MAX = 256  # points travel as cell indices (uint16) of a lattice of at most 256 × 256:
+# twice as fine as a 100 × 100 map (5 cm for 10 cm cells), coarser than the map beyond 256
+
+
+def lattice_side(size: int) -> int:
+    """Side of the radio's point lattice for a ``size`` × ``size`` map."""
+    return min(2 * size, LATTICE_MAX)
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
 
 
@@ -83,6 +88,8 @@ class Swarm:
         self.uav = uav
         self.size = size
         self.cell_m = cell_m
+        self._lat = lattice_side(size)
+        self._lat_cell = size * cell_m / self._lat
         self.chain = chain.TransformChain(uav)
         self.assembler = PointSetAssembler()
         self.neighbours: dict[int, _Neighbour] = {}
@@ -153,11 +160,7 @@ class Swarm:
             self._rr = (self._rr + k + 1) % len(senders)
             nb.tried_at = tick
             nb.aligned_set = set_id
-            P = indices_to_points(
-                np.asarray(cells, dtype=np.int64),
-                self.size * RADIO_LATTICE,
-                self.cell_m / RADIO_LATTICE,
-            )
+            P = indices_to_points(np.asarray(cells, dtype=np.int64), self._lat, self._lat_cell)
             self._align(j, nb, P, held.T if held is not None else None, tick, set_id)
             return
 
@@ -226,9 +229,7 @@ class Swarm:
         phase = tick + self.uav
         if phase % POINTS_EVERY == 0 and len(self.own_points) >= MIN_OWN_POINTS:
             self._set_id = (self._set_id + 1) % 256
-            cells = points_to_indices(
-                self.own_points, self.size * RADIO_LATTICE, self.cell_m / RADIO_LATTICE
-            )
+            cells = points_to_indices(self.own_points, self._lat, self._lat_cell)
             out += encode_points(self.uav, self._set_id, [int(c) for c in cells])
         if phase % TRANSFORMS_EVERY == TRANSFORMS_EVERY // 2:
             for e in self.chain.edges():

@@ -86,6 +86,20 @@ class World:
     starts: NDArray[np.float64]
     free: FreeSpace
 
+    def map_cells_needed(self, n_agents: int, cell_m: float = 0.1, minimum: int = 100) -> int:
+        """Side (cells, a multiple of 10) of a square map centred on each of the first
+        ``n_agents`` starts, aligned with its heading, that holds the whole floor plan."""
+        x0, y0, x1, y1 = self.bounds
+        corners = np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+        half = 0.0
+        for sx, sy, yaw in self.starts[:n_agents]:
+            c, s = math.cos(yaw), math.sin(yaw)
+            d = corners - (sx, sy)
+            local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+            half = max(half, float(np.abs(local).max()))
+        cells = math.ceil((2.0 * half + 0.2) / cell_m / 10.0) * 10
+        return max(minimum, cells)
+
     @property
     def bounds(self) -> tuple[float, float, float, float]:
         """``(xmin, ymin, xmax, ymax)`` of the walls [m]."""
