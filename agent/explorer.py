@@ -55,14 +55,6 @@ class Explorer:
         self._gx, self._gy = np.meshgrid(c, c)
         self.targets_chosen = 0
 
-    def _thresholds(self) -> dict[str, float | int]:
-        p = self.p
-        return {
-            "free_threshold": p.free_threshold,
-            "occupied_threshold": p.occupied_threshold,
-            "inflate_m": p.inflate_m,
-        }
-
     def stamp(self, t_s: float, poses: NDArray[np.float64], grid: NDArray[np.uint8]) -> None:
         """Stamp the footprints of ``poses`` ``(K, 3)`` (own first, then others) at time ``t_s``."""
         p = self.p
@@ -90,8 +82,8 @@ class Explorer:
         """The body-frame setpoint (vx [m/s], vy [m/s], yaw rate [rad/s]) for this tick."""
         p = self.p
         self._tick += 1
-        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-        th_kw = self._thresholds()
+        x, y = float(pose[0]), float(pose[1])
+        ft, ot, inflate = p.free_threshold, p.occupied_threshold, p.inflate_m
         if self._escape_until > t_s:
             return self._escape_cmd
         if self._stuck(t_s, pose):
@@ -101,11 +93,20 @@ class Explorer:
             # plan on a snapshot of the map, refreshed twice a second: the planners' distance
             # transforms are then computed once per snapshot (agent.target memoises them);
             # places where the UAV got stuck stay obstacles
-            self._plan_grid = np.where(self._bumps, np.uint8(0), grid)
-        grid = self._plan_grid
-        assert grid is not None
+            self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
+        plan = self._plan_grid
+        assert plan is not None
+        grid = plan
         if self.target is None or refresh:
-            cand = tg.candidate_mask(grid, self.cell_m, (x, y), snap_m=p.snap_m, **th_kw)  # type: ignore[arg-type]
+            cand = tg.candidate_mask(
+                grid,
+                self.cell_m,
+                (x, y),
+                free_threshold=ft,
+                occupied_threshold=ot,
+                inflate_m=inflate,
+                snap_m=p.snap_m,
+            )
             elapsed = t_s - self._chosen_at
             if tg.needs_retarget(
                 self.target,
@@ -119,17 +120,36 @@ class Explorer:
                 timeout_s=p.retarget_timeout_s,
                 candidates=cand,
                 snap_m=p.snap_m,
-                **th_kw,  # type: ignore[arg-type]
+                free_threshold=ft,
+                occupied_threshold=ot,
+                inflate_m=inflate,
             ):
                 self._retarget(t_s, pose, grid, elapsed)
         if self.target is None:
             # nothing known to explore yet: turn in place so the beams sweep the room
             return 0.0, 0.0, 0.5 * p.s_theta
         if t_s - self._planned_at >= PLAN_EVERY_S:
-            self._path = tg.plan_path(grid, (x, y), self.target, self.cell_m, snap_m=p.snap_m, **th_kw)  # type: ignore[arg-type]
+            self._path = tg.plan_path(
+                grid,
+                (x, y),
+                self.target,
+                self.cell_m,
+                free_threshold=ft,
+                occupied_threshold=ot,
+                inflate_m=inflate,
+                snap_m=p.snap_m,
+            )
             self._planned_at = t_s
         steer = tg.steer_point(
-            grid, self.cell_m, (x, y), self.target, self._path, r_c=p.r_c, **th_kw  # type: ignore[arg-type]
+            grid,
+            self.cell_m,
+            (x, y),
+            self.target,
+            self._path,
+            r_c=p.r_c,
+            free_threshold=ft,
+            occupied_threshold=ot,
+            inflate_m=inflate,
         )
         since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
         cmd = ct.exploration_setpoint(

@@ -114,7 +114,10 @@ class Onboard:
         return self._telemetry(tick, own, self._others)
 
     def _telemetry(
-        self, tick: int, own: tuple[float, float, float], others: dict[int, tuple[float, float, float]]
+        self,
+        tick: int,
+        own: tuple[float, float, float],
+        others: dict[int, tuple[float, float, float]],
     ) -> Telemetry:
         with_maps = (tick + self.uav) % TELEMETRY_MAP_EVERY == 0
         target = self.explorer.target

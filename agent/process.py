@@ -46,8 +46,12 @@ def run_agent(
     block = zenoh.CongestionControl.BLOCK
     sub = session.declare_subscriber(keys.sensor(run, uav), on_frame)
     wsub = session.liveliness().declare_subscriber(keys.alive(run, "world", 0), on_world)
-    sp_pub = session.declare_publisher(keys.setpoint(run, uav), congestion_control=block, express=True)
-    tel_pub = session.declare_publisher(keys.telemetry(run, uav), congestion_control=block, express=True)
+    sp_pub = session.declare_publisher(
+        keys.setpoint(run, uav), congestion_control=block, express=True
+    )
+    tel_pub = session.declare_publisher(
+        keys.telemetry(run, uav), congestion_control=block, express=True
+    )
     token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
     onboard = Onboard(uav, seed, AgentParams(map_size=map_size))
     idle = 0.0

@@ -35,8 +35,8 @@ from agent.icp import (
     refine_subcell,
 )
 from protocol.radio import (
-    PointSetAssembler,
     PointsChunk,
+    PointSetAssembler,
     PosePacket,
     RadioDecodeError,
     TransformPacket,
@@ -68,6 +68,8 @@ LATTICE_MAX = 256  # points travel as cell indices (uint16) of a lattice of at m
 def lattice_side(size: int) -> int:
     """Side of the radio's point lattice for a ``size`` × ``size`` map."""
     return min(2 * size, LATTICE_MAX)
+
+
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
 
 
@@ -136,7 +138,11 @@ class Swarm:
             grid, self.cell_m, POINT_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=MAX_POINTS
         )
         dense = extract_points(
-            grid, self.cell_m, OWN_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=OWN_MAX_POINTS
+            grid,
+            self.cell_m,
+            OWN_SPACING_M,
+            occupied_below=OCCUPIED_BELOW,
+            max_points=OWN_MAX_POINTS,
         )
         self.own_points = refine_subcell(sparse, grid, self.cell_m)
         self._q_points = refine_subcell(dense, grid, self.cell_m)
@@ -192,8 +198,10 @@ class Swarm:
         if not a.accepted:
             return
         self.accepted += 1
-        if nb.candidate is not None and nb.candidate_set != set_id and _close(
-            a.T, nb.candidate, CONFIRM_M, CONFIRM_RAD
+        if (
+            nb.candidate is not None
+            and nb.candidate_set != set_id
+            and _close(a.T, nb.candidate, CONFIRM_M, CONFIRM_RAD)
         ):
             self.confirmed += 1
             self.chain.add(self.uav, j, a.T, tick, a.residual_m)
@@ -244,8 +252,11 @@ class Swarm:
     def state_bytes(self) -> int:
         """Bytes on the UAV: point sets (2 B a cell), neighbours' poses, the chain's edges."""
         held = sum(len(self.assembler.cells(s)) for s in self.assembler.senders())
-        return int(2 * (len(self.own_points) + held) + 16 * len(self.neighbours)
-                   + 24 * len(self.chain.edges()))
+        return int(
+            2 * (len(self.own_points) + held)
+            + 16 * len(self.neighbours)
+            + 24 * len(self.chain.edges())
+        )
 
 
 def _close(a: NDArray[np.float64], b: NDArray[np.float64], dist_m: float, rad: float) -> bool:

@@ -140,6 +140,12 @@ def _run(args: argparse.Namespace) -> int:
         faults = Path(args.faults)
         if not faults.is_file():
             raise BadInputError(f"--faults {args.faults}: no such file")
+        from world.faults import FaultError, load_faults
+
+        try:
+            load_faults(faults, agents)
+        except FaultError as exc:
+            raise BadInputError(f"--faults {exc}") from None
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     opts = RunOptions(
         world=args.world,

@@ -5,6 +5,13 @@ launcher (``PR_SET_PDEATHSIG``), and logs its stderr to ``<out>/logs/<role>.log`
 launcher keeps going when an agent dies and reports it; on Ctrl-C, or when the world, the
 monitor or the router fails, it stops them all — world first, so the monitor still scores
 what happened and writes the summary — and kills whatever is left by process group.
+
+With a fault schedule, the launcher applies its process faults at their simulated times (it
+follows the world's clock on the truth topic): ``kill`` (SIGKILL), ``restart`` (kill if
+alive, then a new agent process with the same id, logging to ``agent<id>.<n>.log``) and
+``freeze`` (SIGSTOP, SIGCONT ``for_s`` later). It watches the world's verdict
+(``Truth.alive``) and adds to the summary's ``faults`` section, as ``process``, when it acted
+and how long the world took to drop, re-admit or re-join the agent (wall-clock seconds).
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, TextIO, cast
@@ -27,7 +35,9 @@ import zenoh
 
 from deploy.monitor import progress_key
 from protocol import keys
+from protocol.messages import MessageError, Truth, decode_as
 from protocol.zconfig import endpoint, free_port, open_client
+from world.faults import Fault, FaultSchedule, load_faults
 from world.worldfile import WorldError, load_world
 
 ROUTER_READY_TIMEOUT_S = 15.0
@@ -111,6 +121,134 @@ def _wait_line(child: _Child, expected: str, timeout: float) -> None:
     raise LaunchError(f"{child.name} did not become ready (see its log)")
 
 
+class _Clock:
+    """The world's simulated time and its verdict on who is alive, from the truth topic."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.wake = threading.Event()
+        self.tick = -1
+        self.t_s = -1.0
+        self.alive: tuple[bool, ...] = ()
+        #: ``(agent, alive, sim time [s], monotonic wall time [s])`` of every change
+        self.flips: list[tuple[int, bool, float, float]] = []
+
+    def on_truth(self, sample: zenoh.Sample) -> None:
+        try:
+            msg = decode_as(sample.payload.to_bytes(), Truth)
+        except MessageError:
+            return  # garbage: the monitor counts it
+        now = time.monotonic()
+        with self.lock:
+            if msg.tick <= self.tick:
+                return
+            if len(self.alive) == len(msg.alive):
+                for i, (was, up) in enumerate(zip(self.alive, msg.alive, strict=True)):
+                    if was != up:
+                        self.flips.append((i, bool(up), msg.t_s, now))
+            self.alive = msg.alive
+            self.tick = msg.tick
+            self.t_s = msg.t_s
+        self.wake.set()
+
+
+class _ProcessFaults:
+    """Applies kill/restart/freeze at their simulated times; records what it saw."""
+
+    def __init__(
+        self,
+        schedule: FaultSchedule,
+        agents: list[_Child],
+        respawn: Callable[[int, str], _Child],
+        stream: IO[str],
+    ) -> None:
+        self.todo = schedule.process
+        self.agents = agents
+        self.respawn = respawn
+        self.stream = stream
+        self.frozen: list[tuple[Fault, int]] = []  # (fault, pid stopped)
+        self.records: list[dict[str, Any]] = []
+        self.spawned = [0] * len(agents)
+
+    def due(self, t_s: float) -> None:
+        """Apply everything due at simulated time ``t_s`` (call from the main thread)."""
+        for f, pid in list(self.frozen):
+            if t_s >= f.end_s:
+                self.frozen.remove((f, pid))
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGCONT)
+                rec = self._record(f)
+                rec.update(resumed_at_s=round(t_s, 3), _resumed_wall=time.monotonic())
+                self._say(f"resumed agent {f.agent} at {t_s:.1f} s")
+        while self.todo and t_s >= self.todo[0].start_s:
+            f = self.todo.pop(0)
+            assert f.agent is not None
+            i = f.agent
+            if i >= len(self.agents):
+                continue
+            child = self.agents[i]
+            rec = {
+                "index": f.index,
+                "kind": f.kind,
+                "agent": i,
+                "at_s": f.start_s,
+                "applied_at_s": round(t_s, 3),
+                "_wall": time.monotonic(),
+                "was_alive": child.alive(),
+            }
+            self.records.append(rec)
+            if f.kind == "freeze":
+                if child.alive():
+                    child.signal(signal.SIGSTOP)
+                    self.frozen.append((f, child.proc.pid))
+                self._say(f"froze agent {i} at {t_s:.1f} s for {f.end_s - f.start_s:g} s")
+                continue
+            child.reported = True
+            if child.alive():
+                child.signal(signal.SIGKILL)
+                child.wait(TERM_GRACE_S)
+            if f.kind == "kill":
+                self._say(f"killed agent {i} at {t_s:.1f} s")
+                continue
+            self.spawned[i] += 1
+            self.agents[i] = self.respawn(i, f"agent{i}.{self.spawned[i]}")
+            rec["_spawn_wall"] = time.monotonic()
+            self._say(f"restarted agent {i} at {t_s:.1f} s")
+
+    def _record(self, f: Fault) -> dict[str, Any]:
+        for r in self.records:
+            if r["index"] == f.index:
+                return r
+        raise KeyError(f.index)  # pragma: no cover - a resumed fault was applied first
+
+    def _say(self, what: str) -> None:
+        print(f"nanoswarm: fault: {what}", file=self.stream)
+
+    def report(self, flips: list[tuple[int, bool, float, float]]) -> list[dict[str, Any]]:
+        """The records with the world's reactions (wall-clock latencies in seconds)."""
+        out = []
+        for r in self.records:
+            i, w0 = r["agent"], r["_wall"]
+            rec = {k: v for k, v in r.items() if not k.startswith("_")}
+            down = next((f for f in flips if f[0] == i and not f[1] and f[3] >= w0 - 0.05), None)
+            if r["was_alive"]:
+                rec["dropped_at_s"] = round(down[2], 3) if down else None
+                rec["detection_latency_s"] = round(down[3] - w0, 3) if down else None
+            since = r.get("_resumed_wall", r.get("_spawn_wall"))
+            if since is not None:
+                up = next((f for f in flips if f[0] == i and f[1] and f[3] >= since - 0.05), None)
+                rec["readmitted_at_s"] = round(up[2], 3) if up else None
+                rec["readmission_latency_s"] = round(up[3] - since, 3) if up else None
+            out.append(rec)
+        return out
+
+    def resume_all(self) -> None:
+        for _, pid in self.frozen:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGCONT)
+        self.frozen.clear()
+
+
 def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     """Fly one mission; return the exit status (0 ran to its end, 1 failure, 130 interrupted)."""
     world = load_world(opts.world)
@@ -118,6 +256,9 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         raise WorldError(
             f"{opts.world}: has {len(world.starts)} starts, fewer than --agents {opts.agents}"
         )
+    schedule = load_faults(opts.faults, opts.agents) if opts.faults is not None else None
+    fault_args = ["--faults", str(opts.faults)] if opts.faults is not None else []
+    fault_report: list[dict[str, Any]] = []
     out = opts.out
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -159,22 +300,30 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
                 "--out",
                 str(out),
                 *viewer_args,
+                *fault_args,
             ],
             logs,
             pgid,
         )
         children.append(monitor)
-        agents = [
-            _spawn(
-                f"agent{i}",
+
+        def spawn_agent(i: int, name: str) -> _Child:
+            child = _spawn(
+                name,
                 "agent.process",
                 [*common, "--id", str(i), "--seed", str(opts.seed)],
                 logs,
                 pgid,
             )
-            for i in range(opts.agents)
-        ]
-        children.extend(agents)
+            children.append(child)
+            return child
+
+        agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
+        faults = (
+            _ProcessFaults(schedule, agents, spawn_agent, stream)
+            if schedule is not None and schedule.process
+            else None
+        )
         world_p = _spawn(
             "world",
             "world.process",
@@ -192,13 +341,26 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
                 str(opts.speed),
                 "--loss",
                 str(opts.loss),
+                *fault_args,
             ],
             logs,
             pgid,
         )
         children.append(world_p)
         _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
-        status = _supervise(opts, loc, run, world_p, monitor, router, agents, interrupted, stream)
+        status = _supervise(
+            opts,
+            loc,
+            run,
+            world_p,
+            monitor,
+            router,
+            agents,
+            interrupted,
+            stream,
+            faults,
+            fault_report,
+        )
     except LaunchError as exc:
         print(f"nanoswarm: {exc}", file=stream)
         status = 1
@@ -215,7 +377,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             c.log.close()
             if c.proc.stdout is not None:
                 c.proc.stdout.close()
-    _patch_summary(out / "summary.json", time.monotonic() - t0)
+    _patch_summary(out / "summary.json", time.monotonic() - t0, fault_report if faults else None)
     if interrupted.is_set():
         status = 130
     return status
@@ -231,6 +393,35 @@ def _supervise(
     agents: list[_Child],
     interrupted: threading.Event,
     stream: IO[str],
+    faults: _ProcessFaults | None = None,
+    fault_report: list[dict[str, Any]] | None = None,
+) -> int:
+    """Watch the run until the world finishes; apply the process faults on the way."""
+    clock = _Clock()
+    try:
+        return _watch(
+            opts, loc, run, world_p, monitor, router, agents, interrupted, stream, faults, clock
+        )
+    finally:
+        if faults is not None:
+            faults.resume_all()
+            if fault_report is not None:
+                with clock.lock:
+                    fault_report.extend(faults.report(list(clock.flips)))
+
+
+def _watch(
+    opts: RunOptions,
+    loc: str,
+    run: str,
+    world_p: _Child,
+    monitor: _Child,
+    router: _Child,
+    agents: list[_Child],
+    interrupted: threading.Event,
+    stream: IO[str],
+    faults: _ProcessFaults | None,
+    clock: _Clock,
 ) -> int:
     from deploy.terminal import Progress
 
@@ -238,7 +429,7 @@ def _supervise(
     bar = Progress(opts.duration, stream=cast(TextIO, stream)) if not opts.quiet else None
 
     def on_progress(sample: zenoh.Sample) -> None:
-        with contextlib.suppress(ValueError, TypeError):
+        with contextlib.suppress(ValueError, TypeError, KeyError, AttributeError):
             data = json.loads(sample.payload.to_bytes())
             progress.update(t_s=float(data["t_s"]), coverage=float(data["coverage"]))
 
@@ -247,6 +438,7 @@ def _supervise(
     t0 = time.monotonic()
     with open_client(loc) as session:
         sub = session.declare_subscriber(progress_key(run), on_progress)
+        tsub = session.declare_subscriber(keys.truth(run), clock.on_truth)
         _ = keys  # keys of the run are built by the children
         announced = False
         while not interrupted.is_set():
@@ -266,6 +458,8 @@ def _supervise(
                         "the mission goes on",
                         file=stream,
                     )
+            if faults is not None and clock.t_s >= 0:
+                faults.due(clock.t_s)
             if time.monotonic() > deadline:
                 print("nanoswarm: the mission exceeded its wall-time budget", file=stream)
                 return 1
@@ -279,8 +473,10 @@ def _supervise(
             if bar is not None and progress:
                 t = progress.get("t_s", 0.0)
                 bar.update(t, progress.get("coverage"), t / max(time.monotonic() - t0, 1e-6))
-            interrupted.wait(0.1)
+            clock.wake.wait(0.1)
+            clock.wake.clear()
         sub.undeclare()
+        tsub.undeclare()
         if bar is not None:
             bar.close()
     if interrupted.is_set():
@@ -298,6 +494,8 @@ def _supervise(
 
 def _teardown(children: list[_Child]) -> None:
     """World first (the monitor then finishes on its own), then the monitor, agents, router."""
+    for child in children:  # a frozen child cannot act on SIGTERM
+        child.signal(signal.SIGCONT)
     by_name = {c.name: c for c in children}
     order = ["world", "monitor"]
     for name in order:
@@ -320,8 +518,10 @@ def _teardown(children: list[_Child]) -> None:
             os.killpg(children[0].proc.pid, signal.SIGKILL)
 
 
-def _patch_summary(path: Path, wall_seconds: float) -> None:
-    """Report the whole run's wall time (start-up included) in the summary."""
+def _patch_summary(
+    path: Path, wall_seconds: float, process_faults: list[dict[str, Any]] | None = None
+) -> None:
+    """Report the whole run's wall time (start-up included) and the process faults."""
     try:
         summary: dict[str, Any] = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -329,6 +529,10 @@ def _patch_summary(path: Path, wall_seconds: float) -> None:
     summary["wall_seconds"] = round(wall_seconds, 3)
     sim = float(summary.get("sim_seconds") or 0.0)
     summary["realtime_factor"] = round(sim / wall_seconds, 3) if wall_seconds > 0 else 0.0
+    if process_faults is not None:
+        if not isinstance(summary.get("faults"), dict):
+            summary["faults"] = {"injected": [], "observed": {}}
+        summary["faults"]["process"] = process_faults
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(summary, indent=2) + "\n")
     tmp.replace(path)

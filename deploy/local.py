@@ -81,4 +81,3 @@ def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
         final=final,
         radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
     )
-

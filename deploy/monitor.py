@@ -4,7 +4,18 @@ It subscribes to truth and to every agent's telemetry, keeps the ground-truth co
 the trajectories and the agents' latest maps, publishes progress for the launcher, and at
 the end (the world's final tick, the world vanishing, or SIGTERM/SIGINT) writes
 ``summary.json`` — every key of the contract, null where nothing defines it yet — then the
-Rerun recording and ``report.png``. Malformed messages are counted and dropped.
+Rerun recording and ``report.png``. Malformed messages are counted and dropped; the
+summary's ``rejected_messages`` adds the monitor's, the world's (an eighth element of
+``Truth.radio``) and every agent incarnation's (their telemetry) rejections.
+
+With ``--faults FILE`` the summary's ``faults`` section lists what the schedule injects and
+what the monitor observed: the world dropping and re-admitting agents (``Truth.alive``),
+restarted agents (a new incarnation: its telemetry counters start again after a scheduled
+restart; its map frame is its true pose there), their re-alignments (the first transform,
+either way, within ``REALIGN_TOL_M`` of the truth), and per window fault the radio counters,
+the coverage gain, the distance flown and the agents' re-synchronisation after the window
+(the first time each agent places every other live agent within ``RESYNC_TOL_M``). The
+launcher adds what it did (process faults, with wall-clock detection latencies).
 """
 
 from __future__ import annotations
@@ -12,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import queue
 import sys
 import threading
@@ -35,11 +47,15 @@ from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, Telemetry, Truth, decode_as
 from protocol.zconfig import open_client
+from world.faults import FaultError, FaultSchedule, load_faults
 from world.worldfile import World, WorldError, load_world
 
 FINAL_TELEMETRY_WAIT_S = 3.0
 NO_TRUTH_TIMEOUT_S = 120.0
 COVERAGE_EVERY_TICKS = 10
+DT_S = 0.1
+REALIGN_TOL_M = 0.2
+RESYNC_TOL_M = 0.3
 
 
 def progress_key(run: str) -> str:
@@ -58,10 +74,191 @@ class AgentTrack:
     seen_alive: bool = False
 
 
+class FaultObserver:
+    """What the monitor observes of a fault schedule (see the module docstring). No I/O."""
+
+    def __init__(self, schedule: FaultSchedule, starts: np.ndarray) -> None:
+        n = len(starts)
+        self.schedule = schedule
+        self.n = n
+        #: per agent, ``(first tick, origin pose in the world frame)`` of each incarnation
+        self.origins: list[list[tuple[int, np.ndarray]]] = [
+            [(0, np.asarray(starts[i], dtype=np.float64).copy())] for i in range(n)
+        ]
+        self.earlier_rejected = np.zeros(n, dtype=np.int64)
+        self.transitions: list[dict[str, Any]] = []
+        self.restarts: list[dict[str, Any]] = []
+        self.realignments: list[dict[str, Any]] = []
+        self._watch: dict[tuple[int, int], tuple[int, float]] = {}  # (i, j) -> (restart tick, t)
+        self._alive: tuple[bool, ...] | None = None
+        self.radio: dict[int, tuple[int, ...]] = {}
+        self.contacts: dict[int, int] = {}
+        self.others_err: list[dict[int, tuple[float, int]]] = [{} for _ in range(n)]
+
+    def origin_at(self, i: int, tick: int) -> np.ndarray:
+        """The world pose of agent ``i``'s map origin for its incarnation at ``tick``."""
+        origin = self.origins[i][0][1]
+        for first, o in self.origins[i]:
+            if first <= tick:
+                origin = o
+        return origin
+
+    def on_truth(self, msg: Truth) -> None:
+        if self._alive is not None:
+            for i, (was, now) in enumerate(zip(self._alive, msg.alive, strict=True)):
+                if was != now:
+                    self.transitions.append(
+                        {"agent": i, "alive": bool(now), "at_s": round(msg.t_s, 3)}
+                    )
+        self._alive = msg.alive
+        self.radio[msg.tick] = tuple(msg.radio)
+        self.contacts[msg.tick] = msg.wall_contacts
+
+    def is_restart(self, i: int, prev: Telemetry, msg: Telemetry) -> bool:
+        """Whether ``msg`` comes from a new process of agent ``i`` (after ``prev``)."""
+        if msg.tick <= prev.tick:
+            return False
+        due = sum(1 for t in self.schedule.restarts_of(i) if t <= msg.tick * DT_S + 1e-9)
+        if due <= len(self.origins[i]) - 1:
+            return False
+        return (
+            msg.radio_packets_sent < prev.radio_packets_sent
+            or msg.radio_packets_received < prev.radio_packets_received
+        )
+
+    def begin_incarnation(self, i: int, tick: int, origin: np.ndarray, prev: Telemetry) -> None:
+        self.origins[i].append((tick, np.asarray(origin, dtype=np.float64).copy()))
+        self.earlier_rejected[i] += prev.rejected_messages
+        t = tick * DT_S
+        self.restarts.append({"agent": i, "first_telemetry_s": round(t, 3)})
+        for j in range(self.n):
+            if j != i:
+                self._watch[(i, j)] = (tick, t)
+                self._watch[(j, i)] = (tick, t)
+
+    def check_alignment(self, msg: Telemetry) -> None:
+        """Record the first good transform of a pair watched since a restart."""
+        if not self._watch:
+            return
+        i = msg.uav
+        for j, x, y, th in msg.transforms:
+            key = (i, int(j))
+            w = self._watch.get(key)
+            if w is None or msg.tick < w[0] or not 0 <= key[1] < self.n:
+                continue
+            truth = true_transform(self.origin_at(i, msg.tick), self.origin_at(key[1], msg.tick))
+            te, re = transform_error(np.array([x, y, th]), truth)
+            if te <= REALIGN_TOL_M:
+                del self._watch[key]
+                self.realignments.append(
+                    {
+                        "agent": i,
+                        "with": key[1],
+                        "at_s": round(msg.tick * DT_S, 3),
+                        "after_restart_s": round(msg.tick * DT_S - w[1], 3),
+                        "trans_err_m": round(te, 4),
+                        "rot_err_deg": round(re, 3),
+                    }
+                )
+
+    def check_others(self, msg: Telemetry, truth: np.ndarray | None) -> None:
+        """Error of the agent's belief of the others' positions (its map frame) against truth."""
+        if truth is None:
+            return
+        i = msg.uav
+        origin = self.origin_at(i, msg.tick)
+        worst, count = 0.0, 0
+        for o in msg.others:
+            j = int(o[0])
+            if not 0 <= j < self.n or j == i:
+                continue
+            true_j = to_frame(origin, truth[j : j + 1, :2])[0]
+            worst = max(worst, float(math.hypot(o[1] - true_j[0], o[2] - true_j[1])))
+            count += 1
+        self.others_err[i][msg.tick] = (worst, count)
+
+    def summary(
+        self, truth_poses: dict[int, np.ndarray], series: list[list[float]], end_tick: int
+    ) -> dict[str, Any]:
+        windows = []
+        for f in self.schedule.faults:
+            if f.kind in ("kill", "restart", "freeze"):
+                continue
+            t0 = round(f.start_s / DT_S)
+            t1 = min(round(f.end_s / DT_S), end_tick) if math.isfinite(f.end_s) else end_tick
+            if t0 > end_tick:
+                windows.append({"index": f.index, "kind": f.kind, "reached": False})
+                continue
+            # the counters of tick k include what was delivered at k: the window is [t0, t1)
+            r0, r1 = self._at(self.radio, t0 - 1), self._at(self.radio, t1 - 1)
+            c0, c1 = _series_at(series, t0 * DT_S), _series_at(series, t1 * DT_S)
+            ticks = [t for t in sorted(truth_poses) if t0 <= t <= t1]
+            dist = [0.0] * self.n
+            if len(ticks) >= 2:
+                xy = np.array([truth_poses[t][:, :2] for t in ticks])
+                dist = np.hypot(*np.diff(xy, axis=0).transpose(2, 0, 1)).sum(axis=0).tolist()
+            w: dict[str, Any] = {
+                "index": f.index,
+                "kind": f.kind,
+                "reached": True,
+                "delivered": _diff(r0, r1, 1),
+                "lost": _diff(r0, r1, 6),
+                "coverage_gain": round(c1 - c0, 5) if c0 is not None and c1 is not None else None,
+                "distance_m": [round(float(d), 3) for d in dist],
+                "wall_contacts": self.contacts.get(t1, 0) - self.contacts.get(t0, 0),
+            }
+            if f.kind in ("loss", "burst", "partition", "blackout") and t1 < end_tick:
+                w["resync_after_s"] = [self._resync(i, t1) for i in range(self.n)]
+            windows.append(w)
+        return {
+            "injected": self.schedule.describe(),
+            "observed": {
+                "world_transitions": self.transitions,
+                "restarts": self.restarts,
+                "realignments": self.realignments,
+                "windows": windows,
+            },
+        }
+
+    def _resync(self, i: int, t1: int) -> float | None:
+        """Seconds after tick ``t1`` until agent ``i`` placed every other agent well."""
+        want = self.n - 1
+        for t in sorted(self.others_err[i]):
+            if t < t1:
+                continue
+            worst, count = self.others_err[i][t]
+            if count >= want and worst <= RESYNC_TOL_M:
+                return round((t - t1) * DT_S, 3)
+        return None
+
+    @staticmethod
+    def _at(hist: dict[int, tuple[int, ...]], tick: int) -> tuple[int, ...] | None:
+        if tick in hist:
+            return hist[tick]
+        before = [t for t in hist if t <= tick]
+        return hist[max(before)] if before else None
+
+
+def _diff(a: tuple[int, ...] | None, b: tuple[int, ...] | None, k: int) -> int | None:
+    if a is None or b is None or len(a) <= k or len(b) <= k:
+        return None
+    return int(b[k] - a[k])
+
+
+def _series_at(series: list[list[float]], t_s: float) -> float | None:
+    best = None
+    for t, f in series:
+        if t <= t_s + 1e-9:
+            best = f
+    return best
+
+
 class Scorer:
     """Accumulates truth and telemetry; builds the summary. No I/O."""
 
-    def __init__(self, world: World, n_agents: int, seed: int) -> None:
+    def __init__(
+        self, world: World, n_agents: int, seed: int, faults: FaultSchedule | None = None
+    ) -> None:
         self.world = world
         self.n = n_agents
         self.seed = seed
@@ -75,7 +272,10 @@ class Scorer:
         self.bytes_hist: list[tuple[float, np.ndarray]] = []
         self.min_dist = math.inf
         self.rejected = 0
+        self.world_rejected = 0
         self.final = False
+        self.schedule = faults
+        self.faults = FaultObserver(faults or FaultSchedule(), self.starts)
 
     def on_truth(self, msg: Truth) -> None:
         if len(msg.poses) != self.n or len(msg.est) != self.n or len(msg.alive) != self.n:
@@ -86,6 +286,9 @@ class Scorer:
         self.truth_poses[msg.tick] = poses
         self.truth_est[msg.tick] = np.asarray(msg.est, dtype=np.float64)
         self.last_truth = msg
+        if len(msg.radio) > 7:
+            self.world_rejected = int(msg.radio[7])
+        self.faults.on_truth(msg)
         self.coverage.update(poses, alive)
         if self.n >= 2:
             d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
@@ -102,24 +305,36 @@ class Scorer:
             self.rejected += 1
             return
         a = self.agents[msg.uav]
+        if a.last is not None and self.faults.is_restart(msg.uav, a.last, msg):
+            self.faults.begin_incarnation(
+                msg.uav, msg.tick, self._truth_pose(msg.uav, msg.tick), a.last
+            )
         a.poses[msg.tick] = msg.pose
         a.last = msg
+        self.faults.check_alignment(msg)
+        if self.schedule is not None:
+            self.faults.check_others(msg, self.truth_poses.get(msg.tick))
         size = msg.map_size
         if msg.slam_map is not None and size > 0 and len(msg.slam_map) == size * size:
             a.slam_map = np.frombuffer(msg.slam_map, dtype=np.uint8).reshape(size, size)
         if msg.coverage_map is not None and size > 0 and len(msg.coverage_map) == size * size:
             a.coverage_map = np.frombuffer(msg.coverage_map, dtype=np.uint8).reshape(size, size)
 
+    def _truth_pose(self, i: int, tick: int) -> np.ndarray:
+        """Agent ``i``'s true pose at ``tick`` (or the latest before it, else its start)."""
+        if tick in self.truth_poses:
+            return self.truth_poses[tick][i]
+        before = [t for t in self.truth_poses if t <= tick]
+        return self.truth_poses[max(before)][i] if before else self.starts[i]
+
     def telemetry_caught_up(self) -> bool:
         """Whether every live agent's telemetry has reached the last truth tick."""
         if self.last_truth is None:
             return True
         for i, a in enumerate(self.agents):
-            if (
-                self.last_truth.alive[i]
-                and a.alive
-                and (a.last is None or a.last.tick < self.last_truth.tick)
-            ):
+            # the world's word on who is alive: an agent's liveliness token may vanish before
+            # its last telemetry arrives (they travel separately)
+            if self.last_truth.alive[i] and (a.last is None or a.last.tick < self.last_truth.tick):
                 return False
         return True
 
@@ -138,9 +353,8 @@ class Scorer:
             ate, ate_odo = self._ate(i)
             precision = wall_cov = None
             if a.slam_map is not None and a.last is not None:
-                precision, wall_cov = map_scores(
-                    self.world, a.slam_map, a.last.cell_m, self.starts[i]
-                )
+                origin = self.faults.origin_at(i, a.last.tick)
+                precision, wall_cov = map_scores(self.world, a.slam_map, a.last.cell_m, origin)
             last = a.last
             per_agent.append(
                 {
@@ -155,14 +369,18 @@ class Scorer:
                     "radio_bytes_sent": last.radio_bytes_sent if last else 0,
                     "radio_packets_received": last.radio_packets_received if last else 0,
                     "state_bytes": last.state_bytes if last else 0,
-                    "rejected_messages": last.rejected_messages if last else 0,
+                    "rejected_messages": (last.rejected_messages if last else 0)
+                    + int(self.faults.earlier_rejected[i]),
                 }
             )
             if last is not None:
                 for j, x, y, th in last.transforms:
                     j = int(j)
                     if 0 <= j < self.n and j != i:
-                        truth = true_transform(self.starts[i], self.starts[j])
+                        truth = true_transform(
+                            self.faults.origin_at(i, last.tick),
+                            self.faults.origin_at(j, last.tick),
+                        )
                         te, re = transform_error(np.array([x, y, th]), truth)
                         pairs.append(
                             {
@@ -211,7 +429,18 @@ class Scorer:
                 else None,
             },
             "rejected_messages": self.rejected
+            + self.world_rejected
             + sum(int(p["rejected_messages"] or 0) for p in per_agent),
+            "rejected_by": {
+                "monitor": self.rejected,
+                "world": self.world_rejected,
+                "agents": [int(p["rejected_messages"] or 0) for p in per_agent],
+            },
+            "faults": self.faults.summary(
+                self.truth_poses, self.series, lt.tick if lt is not None else 0
+            )
+            if self.schedule is not None
+            else None,
             "link": "direct",
         }
 
@@ -227,7 +456,12 @@ class Scorer:
         ticks = sorted(t for t in a.poses if t in self.truth_poses)
         if not ticks:
             return None, None
-        true = to_frame(self.starts[i], np.array([self.truth_poses[t][i] for t in ticks]))
+        true = np.array(
+            [
+                to_frame(self.faults.origin_at(i, t), self.truth_poses[t][i : i + 1])[0]
+                for t in ticks
+            ]
+        )
         est_slam = np.array([a.poses[t] for t in ticks])
         est_odo = np.array([self.truth_est[t][i] for t in ticks])
         r1 = rmse(est_slam[:, :2] - true[:, :2])
@@ -355,8 +589,9 @@ def run_monitor(
     out: Path,
     stop: threading.Event,
     viewer_url: str | None = None,
+    faults: FaultSchedule | None = None,
 ) -> int:
-    scorer = Scorer(world, n_agents, seed)
+    scorer = Scorer(world, n_agents, seed, faults)
     q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=8192)
     world_gone = threading.Event()
     world_seen = threading.Event()
@@ -465,6 +700,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--viewer-url", default=None, help="gRPC URL of a live Rerun viewer")
+    p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     return p
 
 
@@ -472,14 +708,26 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     die_with_parent()
     stop = stop_on_signals()
+    # the monitor is off the lockstep's critical path (its queue absorbs a lag): let the
+    # world and the agents have the CPU first
+    os.nice(5)
     try:
         world = load_world(args.world)
-    except WorldError as exc:
+        faults = load_faults(args.faults, args.agents) if args.faults else None
+    except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
     with open_client(args.connect) as session:
         return run_monitor(
-            session, args.run, world, args.agents, args.seed, args.out, stop, args.viewer_url
+            session,
+            args.run,
+            world,
+            args.agents,
+            args.seed,
+            args.out,
+            stop,
+            args.viewer_url,
+            faults,
         )
 
 

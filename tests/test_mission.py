@@ -182,7 +182,9 @@ def test_that_the_run_leaves_a_recording_and_a_report_with_every_agent(mission_6
     from rerun.chunk import RrdReader
 
     _, _, out = mission_60s
-    paths = {c.entity_path.lstrip("/") for c in RrdReader(out / "recording.rrd").stream().to_chunks()}
+    paths = {
+        c.entity_path.lstrip("/") for c in RrdReader(out / "recording.rrd").stream().to_chunks()
+    }
     for i in range(3):
         assert f"world/uav/{i}" in paths
         assert f"agent/{i}/map" in paths

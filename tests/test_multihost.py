@@ -82,7 +82,9 @@ def _strip(summary: dict[str, object]) -> dict[str, object]:
     return {k: v for k, v in summary.items() if k not in ("wall_seconds", "realtime_factor")}
 
 
-def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(two_hosts: None, tmp_path: Path) -> None:
+def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
+    two_hosts: None, tmp_path: Path
+) -> None:
     seed, duration, agents = "3", "12", 2
     procs: list[subprocess.Popen[bytes]] = []
     loc = f"tcp/{IP_A}:17447"
@@ -92,12 +94,34 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(two_hosts: None, 
         procs.append(router)
         _wait_ready(router)
         common = ["--connect", loc, "--run", run]
-        procs.append(_start(NS_A, "deploy.monitor", *common, "--agents", str(agents), "--seed", seed,
-                            "--out", str(tmp_path / "split")))
-        procs += [_start(NS_B, "agent.process", *common, "--id", str(i), "--seed", seed)
-                  for i in range(agents)]
-        world = _start(NS_A, "world.process", *common, "--agents", str(agents), "--seed", seed,
-                       "--duration", duration)
+        procs.append(
+            _start(
+                NS_A,
+                "deploy.monitor",
+                *common,
+                "--agents",
+                str(agents),
+                "--seed",
+                seed,
+                "--out",
+                str(tmp_path / "split"),
+            )
+        )
+        procs += [
+            _start(NS_B, "agent.process", *common, "--id", str(i), "--seed", seed)
+            for i in range(agents)
+        ]
+        world = _start(
+            NS_A,
+            "world.process",
+            *common,
+            "--agents",
+            str(agents),
+            "--seed",
+            seed,
+            "--duration",
+            duration,
+        )
         procs.append(world)
         assert world.wait(timeout=120) == 0
         assert procs[1].wait(timeout=60) == 0  # the monitor writes the summary and exits
@@ -110,9 +134,23 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(two_hosts: None, 
                 p.stdout.close()
     split = json.loads((tmp_path / "split" / "summary.json").read_text())
     single = subprocess.run(
-        [*nanoswarm_cmd(), "run", "--quiet", "--agents", str(agents), "--seed", seed,
-         "--duration", duration, "--out", str(tmp_path / "single")],
-        capture_output=True, text=True, timeout=180, env=child_env(),
+        [
+            *nanoswarm_cmd(),
+            "run",
+            "--quiet",
+            "--agents",
+            str(agents),
+            "--seed",
+            seed,
+            "--duration",
+            duration,
+            "--out",
+            str(tmp_path / "single"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        env=child_env(),
     )
     assert single.returncode == 0, single.stderr
     one = json.loads((tmp_path / "single" / "summary.json").read_text())

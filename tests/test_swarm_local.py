@@ -30,7 +30,9 @@ def test_that_slam_beats_the_flow_deck_by_a_wide_factor(mission: LocalRun) -> No
 
 def test_that_every_agent_places_every_other_by_icp(mission: LocalRun) -> None:
     pairs = mission.summary["icp"]["pairs"]
-    assert {(p["i"], p["j"]) for p in pairs} == {(i, j) for i in range(3) for j in range(3) if i != j}
+    assert {(p["i"], p["j"]) for p in pairs} == {
+        (i, j) for i in range(3) for j in range(3) if i != j
+    }
     assert max(p["trans_err_m"] for p in pairs) < 0.15
     assert max(p["rot_err_deg"] for p in pairs) < 3.0
 

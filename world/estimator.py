@@ -6,7 +6,8 @@ start frame (origin and heading of the start pose, as after ``kalman.resetEstima
 
 * velocity: measured = (1 + s) · true + b(t) + n, with a fixed scale error
   s ~ N(0, ``scale_sigma``), a slowly wandering bias b (Ornstein–Uhlenbeck, stationary
-  σ ``bias_sigma_mps``, correlation time ``bias_tau_s``) and white noise n ~ N(0, ``vel_noise_mps``) per tick;
+  σ ``bias_sigma_mps``, correlation time ``bias_tau_s``) and white noise
+  n ~ N(0, ``vel_noise_mps``) per tick;
 * yaw: measured rate = true rate + g + n_g, with a fixed gyro bias g ~ N(0, ``gyro_bias_dps``)
   and white noise n_g ~ N(0, ``gyro_noise_dps``).
 

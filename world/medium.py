@@ -13,7 +13,7 @@ sensor frame of tick k + 1 (one tick of latency), or is lost. In order, a packet
 Counters (cumulative): ``sent`` (packets the agents handed over), ``delivered`` and ``lost``
 (per receiver), ``oversize``, ``budget``, ``collided`` (per packet); ``dropped`` is the sum of
 ``oversize``, ``budget``, ``collided`` and ``lost``. ``bytes_by_uav`` counts the bytes each UAV
-put on the air. Faults (a loss window, partitions, blackouts) plug in through ``link_ok``.
+put on the air. Faults (loss windows, bursts, partitions, blackouts) plug in via ``extra_loss``.
 """
 
 from __future__ import annotations
@@ -97,6 +97,9 @@ class Medium:
         """Move the packets sent last tick to the receivers' inboxes (index = receiver)."""
         inbox: list[list[bytes]] = [[] for _ in range(self.n)]
         flight, self._in_flight = self._in_flight, []
+        # the agents' answers arrive in any order: draw in sender order, so that the same
+        # seed loses the same packets whatever the arrival order (sort is stable)
+        flight.sort(key=lambda item: item[0])
         capacity = int(self.p.capacity_pps * self.dt)
         if len(flight) > capacity:
             keep = np.sort(self._rng.choice(len(flight), size=capacity, replace=False))

@@ -5,7 +5,14 @@ Each tick it publishes every live agent's :class:`SensorFrame`, collects the age
 :class:`Truth` for observers. At ``speed == 0`` it waits for every live agent (lockstep; the
 same seed gives the same run); at ``speed > 0`` it paces ticks at ``speed`` times real time
 and applies whatever answers arrived. An agent is live while its liveliness token exists;
-a dead or frozen one is noticed within the link lease (about 1 s) and no longer waited for.
+a dead or frozen one is noticed within the link lease (about 1 s) and no longer waited for;
+one whose token comes back (a frozen process resumed, a restarted one) is waited for again.
+
+``--faults FILE`` applies the schedule's radio faults and sensor dropouts (the launcher applies
+the process faults). When an agent's token comes back after a scheduled restart, the world
+resets that UAV's flow-deck estimator: the new process starts a new map where it restarts.
+Malformed setpoints are counted and dropped; the count travels to the monitor as an eighth
+element of ``Truth.radio`` (after the medium's seven counters).
 """
 
 from __future__ import annotations
@@ -24,6 +31,7 @@ from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
 from protocol.zconfig import open_client
+from world.faults import FaultError, FaultSchedule, load_faults
 from world.medium import MediumParams
 from world.sim import SimParams, Simulation
 from world.worldfile import World, WorldError, load_world
@@ -69,14 +77,27 @@ def run_world(
     loss: float,
     stop: threading.Event,
     wait_monitor: bool = True,
+    faults: FaultSchedule | None = None,
 ) -> int:
     """Fly one mission; return the process exit status."""
     params = SimParams(medium=MediumParams(loss=loss))
-    sim = Simulation(world, n_agents, seed, params)
+    schedule = faults or FaultSchedule()
+    sim = Simulation(world, n_agents, seed, params, schedule)
     ev = _Events()
     acked = threading.Event()
+    final_tick = round(duration_s / params.dt)
+
+    def on_done(sample: zenoh.Sample) -> None:
+        # the monitor acknowledges the final tick by its number; anything else is garbage
+        data = sample.payload.to_bytes()
+        if data.isdigit() and int(data[:12]) <= final_tick:
+            acked.set()
+        else:
+            with ev.lock:
+                ev.rejected += 1
+
     subs = [
-        session.declare_subscriber(keys.monitor_done(run), lambda s: acked.set()),
+        session.declare_subscriber(keys.monitor_done(run), on_done),
         session.declare_subscriber(keys.setpoints_all(run), ev.on_setpoint),
         session.liveliness().declare_subscriber(keys.alive_all(run), ev.on_alive, history=True),
     ]
@@ -88,12 +109,26 @@ def run_world(
     truth_pub = session.declare_publisher(keys.truth(run), congestion_control=block, express=True)
     token = session.liveliness().declare_token(keys.alive(run, "world", 0))
     alive = np.zeros(n_agents, dtype=bool)
+    was_down = np.zeros(n_agents, dtype=bool)
+    restarts_done = np.zeros(n_agents, dtype=np.int64)
     monitor_up = False
 
     def handle_alive(role: str, ident: str, up: bool) -> None:
         nonlocal monitor_up
         if role == "agent" and ident.isdigit() and int(ident) < n_agents:
-            alive[int(ident)] = up
+            i = int(ident)
+            if up and was_down[i]:
+                due = sum(1 for t in schedule.restarts_of(i) if t <= sim.t_s + 1e-9)
+                if due > restarts_done[i]:
+                    restarts_done[i] = due
+                    sim.estimator.reset(i)
+                    print(f"world: agent {i} restarted at {sim.t_s:.1f} s", file=sys.stderr)
+                else:
+                    print(f"world: agent {i} back at {sim.t_s:.1f} s", file=sys.stderr)
+            elif not up and alive[i]:
+                was_down[i] = True
+                print(f"world: agent {i} gone at {sim.t_s:.1f} s", file=sys.stderr)
+            alive[i] = up
         elif role == "monitor":
             monitor_up = up
 
@@ -114,7 +149,7 @@ def run_world(
         return 1
     sim.alive[:] = alive
 
-    n_ticks = round(duration_s / params.dt)
+    n_ticks = final_tick
     t_start = time.monotonic()
     sent_final = False
     timing = {"sense_publish_s": 0.0, "wait_s": 0.0, "step_s": 0.0}
@@ -135,48 +170,50 @@ def run_world(
             )
             sensor_pubs[i].put(frame.encode())
         final = tick == n_ticks
-        truth_pub.put(_truth(sim, tick, final, reading.est).encode())
+        truth_pub.put(_truth(sim, tick, final, reading.est, ev.rejected).encode())
         sent_final = final
         t_b = time.perf_counter()
         timing["sense_publish_s"] += t_b - t_a
+        # collect the answers — the final tick's too, so that every agent has finished it
+        pending = set(live_ids)
+        if speed > 0 and not final:
+            tick_deadline = t_start + (tick + 1) * params.dt / speed
+        else:
+            tick_deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
+        while pending and not stop.is_set():
+            remaining = tick_deadline - time.monotonic()
+            if remaining <= 0:
+                break
+            try:
+                kind, item = ev.q.get(timeout=remaining)
+            except queue.Empty:
+                break
+            if kind == "alive":
+                handle_alive(*item)  # type: ignore[misc]
+                pending &= {i for i in range(n_agents) if alive[i]}
+                continue
+            sp = item
+            assert isinstance(sp, Setpoint)
+            if sp.tick == tick and sp.uav in pending:
+                sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
+                pending.discard(sp.uav)
+        t_c = time.perf_counter()
+        timing["wait_s"] += t_c - t_b
+        sim.alive[:] = alive
         if not final:
-            pending = set(live_ids)
-            if speed > 0:
-                tick_deadline = t_start + (tick + 1) * params.dt / speed
-            else:
-                tick_deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
-            while pending and not stop.is_set():
-                remaining = tick_deadline - time.monotonic()
-                if remaining <= 0:
-                    break
-                try:
-                    kind, item = ev.q.get(timeout=remaining)
-                except queue.Empty:
-                    break
-                if kind == "alive":
-                    handle_alive(*item)  # type: ignore[misc]
-                    pending &= {i for i in range(n_agents) if alive[i]}
-                    continue
-                sp = item
-                assert isinstance(sp, Setpoint)
-                if sp.tick == tick and sp.uav in pending:
-                    sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
-                    pending.discard(sp.uav)
-            t_c = time.perf_counter()
-            timing["wait_s"] += t_c - t_b
-            sim.alive[:] = alive
             sim.step()
-            timing["step_s"] += time.perf_counter() - t_c
+        timing["step_s"] += time.perf_counter() - t_c
         if speed > 0 and not final:
             wait = t_start + (tick + 1) * params.dt / speed - time.monotonic()
             if wait > 0:
                 stop.wait(wait)
     if not sent_final:
-        truth_pub.put(_truth(sim, sim.tick, True, sim.estimator.pose).encode())
+        truth_pub.put(_truth(sim, sim.tick, True, sim.estimator.pose, ev.rejected).encode())
     print(
         "world: "
         + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
-        + f", ticks {sim.tick}, missed setpoints {int(sim.missed_setpoints.sum())}",
+        + f", ticks {sim.tick}, missed setpoints {int(sim.missed_setpoints.sum())}"
+        + f", rejected messages {ev.rejected}",
         file=sys.stderr,
     )
     # the session may drop what is still queued when it closes: wait for the monitor's word
@@ -188,7 +225,7 @@ def run_world(
     return 0
 
 
-def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
+def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray, rejected: int = 0) -> Truth:
     """The state at which the sensor frames of ``tick`` were taken."""
     m = sim.motion
     return Truth(
@@ -199,7 +236,7 @@ def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
         alive=tuple(bool(a) for a in sim.alive),
         wall_contacts=m.wall_contacts,
         uav_contacts=m.uav_contacts,
-        radio=sim.medium.counters(),
+        radio=(*sim.medium.counters(), int(rejected)),
         final=final,
         radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
     )
@@ -215,6 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=180.0)
     p.add_argument("--speed", type=float, default=0.0)
     p.add_argument("--loss", type=float, default=0.0)
+    p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     p.add_argument("--no-monitor", action="store_true", help="do not wait for a monitor")
     return p
 
@@ -225,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = stop_on_signals()
     try:
         world = load_world(args.world)
-    except WorldError as exc:
+        faults = load_faults(args.faults, args.agents) if args.faults else None
+    except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
     with open_client(args.connect) as session:
@@ -240,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
             args.loss,
             stop,
             wait_monitor=not args.no_monitor,
+            faults=faults,
         )
 
 

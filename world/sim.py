@@ -9,6 +9,9 @@ One tick (``dt`` = 0.1 s, the Multi-ranger's 10 Hz):
 3. :meth:`Simulation.step` applies them — a UAV whose last setpoint is older than
    ``hold_s`` (0.5 s, the Crazyflie's commander watchdog) hovers — moves the UAVs, integrates
    the estimator and advances the clock.
+
+A :class:`~world.faults.FaultSchedule` adds radio faults (through ``Medium.extra_loss``) and
+sensor dropouts (the Multi-ranger's five beams report no return in the window).
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.messages import NO_RETURN_MM
 from world.estimator import EstimatorParams, FlowDeckEstimator
+from world.faults import FaultSchedule, RadioFaults
 from world.medium import Medium, MediumParams
 from world.motion import Motion, MotionParams
 from world.sensors import RangerParams, read_ranger
@@ -49,7 +54,14 @@ class Reading:
 class Simulation:
     """N UAVs in a world, stepped in ticks. Seeded: the same seed gives the same run."""
 
-    def __init__(self, world: World, n: int, seed: int, params: SimParams | None = None) -> None:
+    def __init__(
+        self,
+        world: World,
+        n: int,
+        seed: int,
+        params: SimParams | None = None,
+        faults: FaultSchedule | None = None,
+    ) -> None:
         if not 1 <= n <= len(world.starts):
             raise ValueError(f"{n} UAVs need {n} starts, the world has {len(world.starts)}")
         self.world = world
@@ -61,6 +73,13 @@ class Simulation:
         self.motion = Motion(world.starts[:n], self.p.motion)
         self.estimator = FlowDeckEstimator(n, r_est, self.p.estimator)
         self.medium = Medium(n, self.p.dt, r_radio, self.p.medium)
+        # a fourth child leaves the first three (and so fault-free runs) unchanged
+        (r_faults,) = (np.random.default_rng(s) for s in ss.spawn(1))
+        self.faults = faults or FaultSchedule()
+        self.radio_faults: RadioFaults | None = None
+        if self.faults.radio:
+            self.radio_faults = RadioFaults(self.faults.radio, n, self.p.dt, r_faults)
+            self.medium.extra_loss = self.radio_faults.extra_loss
         steps = self.p.height_step_m * np.arange(n, dtype=np.float64)
         self.heights: NDArray[np.float64] = self.p.base_height_m + steps
         self.alive = np.ones(n, dtype=bool)
@@ -80,6 +99,11 @@ class Simulation:
         ranges = read_ranger(
             self.world.walls, self.motion.pose, self.heights, self._rng_sense, self.p.ranger
         )
+        out = self.faults.dropout(self.n, self.t_s)
+        if out.any():
+            ranges[out, :5] = NO_RETURN_MM  # the Multi-ranger's five beams; the flow deck's stays
+        if self.radio_faults is not None:
+            self.radio_faults.advance(self.tick)
         inbox = self.medium.deliver(self.alive, self.tick)
         return Reading(ranges_mm=ranges, est=self.estimator.pose.copy(), inbox=inbox)
 

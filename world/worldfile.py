@@ -189,8 +189,8 @@ def free_space(
     flat = near_cells.ravel()
     cand = np.nonzero(flat[a] | flat[b])[0]
     for s in range(0, len(cand), 4096):
-        k = cand[s : s + 4096]
-        blocked[k] = segments_cross(walls, centres[a[k]], centres[b[k]])
+        chunk = cand[s : s + 4096]
+        blocked[chunk] = segments_cross(walls, centres[a[chunk]], centres[b[chunk]])
     n_h = h * (w - 1)
     open_x = ~blocked[:n_h].reshape(h, w - 1)  # between (r, c) and (r, c + 1)
     open_y = ~blocked[n_h:].reshape(h - 1, w)  # between (r, c) and (r + 1, c)
