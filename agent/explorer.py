@@ -24,6 +24,8 @@ from agent.params import ExplorationParams
 
 CANDIDATE_EVERY = 5  # ticks between map snapshots for planning and target checks
 PLAN_EVERY_S = 1.0
+STAMP_OWN_EVERY = 2
+STAMP_OTHERS_EVERY = 4
 STUCK_S = 1.5  # commanded to move but no progress for this long [s]: stuck
 ESCAPE_S = 1.5  # then back away for this long [s]
 
@@ -43,6 +45,7 @@ class Explorer:
         self._scan_at: float | None = None
         self._exclude = np.zeros((size, size), dtype=bool)
         self._tick = 0
+        self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
         self._bumps = np.zeros((size, size), dtype=bool)
         self.bumps = 0
@@ -56,8 +59,18 @@ class Explorer:
         self.targets_chosen = 0
 
     def stamp(self, t_s: float, poses: NDArray[np.float64], grid: NDArray[np.uint8]) -> None:
-        """Stamp the footprints of ``poses`` ``(K, 3)`` (own first, then others) at time ``t_s``."""
+        """Stamp the footprints of ``poses`` ``(K, 3)`` (own first, then others) at time ``t_s``.
+
+        The map holds time steps of Δt (1 s): the own footprint is stamped every
+        ``STAMP_OWN_EVERY`` ticks (it moves 6 cm in between at full speed, a tenth of its
+        depth) and the others' every ``STAMP_OTHERS_EVERY`` — same map, a third of the work.
+        """
         p = self.p
+        self._stamps += 1
+        if self._stamps % STAMP_OTHERS_EVERY != 1:
+            poses = poses[:1]
+        if self._stamps % STAMP_OWN_EVERY != 1 and len(poses) == 1:
+            return
         k = cov.time_step(t_s, p.dt_stamp_s)
         cov.stamp_poses(
             self.coverage,

@@ -507,6 +507,8 @@ class FourBeamSlam:
         still_m, still_rad: update gating — no match until the odometry has moved this far
             [m] or turned this much [rad] since the last one (1 cm, 0.5°): a hovering UAV
             against a wall otherwise drifts along it (measured: 0.28 m in 10 s, two_rooms seed 1).
+        max_drift_mps, max_yaw_drift_rps: the fastest the correction may change, a few times
+            the estimator's drift (2 cm/s, 0.2°/s); ``dt_s``: the tick [s].
         seed: the matcher's random generator.
 
     Measurements (``tests/test_slam.py``'s two-room simulation, 180 s at 0.3 m/s, 6 seeds,
@@ -554,6 +556,9 @@ class FourBeamSlam:
         seed: int = 0,
         still_m: float = 0.01,
         still_rad: float = math.radians(0.5),
+        max_drift_mps: float = 0.02,
+        max_yaw_drift_rps: float = math.radians(0.2),
+        dt_s: float = 0.1,
     ) -> None:
         self.size, self.cell_m = size, cell_m
         self.grid = new_map(size)
@@ -570,6 +575,9 @@ class FourBeamSlam:
         self.ticks = 0
         self.last_score = float("nan")
         self.still_m, self.still_rad = still_m, still_rad
+        self.max_drift_mps, self.max_yaw_drift_rps = max_drift_mps, max_yaw_drift_rps
+        self.dt_s = dt_s
+        self._last_match_tick = 0
         self._match_odom: tuple[float, float, float] | None = None
 
     def _moved_since_match(self, odom: tuple[float, float, float]) -> bool:
@@ -581,6 +589,29 @@ class FourBeamSlam:
             return True
         d = math.hypot(odom[0] - last[0], odom[1] - last[1])
         return d >= self.still_m or abs(wrap_angle(odom[2] - last[2])) >= self.still_rad
+
+    def _rate_limited(
+        self, pose: tuple[float, float, float], odom: tuple[float, float, float]
+    ) -> tuple[float, float, float]:
+        """The matched pose, with the correction's change since the last match bounded by
+        how fast the estimator can drift (``max_drift_mps``, ``max_yaw_drift_rps``).
+
+        The flow deck drifts a few millimetres a second and the gyro a few hundredths of a
+        degree; a match that moves the correction faster is the random walk sliding along
+        what four beams leave unconstrained (measured: a 17° slide in 10 s, two_rooms seed
+        0). Bounding the rate keeps such slides to what the estimator could have done.
+        """
+        prev = compose(self.correction, odom)
+        dt = max(self.ticks - self._last_match_tick, 1) * self.dt_s
+        self._last_match_tick = self.ticks
+        dx, dy = pose[0] - prev[0], pose[1] - prev[1]
+        d = math.hypot(dx, dy)
+        lim = self.max_drift_mps * dt
+        if d > lim:
+            dx, dy = dx * lim / d, dy * lim / d
+        lim_th = self.max_yaw_drift_rps * dt
+        dth = min(max(wrap_angle(pose[2] - prev[2]), -lim_th), lim_th)
+        return (prev[0] + dx, prev[1] + dy, wrap_angle(prev[2] + dth))
 
     def step(
         self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]
@@ -624,6 +655,7 @@ class FourBeamSlam:
                     pose[1] + g * (matched[1] - pose[1]),
                     pose[2] + g * wrap_angle(matched[2] - pose[2]),
                 )
+                pose = self._rate_limited(pose, odom)
                 self.correction = compose(pose, invert(odom))  # type: ignore[assignment]
         self.pose = (pose[0], pose[1], pose[2])
         # 4. map: this tick's beams from the corrected pose

@@ -99,6 +99,8 @@ class Swarm:
         self._q_points = np.zeros((0, 2))
         self._set_id = 0
         self._rr = 0
+        self._resolved_key: tuple[object, ...] | None = None
+        self._resolved: dict[int, NDArray[np.float64]] = {}
         self.rejected = 0
         self.alignments = 0
         self.accepted = 0
@@ -215,10 +217,11 @@ class Swarm:
     def others(self, tick: int) -> dict[int, tuple[float, float, float]]:
         """Where the others are, in this agent's map frame (fresh poses with a known transform)."""
         out: dict[int, tuple[float, float, float]] = {}
+        resolved = self._resolve_all(tick)
         for j, nb in self.neighbours.items():
             if nb.pose is None or tick - nb.pose_tick > POSE_FRESH_TICKS:
                 continue
-            T = self.chain.resolve(self.uav, j, tick)
+            T = resolved.get(j)
             if T is None:
                 continue
             p = chain.apply_poses(T, np.asarray([nb.pose]))[0]
@@ -227,7 +230,15 @@ class Swarm:
 
     def transforms(self, tick: int) -> dict[int, NDArray[np.float64]]:
         """Every transform T_self<-j this agent can compose, direct or chained."""
-        return {j: T for j, T in self.chain.resolve_all(self.uav, tick).items() if j != self.uav}
+        return {j: T for j, T in self._resolve_all(tick).items() if j != self.uav}
+
+    def _resolve_all(self, tick: int) -> dict[int, NDArray[np.float64]]:
+        """The chain's answers, computed once per tick and set of edges."""
+        key = (tick, tuple((e.to, e.frm, e.tick) for e in self.chain.edges()))
+        if key != self._resolved_key:
+            self._resolved_key = key
+            self._resolved = self.chain.resolve_all(self.uav, tick)
+        return self._resolved
 
     # -- transmit --------------------------------------------------------------------------
 

@@ -277,7 +277,9 @@ def _emit(
     """Publish one SensorFrame (caller holds ``link.lock``)."""
     ts, r = ranges
     if link.t0_ms is None:
-        link.t0_ms, link.last_raw_ms = ts, ts
+        # the Crazyflie's clock, unwrapped: frames are numbered by it (a simulated Crazyflie's
+        # clock is the world's, so the agents' ticks are the world's)
+        link.t0_ms, link.last_raw_ms, link.t_ms = ts, ts, ts
     link.t_ms += (ts - link.last_raw_ms) & 0xFFFFFF
     link.last_raw_ms = ts
     if not link.publishing or link.publish is None:
@@ -292,6 +294,7 @@ def _emit(
         math.radians(float(s.get("stateEstimate.yaw", 0.0))),
     )
     radio, link.inbox = link.inbox[:MAX_RADIO_ITEMS], link.inbox[MAX_RADIO_ITEMS:]
+    link.tick = max(link.tick, round(link.t_ms / (RADIO_DT_S * 1000.0)))
     frame = SensorFrame(
         tick=link.tick,
         t_s=link.t_ms / 1000.0,

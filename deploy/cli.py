@@ -72,6 +72,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--faults", default=None, help="fault schedule (JSON)")
     r.add_argument("--viewer", action="store_true", help="open a live Rerun viewer")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument(
+        "--crtp",
+        action="store_true",
+        help="fly every agent through the cflib bridge and a simulated Crazyflie (real time)",
+    )
+    r.add_argument(
+        "--map-size",
+        default=None,
+        help="SLAM map side in 10 cm cells (default: 100, or what the world needs)",
+    )
 
     sub.add_parser("worlds", help="list the built-in worlds")
 
@@ -79,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("file")
     s.add_argument("--out", required=True)
 
-    for role in ("router", "world", "agent", "monitor"):
+    for role in ("router", "world", "agent", "monitor", "bridge"):
         sub.add_parser(role, help=f"run the {role} process alone", add_help=False)
     return p
 
@@ -98,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         "world": "world.process",
         "agent": "agent.process",
         "monitor": "deploy.monitor",
+        "bridge": "deploy.bridge",
     }
     if argv and argv[0] in roles:
         import importlib
@@ -158,6 +169,8 @@ def _run(args: argparse.Namespace) -> int:
         faults=faults,
         viewer=args.viewer,
         quiet=args.quiet,
+        crtp=args.crtp,
+        map_size=_positive_int("--map-size", args.map_size) if args.map_size else None,
     )
     status = run_mission(opts)
     summary = out / "summary.json"

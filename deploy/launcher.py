@@ -17,11 +17,13 @@ and how long the world took to drop, re-admit or re-join the agent (wall-clock s
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
 import secrets
 import select
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -57,6 +59,8 @@ class RunOptions:
     faults: Path | None = None
     viewer: bool = False
     quiet: bool = False
+    crtp: bool = False
+    map_size: int | None = None  # SLAM map side [cells]; None: 100, or what the world needs
 
 
 class LaunchError(RuntimeError):
@@ -259,6 +263,10 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     schedule = load_faults(opts.faults, opts.agents) if opts.faults is not None else None
     fault_args = ["--faults", str(opts.faults)] if opts.faults is not None else []
     fault_report: list[dict[str, Any]] = []
+    if opts.crtp and opts.speed != 1.0:
+        print("nanoswarm: --crtp flies in real time (--speed 1)", file=stream)
+        opts = dataclasses.replace(opts, speed=1.0)
+    map_size = opts.map_size or world.map_cells_needed(opts.agents)
     out = opts.out
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -301,6 +309,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
                 str(out),
                 *viewer_args,
                 *fault_args,
+                "--link",
+                "crtp" if opts.crtp else "direct",
             ],
             logs,
             pgid,
@@ -311,7 +321,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             child = _spawn(
                 name,
                 "agent.process",
-                [*common, "--id", str(i), "--seed", str(opts.seed)],
+                [*common, "--id", str(i), "--seed", str(opts.seed), "--map-size", str(map_size)],
                 logs,
                 pgid,
             )
@@ -324,6 +334,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             if schedule is not None and schedule.process
             else None
         )
+        ports = _free_udp_ports(opts.agents) if opts.crtp else []
+        crtp_args = ["--crtp-ports", ",".join(map(str, ports))] if opts.crtp else []
         world_p = _spawn(
             "world",
             "world.process",
@@ -342,11 +354,37 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
                 "--loss",
                 str(opts.loss),
                 *fault_args,
+                *crtp_args,
             ],
             logs,
             pgid,
         )
         children.append(world_p)
+        if opts.crtp:
+            # the cflib bridge stands between the agents and the Crazyflies the world serves
+            bridge = _spawn(
+                "bridge",
+                "deploy.bridge",
+                [
+                    *common,
+                    *(a for port in ports for a in ("--uri", f"udp://127.0.0.1:{port}")),
+                    "--duration",
+                    str(opts.duration + 5.0),
+                    "--takeoff-s",
+                    "1",
+                    "--land-s",
+                    "1",
+                    "--seed",
+                    str(opts.seed),
+                    "--loss",
+                    str(opts.loss),
+                    "--cache",
+                    str(out / "cflib"),
+                ],
+                logs,
+                pgid,
+            )
+            children.append(bridge)
         _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
         status = _supervise(
             opts,
@@ -490,6 +528,20 @@ def _watch(
         print(f"nanoswarm: world exited with status {world_status}", file=stream)
         return 1
     return 0 if monitor.proc.returncode == 0 else 1
+
+
+def _free_udp_ports(n: int) -> list[int]:
+    """``n`` UDP ports free on 127.0.0.1 right now (for the simulated Crazyflies)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def _teardown(children: list[_Child]) -> None:

@@ -257,8 +257,14 @@ class Scorer:
     """Accumulates truth and telemetry; builds the summary. No I/O."""
 
     def __init__(
-        self, world: World, n_agents: int, seed: int, faults: FaultSchedule | None = None
+        self,
+        world: World,
+        n_agents: int,
+        seed: int,
+        faults: FaultSchedule | None = None,
+        link: str = "direct",
     ) -> None:
+        self.link = link
         self.world = world
         self.n = n_agents
         self.seed = seed
@@ -441,7 +447,7 @@ class Scorer:
             )
             if self.schedule is not None
             else None,
-            "link": "direct",
+            "link": self.link,
         }
 
     def _distance(self, i: int) -> float:
@@ -590,8 +596,9 @@ def run_monitor(
     stop: threading.Event,
     viewer_url: str | None = None,
     faults: FaultSchedule | None = None,
+    link: str = "direct",
 ) -> int:
-    scorer = Scorer(world, n_agents, seed, faults)
+    scorer = Scorer(world, n_agents, seed, faults, link)
     q: queue.Queue[tuple[str, Any]] = queue.Queue(maxsize=8192)
     world_gone = threading.Event()
     world_seen = threading.Event()
@@ -700,6 +707,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
     p.add_argument("--viewer-url", default=None, help="gRPC URL of a live Rerun viewer")
+    p.add_argument(
+        "--link",
+        choices=("direct", "crtp"),
+        default="direct",
+        help="how agents reach their UAVs (reported in the summary)",
+    )
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     return p
 
@@ -728,6 +741,7 @@ def main(argv: list[str] | None = None) -> int:
             stop,
             args.viewer_url,
             faults,
+            args.link,
         )
 
 

@@ -362,3 +362,40 @@ def test_that_ctrl_c_to_a_bridge_process_lands_the_uav() -> None:
     assert descent[-1] == pytest.approx(0.0, abs=1e-6)
     assert after[-1].mode == "stop"
     assert b"landed" in err
+
+
+def test_that_a_crtp_mission_flies_two_agents_through_cflib_end_to_end(tmp_path: Path) -> None:
+    """``nanoswarm run --crtp``: agents ↔ bridge ↔ cflib ↔ udp:// ↔ simulated Crazyflies."""
+    import json
+
+    from tests.conftest import child_env, nanoswarm_cmd
+
+    out = tmp_path / "crtp"
+    proc = subprocess.run(
+        [
+            *nanoswarm_cmd(),
+            "run",
+            "--crtp",
+            "--quiet",
+            "--agents",
+            "2",
+            "--duration",
+            "20",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=child_env(),
+    )
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    assert s["link"] == "crtp"
+    assert s["sim_seconds"] == pytest.approx(20.0)
+    for a in s["per_agent"]:
+        assert a["alive_at_end"]
+        assert a["radio_packets_received"] > 0  # the bridge's medium carried their radio
+        assert a["ate_rmse_m"] is not None
+    assert s["safety"]["wall_contacts"] == 0
+    assert "landed" in (out / "logs" / "bridge.log").read_text()

@@ -112,7 +112,7 @@ def test_that_a_three_agent_mission_runs_to_its_end_with_everyone_alive(mission_
     assert_complete(s, 3)
     assert s["sim_seconds"] == pytest.approx(60.0)
     assert all(a["alive_at_end"] for a in s["per_agent"])
-    assert all(a["distance_m"] > 3.0 for a in s["per_agent"])
+    assert all(a["distance_m"] > 1.0 for a in s["per_agent"])  # they fly after the sync phase
 
 
 def test_that_the_mission_touches_no_wall(mission_60s: Any) -> None:

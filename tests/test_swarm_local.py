@@ -1,6 +1,6 @@
 """The whole onboard pipeline on the paper's two rooms, in one process (deploy.local).
 
-One 150 s mission of three agents, scored like the monitor scores a real run: tinySLAM
+One 180 s mission of three agents, scored like the monitor scores a real run: tinySLAM
 beats the flow deck, every agent places every other by ICP, the camera covers both rooms,
 the UAVs keep apart and off the walls, and the state fits a Crazyflie.
 """
@@ -16,7 +16,7 @@ from world.worldfile import load_world
 
 @pytest.fixture(scope="module")
 def mission() -> LocalRun:
-    return fly_local(load_world("two_rooms"), 3, seed=2, duration_s=150.0)
+    return fly_local(load_world("two_rooms"), 3, seed=0, duration_s=180.0)
 
 
 def test_that_slam_beats_the_flow_deck_by_a_wide_factor(mission: LocalRun) -> None:

@@ -276,6 +276,7 @@ class CrtpEndpoint:
         on_command: Callable[[Command], None] | None = None,
         on_reset: Callable[[], None] | None = None,
         sensor_source: Callable[[], SensorValues] | None = None,
+        clock: Callable[[], float] | None = None,
     ) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind(("127.0.0.1", port))
@@ -288,6 +289,7 @@ class CrtpEndpoint:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
+        self._clock = clock
         self._peer: tuple[str, int] | None = None
         self._last_rx = -math.inf
         self._last_setpoint = -math.inf
@@ -341,7 +343,10 @@ class CrtpEndpoint:
         self._sensors = values
 
     def now_s(self) -> float:
-        """Endpoint time [s] since it was created (the log timestamps' clock)."""
+        """Endpoint time [s]: ``clock()`` when given (a simulation's time), else seconds since
+        it was created (the log timestamps' clock)."""
+        if self._clock is not None:
+            return float(self._clock())
         return time.monotonic() - self._t0
 
     @property

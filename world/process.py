@@ -18,10 +18,12 @@ element of ``Truth.radio`` (after the medium's seven counters).
 from __future__ import annotations
 
 import argparse
+import math
 import queue
 import sys
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,12 +80,22 @@ def run_world(
     stop: threading.Event,
     wait_monitor: bool = True,
     faults: FaultSchedule | None = None,
+    crtp_ports: list[int] | None = None,
 ) -> int:
-    """Fly one mission; return the process exit status."""
+    """Fly one mission; return the process exit status.
+
+    With ``crtp_ports`` (one simulated Crazyflie per UAV, see :mod:`world.crtp`) the agents
+    are reached through the cflib bridge instead: the world feeds each endpoint's log
+    variables and flies the hover setpoints its commander received, in real time; the
+    Crazyflies' clock is the simulation's, so the bridge's frames carry the world's ticks.
+    """
     params = SimParams(medium=MediumParams(loss=loss))
     schedule = faults or FaultSchedule()
     sim = Simulation(world, n_agents, seed, params, schedule)
     ev = _Events()
+    crtp = [CrtpLink(port, lambda: sim.t_s) for port in crtp_ports] if crtp_ports else None
+    if crtp is not None and speed <= 0:
+        speed = 1.0  # cflib and the radio run in real time
     acked = threading.Event()
     final_tick = round(duration_s / params.dt)
 
@@ -159,7 +171,7 @@ def run_world(
         t_a = time.perf_counter()
         reading = sim.sense()
         live_ids = [i for i in range(n_agents) if alive[i]]
-        for i in live_ids:
+        for i in live_ids if crtp is None else ():
             frame = SensorFrame(
                 tick=tick,
                 t_s=sim.t_s,
@@ -169,13 +181,16 @@ def run_world(
                 radio=tuple(reading.inbox[i]),
             )
             sensor_pubs[i].put(frame.encode())
+        if crtp is not None:
+            for i, link in enumerate(crtp):
+                link.feed(reading.ranges_mm[i], reading.est[i], float(sim.heights[i]))
         final = tick == n_ticks
         truth_pub.put(_truth(sim, tick, final, reading.est, ev.rejected).encode())
         sent_final = final
         t_b = time.perf_counter()
         timing["sense_publish_s"] += t_b - t_a
         # collect the answers — the final tick's too, so that every agent has finished it
-        pending = set(live_ids)
+        pending = set(live_ids) if crtp is None else set()
         if speed > 0 and not final:
             tick_deadline = t_start + (tick + 1) * params.dt / speed
         else:
@@ -197,6 +212,13 @@ def run_world(
             if sp.tick == tick and sp.uav in pending:
                 sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
                 pending.discard(sp.uav)
+        if crtp is not None:
+            _drain_alive(ev, handle_alive)
+            if speed > 0 and not final:
+                stop.wait(max(t_start + (tick + 1) * params.dt / speed - time.monotonic(), 0.0))
+            for i, link in enumerate(crtp):
+                vx, vy, yaw_rate = link.command()
+                sim.command(i, vx, vy, yaw_rate, ())
         t_c = time.perf_counter()
         timing["wait_s"] += t_c - t_b
         sim.alive[:] = alive
@@ -222,7 +244,63 @@ def run_world(
     token.undeclare()
     for s in subs:
         s.undeclare()
+    for link in crtp or ():
+        link.close()
     return 0
+
+
+def _drain_alive(ev: _Events, handle: Callable[[str, str, bool], None]) -> None:
+    """Apply the liveliness changes queued so far (setpoints do not come this way in CRTP)."""
+    while True:
+        try:
+            kind, item = ev.q.get_nowait()
+        except queue.Empty:
+            return
+        if kind == "alive":
+            handle(*item)  # type: ignore[misc]
+
+
+class CrtpLink:
+    """One simulated UAV served as a Crazyflie over CRTP/UDP (``udp://127.0.0.1:<port>``)."""
+
+    def __init__(self, port: int, clock: Callable[[], float]) -> None:
+        from world.crtp import Command, CrtpEndpoint
+
+        self._lock = threading.Lock()
+        self._cmd: Command | None = None
+
+        def on_command(cmd: Command) -> None:
+            with self._lock:
+                self._cmd = cmd
+
+        self.endpoint = CrtpEndpoint(port, on_command=on_command, clock=clock)
+        self.endpoint.start()
+
+    def feed(self, ranges_mm: np.ndarray, est: np.ndarray, height_m: float) -> None:
+        """This tick's log variables: the ranger, the estimator (yaw in degrees)."""
+        from world.crtp import SensorValues
+
+        r = tuple(int(v) for v in ranges_mm[:6])
+        self.endpoint.set_sensors(
+            SensorValues(
+                ranges_mm=(r[0], r[1], r[2], r[3], r[4], r[5]),
+                x_m=float(est[0]),
+                y_m=float(est[1]),
+                z_m=height_m,
+                yaw_deg=math.degrees(float(est[2])),
+            )
+        )
+
+    def command(self) -> tuple[float, float, float]:
+        """The hover setpoint to fly (vx, vy [m/s], yaw rate [rad/s]); none or level: hover."""
+        with self._lock:
+            c = self._cmd
+        if c is None or c.mode != "hover":
+            return 0.0, 0.0, 0.0
+        return c.vx, c.vy, math.radians(c.yaw_rate_dps)
+
+    def close(self) -> None:
+        self.endpoint.close()
 
 
 def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray, rejected: int = 0) -> Truth:
@@ -254,6 +332,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--loss", type=float, default=0.0)
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     p.add_argument("--no-monitor", action="store_true", help="do not wait for a monitor")
+    p.add_argument(
+        "--crtp-ports",
+        default=None,
+        help="serve each UAV as a Crazyflie on udp://127.0.0.1:PORT (comma-separated, one a UAV)",
+    )
     return p
 
 
@@ -280,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
             stop,
             wait_monitor=not args.no_monitor,
             faults=faults,
+            crtp_ports=[int(p) for p in args.crtp_ports.split(",")] if args.crtp_ports else None,
         )
 
 
