@@ -53,7 +53,7 @@ OWN_MAX_POINTS = 160
 POINTS_EVERY = 10  # ticks between point sets (1 s)
 TRANSFORMS_EVERY = 10
 ALIGN_EVERY = 10  # ticks between alignment attempts with one neighbour before it is held
-REALIGN_EVERY = 100  # ticks between refinements of a held transform
+REALIGN_EVERY = 50  # ticks between refinements of a held transform
 CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
 REFINE_JUMP_M = 0.3
@@ -81,6 +81,7 @@ class _Neighbour:
     candidate_set: int | None = None
     tried_at: int = -(10**9)
     aligned_set: int | None = None
+    guess: NDArray[np.float64] | None = None  # where its new map lies, after a restart
 
 
 class Swarm:
@@ -101,6 +102,9 @@ class Swarm:
         self._rr = 0
         self._resolved_key: tuple[object, ...] | None = None
         self._resolved: dict[int, NDArray[np.float64]] = {}
+        self._reset_at: dict[int, int] = {}
+        self.resets = 0
+        self.replaced = 0
         self.rejected = 0
         self.alignments = 0
         self.accepted = 0
@@ -120,7 +124,11 @@ class Swarm:
                 continue
             nb = self.neighbours.setdefault(pkt.sender, _Neighbour())
             if isinstance(pkt, PosePacket):
-                nb.pose = (pkt.x_m, pkt.y_m, pkt.theta_rad)
+                pose = (pkt.x_m, pkt.y_m, pkt.theta_rad)
+                if nb.pose is not None and _jumped(nb.pose, pose, tick - nb.pose_tick):
+                    self._forget(pkt.sender, tick, pose)
+                    nb = self.neighbours[pkt.sender]
+                nb.pose = pose
                 nb.pose_tick = tick
             elif isinstance(pkt, PointsChunk):
                 self.assembler.add(pkt)
@@ -128,9 +136,27 @@ class Swarm:
                 isinstance(pkt, TransformPacket)
                 and pkt.to_id != self.uav
                 and pkt.from_id != self.uav
+                and pkt.tick > self._reset_at.get(pkt.to_id, -1)
+                and pkt.tick > self._reset_at.get(pkt.from_id, -1)
             ):
                 # a transform another agent holds: it chains ours to agents we cannot align
                 self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
+
+    def _forget(self, j: int, tick: int, new_pose: tuple[float, float, float]) -> None:
+        """Agent ``j`` started a new map (it restarted): drop every transform to its old one
+        and align afresh; transforms others computed before now are stale too.
+
+        A restarted agent starts its new map where it is, so its last known place in this
+        map composed with its new pose is where its new map lies: the first alignment
+        searches around that guess.
+        """
+        last = self.others(tick - 1).get(j)
+        self.chain.forget_agent(j)
+        self.neighbours[j] = _Neighbour()
+        if last is not None:
+            self.neighbours[j].guess = chain.compose(np.asarray(last), chain.invert(new_pose))
+        self._reset_at[j] = tick
+        self.resets += 1
 
     # -- align -----------------------------------------------------------------------------
 
@@ -189,8 +215,12 @@ class Swarm:
             if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
                 self.accepted += 1
                 self.chain.add(self.uav, j, a.T, tick, a.residual_m)
-            return
-        init = self.chain.resolve(self.uav, j, tick)
+                return
+            # a miss: search again around the held transform; two agreeing results elsewhere
+            # replace it (the link went stale), and until then it stays in use
+        init = held if held is not None else nb.guess
+        if init is None:
+            init = self.chain.resolve(self.uav, j, tick)
         a = align(
             P,
             self._q_points,
@@ -206,8 +236,11 @@ class Swarm:
             and _close(a.T, nb.candidate, CONFIRM_M, CONFIRM_RAD)
         ):
             self.confirmed += 1
+            if held is not None and not _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
+                self.replaced += 1
             self.chain.add(self.uav, j, a.T, tick, a.residual_m)
             nb.candidate = None
+            nb.guess = None
         else:
             nb.candidate = np.asarray(a.T, dtype=np.float64)
             nb.candidate_set = set_id
@@ -268,6 +301,18 @@ class Swarm:
             + 16 * len(self.neighbours)
             + 24 * len(self.chain.edges())
         )
+
+
+JUMP_M = 0.5  # a neighbour's pose that moves this much more than a UAV can fly restarted
+MAX_STEP_M = 0.05  # its map; a UAV flies at most 0.5 m/s: 5 cm a tick
+
+
+def _jumped(
+    before: tuple[float, float, float], after: tuple[float, float, float], ticks: int
+) -> bool:
+    """Whether a pose moved farther than a UAV can fly in ``ticks`` (a new map frame)."""
+    step = math.hypot(after[0] - before[0], after[1] - before[1])
+    return step > JUMP_M + MAX_STEP_M * max(ticks, 1)
 
 
 def _close(a: NDArray[np.float64], b: NDArray[np.float64], dist_m: float, rad: float) -> bool:
