@@ -49,7 +49,7 @@ class ExplorationParams:
     occupied_threshold: int = _p(
         90, "—", "0…255", "SLAM cell value ≤ this: the map believes a wall"
     )
-    inflate_m: float = _p(0.2, "—", "m", "obstacle inflation (UAV radius + margin) for planning")
+    inflate_m: float = _p(0.25, "—", "m", "obstacle inflation (UAV radius + margin) for planning")
     snap_m: float = _p(0.5, "—", "m", "max distance to snap a start/goal onto traversable space")
     retarget_timeout_s: float = _p(
         25.0, "—", "s", "give up a camera point not reached in this time (then excluded)"
