@@ -24,7 +24,8 @@ from agent.slam import FourBeamSlam
 from agent.swarm import Swarm
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
-TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz)
+TELEMETRY_EVERY = 2  # ticks between pose telemetry messages
+TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz) between maps in the telemetry
 SYNC_MAX_S = 20.0  # the initial SLAM and ICP phase lasts at most this long
 ALONE_AFTER_S = 3.0  # heard no other agent by then: explore alone
 SYNC_YAW_RATE = 0.5  # rad/s: turning in place lets four beams map all round
@@ -64,7 +65,7 @@ class Onboard:
         self.synced = False
         self._others: dict[int, tuple[float, float, float]] = {}
 
-    def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry]:
+    def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry | None]:
         """One whole tick: :meth:`decide`, then :meth:`finish`."""
         sp = self.decide(frame)
         return sp, self.finish(frame)
@@ -104,12 +105,15 @@ class Onboard:
         self.radio_bytes += sum(len(r) for r in radio)
         return Setpoint(tick, self.uav, float(vx), float(vy), float(yaw_rate), radio)
 
-    def finish(self, frame: SensorFrame) -> Telemetry:
-        """Step 3 — align with the neighbours (at most one ICP) — and the telemetry."""
+    def finish(self, frame: SensorFrame) -> Telemetry | None:
+        """Step 3 — align with the neighbours (at most one ICP) — and the telemetry: every
+        ``TELEMETRY_EVERY`` ticks (5 Hz is enough to score and watch), maps once a second."""
         tick = frame.tick
         if (tick + self.uav) % 10 == 0:
             self.swarm.update_own_points(self.slam.grid)
         self.swarm.align_one(tick)
+        if tick % TELEMETRY_EVERY and (tick + self.uav) % TELEMETRY_MAP_EVERY:
+            return None
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         return self._telemetry(tick, own, self._others)
 

@@ -79,7 +79,9 @@ def run_agent(
             sp = onboard.decide(frame)
             t1 = time.perf_counter()
             sp_pub.put(sp.encode())  # the world waits for this; the rest can follow
-            tel_pub.put(onboard.finish(frame).encode())
+            tel = onboard.finish(frame)
+            if tel is not None:
+                tel_pub.put(tel.encode())
             timing["tick_s"] += t1 - t0
             timing["publish_s"] += time.perf_counter() - t1
             timing["ticks"] += 1

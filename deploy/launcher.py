@@ -358,9 +358,11 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             ],
             logs,
             pgid,
+            subprocess.PIPE if opts.crtp else subprocess.DEVNULL,
         )
         children.append(world_p)
         if opts.crtp:
+            _wait_line(world_p, "READY crtp", ROUTER_READY_TIMEOUT_S)
             # the cflib bridge stands between the agents and the Crazyflies the world serves
             bridge = _spawn(
                 "bridge",

@@ -60,7 +60,8 @@ def fly_local(
                 tuple(reading.inbox[i]),
             )
             sp, tel = agent.tick(frame)
-            scorer.on_telemetry(tel)
+            if tel is not None:
+                scorer.on_telemetry(tel)
             sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
         if not final:
             sim.step()

@@ -53,6 +53,7 @@ from world.worldfile import World, WorldError, load_world
 FINAL_TELEMETRY_WAIT_S = 3.0
 NO_TRUTH_TIMEOUT_S = 120.0
 COVERAGE_EVERY_TICKS = 10
+TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording
 DT_S = 0.1
 REALIGN_TOL_M = 0.2
 RESYNC_TOL_M = 0.3
@@ -340,7 +341,9 @@ class Scorer:
         for i, a in enumerate(self.agents):
             # the world's word on who is alive: an agent's liveliness token may vanish before
             # its last telemetry arrives (they travel separately)
-            if self.last_truth.alive[i] and (a.last is None or a.last.tick < self.last_truth.tick):
+            # (pose telemetry comes on even ticks: the last even tick is the one to wait for)
+            due = self.last_truth.tick - self.last_truth.tick % 2
+            if self.last_truth.alive[i] and (a.last is None or a.last.tick < due):
                 return False
         return True
 
@@ -513,8 +516,9 @@ class _Outputs:
         )
 
     def truth(self, msg: Truth, coverage: float) -> None:
-        poses = np.asarray(msg.poses, dtype=np.float64)
-        self.rec.log_truth(msg.tick, msg.t_s, poses, np.asarray(msg.alive, dtype=bool))
+        if msg.tick % TRUTH_LOG_EVERY == 0 or msg.final:  # 5 Hz is plenty to watch
+            poses = np.asarray(msg.poses, dtype=np.float64)
+            self.rec.log_truth(msg.tick, msg.t_s, poses, np.asarray(msg.alive, dtype=bool))
         if msg.tick % COVERAGE_EVERY_TICKS == 0 or msg.final:
             r = tuple(msg.radio) + (0,) * (7 - len(msg.radio))
             self.rec.log_scalars(
@@ -531,8 +535,9 @@ class _Outputs:
             )
 
     def telemetry(self, msg: Telemetry, t_s: float, track: AgentTrack) -> None:
-        others = {int(o[0]): (o[1], o[2], o[3]) for o in msg.others}
-        self.rec.log_agent_pose(msg.tick, t_s, msg.uav, np.asarray(msg.pose), others)
+        if msg.tick % TRUTH_LOG_EVERY == 0:
+            others = {int(o[0]): (o[1], o[2], o[3]) for o in msg.others}
+            self.rec.log_agent_pose(msg.tick, t_s, msg.uav, np.asarray(msg.pose), others)
         if msg.slam_map is not None or msg.coverage_map is not None:
             self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
             if track.coverage_map is not None:

@@ -289,7 +289,8 @@ def test_that_agents_fly_through_the_bridge_and_radio_goes_through_the_medium() 
     for i in range(2):
         assert len(frames[i]) >= 20
         ticks = [f.tick for f in frames[i]]
-        assert ticks[:20] == list(range(20))
+        # numbered by the Crazyflie's clock (100 ms a tick): consecutive, none repeated
+        assert ticks[:20] == list(range(ticks[0], ticks[0] + 20))
         gaps = [b.t_s - a.t_s for a, b in itertools.pairwise(frames[i])]
         assert gaps == pytest.approx([0.1] * len(gaps), abs=0.02)  # no log sample lost
     assert frames[0][0].ranges_mm == RANGES

@@ -30,7 +30,7 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.lifecycle import announce_ready, die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
 from protocol.zconfig import open_client
 from world.faults import FaultError, FaultSchedule, load_faults
@@ -94,8 +94,10 @@ def run_world(
     sim = Simulation(world, n_agents, seed, params, schedule)
     ev = _Events()
     crtp = [CrtpLink(port, lambda: sim.t_s) for port in crtp_ports] if crtp_ports else None
-    if crtp is not None and speed <= 0:
-        speed = 1.0  # cflib and the radio run in real time
+    if crtp is not None:
+        announce_ready("crtp")  # the Crazyflies listen: the bridge may connect
+        if speed <= 0:
+            speed = 1.0  # cflib and the radio run in real time
     acked = threading.Event()
     final_tick = round(duration_s / params.dt)
 
