@@ -9,6 +9,7 @@ Malformed frames are counted and dropped.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import queue
 import sys
 import threading
@@ -81,7 +82,11 @@ def run_agent(
             sp_pub.put(sp.encode())  # the world waits for this; the rest can follow
             tel = onboard.finish(frame)
             if tel is not None:
-                tel_pub.put(tel.encode())
+                try:
+                    data = tel.encode()
+                except MessageError:  # maps too large for a message: send the pose alone
+                    data = dataclasses.replace(tel, slam_map=None, coverage_map=None).encode()
+                tel_pub.put(data)
             timing["tick_s"] += t1 - t0
             timing["publish_s"] += time.perf_counter() - t1
             timing["ticks"] += 1

@@ -23,6 +23,8 @@ MODULES = [
     "bench.bench_icp",
     "bench.bench_explore",
     "bench.recording",
+    "bench.bench_faults",
+    "bench.scale",
 ]
 
 

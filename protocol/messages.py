@@ -22,8 +22,9 @@ import msgpack
 
 VERSION = 1
 NO_RETURN_MM = 32767
-#: the largest message any topic accepts (telemetry carries two 100×100 maps)
-MAX_MESSAGE_BYTES = 1 << 17
+#: the largest message any topic accepts (telemetry carries two maps, up to 512 × 512 each)
+MAX_MESSAGE_BYTES = 1 << 20
+MAX_MAP_BYTES = 1 << 18
 MAX_RADIO_ITEMS = 64
 MAX_RADIO_ITEM_BYTES = 1024
 MAX_UAVS = 1024
@@ -182,8 +183,8 @@ class Telemetry(Message):
         _uav,
         _pose,
         _list(_list(_float, 4, exact=4), MAX_UAVS),
-        _optional(_bytes(1 << 16)),
-        _optional(_bytes(1 << 16)),
+        _optional(_bytes(MAX_MAP_BYTES)),
+        _optional(_bytes(MAX_MAP_BYTES)),
         _int(0, 256),
         _float,
         _int(0, 2**31),

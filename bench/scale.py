@@ -1,0 +1,87 @@
+"""Scale: real-time factor and agent memory against the number of UAVs (``make bench``).
+
+Missions on the ``warehouse`` world through the CLI (start-up included), with the paper's
+100 × 100 agent maps so that the cost per agent stays the paper's; agents' resident memory
+is sampled from /proc while they fly.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+COUNTS = (3, 8, 16, 32)
+DURATION_S = 30.0
+
+
+def _rss_sampler(marker: str, stop: threading.Event, out: list[float]) -> None:
+    while not stop.wait(1.0):
+        for pid in filter(str.isdigit, (p.name for p in Path("/proc").iterdir())):
+            try:
+                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+                if marker.encode() not in cmd or b"agent.process" not in cmd:
+                    continue
+                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                    if line.startswith("VmRSS:"):
+                        out.append(int(line.split()[1]) / 1024.0)
+            except OSError:
+                continue
+
+
+def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> dict[str, float]:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "deploy.cli",
+                "run",
+                "--quiet",
+                "--world",
+                world,
+                "--agents",
+                str(n),
+                "--duration",
+                str(duration),
+                "--map-size",
+                "100",
+                "--out",
+                tmp,
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        rss: list[float] = []
+        stop = threading.Event()
+        sampler = threading.Thread(target=_rss_sampler, args=(f"--run r{proc.pid}", stop, rss))
+        sampler.start()
+        try:
+            code = proc.wait(timeout=1800)
+        finally:
+            stop.set()
+            sampler.join()
+        wall = time.monotonic() - t0
+        s = json.loads((Path(tmp) / "summary.json").read_text()) if code == 0 else {}
+    return {
+        "agents": n,
+        "exit_status": code,
+        "realtime_factor": round(duration / wall, 3),
+        "agent_rss_mb_max": round(max(rss), 1) if rss else float("nan"),
+        "agent_rss_mb_mean": round(sum(rss) / len(rss), 1) if rss else float("nan"),
+        "coverage": s.get("coverage", {}).get("final", float("nan")),
+        "wall_contacts": s.get("safety", {}).get("wall_contacts", -1),
+    }
+
+
+def run() -> dict[str, object]:
+    return {"warehouse_30s": [mission(n) for n in COUNTS]}
+
+
+if __name__ == "__main__":
+    print(json.dumps(run(), indent=2))
