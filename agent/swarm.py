@@ -125,7 +125,7 @@ class Swarm:
             nb = self.neighbours.setdefault(pkt.sender, _Neighbour())
             if isinstance(pkt, PosePacket):
                 pose = (pkt.x_m, pkt.y_m, pkt.theta_rad)
-                if nb.pose is not None and _jumped(nb.pose, pose, tick - nb.pose_tick):
+                if nb.pose is not None and _restarted(nb.pose, pose, tick - nb.pose_tick):
                     self._forget(pkt.sender, tick, pose)
                     nb = self.neighbours[pkt.sender]
                 nb.pose = pose
@@ -135,11 +135,11 @@ class Swarm:
             elif (
                 isinstance(pkt, TransformPacket)
                 and pkt.to_id != self.uav
-                and pkt.from_id != self.uav
                 and pkt.tick > self._reset_at.get(pkt.to_id, -1)
                 and pkt.tick > self._reset_at.get(pkt.from_id, -1)
             ):
                 # a transform another agent holds: it chains ours to agents we cannot align
+                # (one into this agent's map places that agent too: the chain inverts it)
                 self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
 
     def _forget(self, j: int, tick: int, new_pose: tuple[float, float, float]) -> None:
@@ -305,14 +305,28 @@ class Swarm:
 
 JUMP_M = 0.5  # a neighbour's pose that moves this much more than a UAV can fly restarted
 MAX_STEP_M = 0.05  # its map; a UAV flies at most 0.5 m/s: 5 cm a tick
+RESTART_NEAR_M = 0.3  # a silent neighbour that speaks again this close to a map's origin
+RESTART_TURN = math.radians(10.0)  # (and heading) than it was
 
 
-def _jumped(
+def _restarted(
     before: tuple[float, float, float], after: tuple[float, float, float], ticks: int
 ) -> bool:
-    """Whether a pose moved farther than a UAV can fly in ``ticks`` (a new map frame)."""
+    """Whether a neighbour's pose says it started a new map.
+
+    Either the pose moved farther than a UAV can fly in ``ticks``, or the neighbour was
+    silent (killed and restarted, out of range) and speaks again from next to the origin of
+    a map — where a new map starts — while it was well away from the origin before (a frozen
+    agent resumes where it stopped).
+    """
     step = math.hypot(after[0] - before[0], after[1] - before[1])
-    return step > JUMP_M + MAX_STEP_M * max(ticks, 1)
+    if step > JUMP_M + MAX_STEP_M * max(ticks, 1):
+        return True
+    silent = ticks > POSE_FRESH_TICKS
+    at_origin = math.hypot(after[0], after[1]) < RESTART_NEAR_M and abs(after[2]) < RESTART_TURN
+    turned = abs(math.atan2(math.sin(after[2] - before[2]), math.cos(after[2] - before[2])))
+    was_away = step > 2 * RESTART_NEAR_M or turned > 2 * RESTART_TURN
+    return silent and at_origin and was_away
 
 
 def _close(a: NDArray[np.float64], b: NDArray[np.float64], dist_m: float, rad: float) -> bool:
