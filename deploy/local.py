@@ -12,11 +12,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from agent.onboard import AgentParams, Onboard
 from deploy.monitor import Scorer
-from protocol.messages import SensorFrame, Truth
+from protocol.messages import SensorFrame
+from world.process import truth_message
 from world.sim import SimParams, Simulation
 from world.worldfile import World
 
@@ -49,7 +48,7 @@ def fly_local(
     for tick in range(n_ticks + 1):
         reading = sim.sense()
         final = tick == n_ticks
-        scorer.on_truth(_truth(sim, tick, final, reading.est))
+        scorer.on_truth(truth_message(sim, tick, final, reading.est))
         for i, agent in enumerate(agents):
             frame = SensorFrame(
                 tick,
@@ -66,19 +65,3 @@ def fly_local(
         if not final:
             sim.step()
     return LocalRun(scorer.summary(wall_seconds=0.0), sim, agents, scorer)
-
-
-def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray) -> Truth:
-    m = sim.motion
-    return Truth(
-        tick=tick,
-        t_s=sim.t_s,
-        poses=tuple(tuple(float(v) for v in p) for p in m.pose),
-        est=tuple(tuple(float(v) for v in p) for p in est),
-        alive=tuple(bool(a) for a in sim.alive),
-        wall_contacts=m.wall_contacts,
-        uav_contacts=m.uav_contacts,
-        radio=sim.medium.counters(),
-        final=final,
-        radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
-    )

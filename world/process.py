@@ -187,7 +187,7 @@ def run_world(
             for i, link in enumerate(crtp):
                 link.feed(reading.ranges_mm[i], reading.est[i], float(sim.heights[i]))
         final = tick == n_ticks
-        truth_pub.put(_truth(sim, tick, final, reading.est, ev.rejected).encode())
+        truth_pub.put(truth_message(sim, tick, final, reading.est, ev.rejected).encode())
         sent_final = final
         t_b = time.perf_counter()
         timing["sense_publish_s"] += t_b - t_a
@@ -232,7 +232,7 @@ def run_world(
             if wait > 0:
                 stop.wait(wait)
     if not sent_final:
-        truth_pub.put(_truth(sim, sim.tick, True, sim.estimator.pose, ev.rejected).encode())
+        truth_pub.put(truth_message(sim, sim.tick, True, sim.estimator.pose, ev.rejected).encode())
     print(
         "world: "
         + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
@@ -305,7 +305,9 @@ class CrtpLink:
         self.endpoint.close()
 
 
-def _truth(sim: Simulation, tick: int, final: bool, est: np.ndarray, rejected: int = 0) -> Truth:
+def truth_message(
+    sim: Simulation, tick: int, final: bool, est: np.ndarray, rejected: int = 0
+) -> Truth:
     """The state at which the sensor frames of ``tick`` were taken."""
     m = sim.motion
     return Truth(
