@@ -289,11 +289,15 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         world_spec = opts.world
         viewer_args: list[str] = []
         if opts.viewer:
-            from deploy.viewer import open_viewer
+            from deploy.viewer import ViewerError, open_viewer
 
-            viewer = stack.enter_context(open_viewer("auto", log_path=logs / "viewer.log"))
-            viewer_args = ["--viewer-url", viewer.grpc_url]
-            print(f"nanoswarm: live viewer ({viewer.mode}) at {viewer.url}", file=stream)
+            try:
+                viewer = stack.enter_context(open_viewer("auto", log_path=logs / "viewer.log"))
+            except ViewerError as exc:  # the mission and its recording go on without it
+                print(f"nanoswarm: no live viewer ({exc})", file=stream)
+            else:
+                viewer_args = ["--viewer-url", viewer.grpc_url]
+                print(f"nanoswarm: live viewer ({viewer.mode}) at {viewer.url}", file=stream)
         monitor = _spawn(
             "monitor",
             "deploy.monitor",
