@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from bench.procs import pids_with
 from protocol import keys
 from protocol.zconfig import open_client
 
@@ -135,13 +136,15 @@ def _flood(result: dict[str, float], total: int = 10_000) -> None:
             try:
                 loc, run = _wait_started(proc)
                 marker = f"--run {run}"
-                before = _pids(marker)
+                before = pids_with(marker)
                 topics = [keys.truth(run), keys.progress(run), keys.monitor_done(run)]
                 for i in range(3):
                     topics += [keys.sensor(run, i), keys.setpoint(run, i), keys.telemetry(run, i)]
                 rng = np.random.default_rng(1)
                 counted = 0
                 t0 = time.monotonic()
+                # the session stays open until the mission ends: one closed at once may drop
+                # what it has not sent yet, and every message is counted
                 with open_client(loc) as session:
                     block = zenoh.CongestionControl.BLOCK
                     pubs = [session.declare_publisher(t, congestion_control=block) for t in topics]
@@ -149,12 +152,10 @@ def _flood(result: dict[str, float], total: int = 10_000) -> None:
                         j = k % len(pubs)
                         pubs[j].put(_garbage(rng, k // len(pubs)))
                         counted += 0 if topics[j].endswith("/progress") else 1
-                    for p in pubs:
-                        p.undeclare()
-                result["flood_messages"] = float(total)
-                result["flood_seconds"] = round(time.monotonic() - t0, 3)
-                deaths = len(set(before) - set(_pids(marker)))
-                code = proc.wait(timeout=300)
+                    result["flood_messages"] = float(total)
+                    result["flood_seconds"] = round(time.monotonic() - t0, 3)
+                    deaths = len(set(before) - set(pids_with(marker)))
+                    code = proc.wait(timeout=300)
             finally:
                 if proc.poll() is None:
                     proc.kill()
@@ -182,22 +183,10 @@ def _wait_started(proc: subprocess.Popen[bytes]) -> tuple[str, str]:
     if m is None:
         raise RuntimeError(f"the mission did not start: {seen[-300:]!r}")
     prefix = f"--run r{proc.pid}"
-    for pid in _pids(prefix):
+    for pid in pids_with(prefix):
         args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
         return m.group(1).decode(), args[args.index(b"--run") + 1].decode()
     raise RuntimeError("no child with a run id")
-
-
-def _pids(marker: str) -> list[int]:
-    out = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmd:
-            out.append(int(pid))
-    return out
 
 
 def run() -> dict[str, float]:

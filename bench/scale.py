@@ -15,22 +15,18 @@ import threading
 import time
 from pathlib import Path
 
+from bench.procs import pids_with, rss_mb
+
 COUNTS = (3, 8, 16, 32)
 DURATION_S = 30.0
 
 
 def _rss_sampler(marker: str, stop: threading.Event, out: list[float]) -> None:
     while not stop.wait(1.0):
-        for pid in filter(str.isdigit, (p.name for p in Path("/proc").iterdir())):
-            try:
-                cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
-                if marker.encode() not in cmd or b"agent.process" not in cmd:
-                    continue
-                for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                    if line.startswith("VmRSS:"):
-                        out.append(int(line.split()[1]) / 1024.0)
-            except OSError:
-                continue
+        for pid in pids_with(marker, "agent.process"):
+            mb = rss_mb(pid)
+            if mb is not None:
+                out.append(mb)
 
 
 def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> dict[str, float]:

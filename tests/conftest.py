@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import os
+import select
+import subprocess
 import sys
+import time
 from pathlib import Path
+from typing import IO
 
 import pytest
 
@@ -16,11 +20,14 @@ SHARED = REPO.parent / "shared"
 def _keep_home_clean(
     tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Rerun and matplotlib write caches under $HOME/XDG dirs: keep them in a temp folder."""
+    """Rerun and matplotlib write caches under $HOME/XDG dirs: keep them in a temp folder
+    (children inherit it through :func:`child_env`)."""
     home = tmp_path_factory.getbasetemp() / "home"
     home.mkdir(exist_ok=True)
+    monkeypatch.setenv("HOME", str(home))
     for var in ("XDG_CACHE_HOME", "XDG_DATA_HOME", "XDG_CONFIG_HOME", "MPLCONFIGDIR"):
         monkeypatch.setenv(var, str(home / var.lower()))
+    monkeypatch.setenv("RUST_LOG", "warn")
 
 
 def shared_path(*parts: str) -> Path:
@@ -40,3 +47,41 @@ def child_env() -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env
+
+
+def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    """``nanoswarm run --quiet ARGS`` in a child process, its output captured."""
+    return subprocess.run(
+        [*nanoswarm_cmd(), "run", "--quiet", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=child_env(),
+    )
+
+
+def read_until(stream: IO[bytes], needle: bytes, timeout: float = 60.0) -> bytes:
+    """Read a child's pipe until ``needle`` appears (a readiness line) or ``timeout`` [s]."""
+    deadline = time.monotonic() + timeout
+    seen = b""
+    while needle not in seen and time.monotonic() < deadline:
+        ready, _, _ = select.select([stream], [], [], 1.0)
+        if ready:
+            chunk = os.read(stream.fileno(), 4096)
+            if not chunk:
+                break
+            seen += chunk
+    return seen
+
+
+def processes_with(marker: str) -> dict[int, str]:
+    """``{pid: command line}`` of every process whose command line contains ``marker``."""
+    found = {}
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if marker in cmd:
+            found[int(pid)] = cmd
+    return found

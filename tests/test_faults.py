@@ -6,11 +6,8 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import select
 import signal
 import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
@@ -18,7 +15,7 @@ import numpy as np
 import pytest
 
 from protocol.messages import NO_RETURN_MM
-from tests.conftest import child_env, nanoswarm_cmd
+from tests.conftest import child_env, nanoswarm_cmd, processes_with, read_until, run_cli
 from world.faults import FaultError, FaultSchedule, RadioFaults, load_faults, parse_faults
 from world.sim import Simulation
 from world.worldfile import load_world
@@ -28,16 +25,6 @@ def write(tmp_path: Path, obj: Any, name: str = "faults.json") -> Path:
     p = tmp_path / name
     p.write_text(json.dumps(obj))
     return p
-
-
-def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*nanoswarm_cmd(), "run", "--quiet", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=child_env(),
-    )
 
 
 # --- the schedule -----------------------------------------------------------------------
@@ -302,12 +289,7 @@ def test_that_sigint_during_a_freeze_leaves_a_complete_summary_and_recording(
     ) as proc:
         try:
             assert proc.stderr is not None
-            seen = b""
-            deadline = time.monotonic() + 90
-            while b"fault: froze agent 1" not in seen and time.monotonic() < deadline:
-                r, _, _ = select.select([proc.stderr], [], [], 1.0)
-                if r:
-                    seen += os.read(proc.stderr.fileno(), 4096)
+            seen = read_until(proc.stderr, b"fault: froze agent 1", timeout=90)
             assert b"fault: froze agent 1" in seen, seen
             proc.send_signal(signal.SIGINT)
             code = proc.wait(timeout=90)
@@ -320,13 +302,4 @@ def test_that_sigint_during_a_freeze_leaves_a_complete_summary_and_recording(
     assert s["sim_seconds"] > 0
     assert s["faults"]["process"][0]["kind"] == "freeze"
     assert (out / "recording.rrd").stat().st_size > 0
-    marker = f"--run r{proc.pid}"
-    left = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmd:
-            left.append(cmd)
-    assert left == []
+    assert processes_with(f"--run r{proc.pid}") == {}

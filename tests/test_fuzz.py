@@ -5,11 +5,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import re
-import select
 import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +38,7 @@ from protocol.radio import (
     encode_transform,
 )
 from protocol.zconfig import open_client
-from tests.conftest import child_env, nanoswarm_cmd
+from tests.conftest import child_env, nanoswarm_cmd, processes_with, read_until
 from world.faults import FaultError, parse_faults
 
 # msgpack-able values of any shape: what a confused or hostile sender could put on a topic
@@ -228,15 +225,7 @@ def flood(session: zenoh.Session, run: str, n_agents: int, per_topic: int) -> di
 
 
 def run_processes(marker: str) -> list[int]:
-    pids = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmd:
-            pids.append(int(pid))
-    return pids
+    return sorted(processes_with(marker))
 
 
 def test_that_a_flooded_swarm_keeps_flying_and_counts_every_rejection(tmp_path: Path) -> None:
@@ -247,12 +236,7 @@ def test_that_a_flooded_swarm_keeps_flying_and_counts_every_rejection(tmp_path: 
     ) as proc:
         try:
             assert proc.stderr is not None
-            seen = b""
-            deadline = time.monotonic() + 60
-            while b"mission started" not in seen and time.monotonic() < deadline:
-                r, _, _ = select.select([proc.stderr], [], [], 1.0)
-                if r:
-                    seen += os.read(proc.stderr.fileno(), 4096)
+            seen = read_until(proc.stderr, b"mission started")
             m = re.search(rb"router (tcp/127\.0\.0\.1:\d+)", seen)
             assert m, seen
             loc = m.group(1).decode()

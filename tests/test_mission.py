@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
-import select
 import signal
 import subprocess
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-from tests.conftest import child_env, nanoswarm_cmd
+from tests.conftest import child_env, nanoswarm_cmd, processes_with, read_until, run_cli
 
 TOP_KEYS = {
     "world",
@@ -58,30 +55,6 @@ def assert_complete(s: dict[str, Any], agents: int) -> None:
     assert len(s["per_agent"]) == agents
     for a in s["per_agent"]:
         assert a.keys() >= AGENT_KEYS
-
-
-def run_cli(args: list[str], timeout: float = 240) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*nanoswarm_cmd(), "run", "--quiet", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=child_env(),
-    )
-
-
-def leftover_processes(marker: str) -> list[str]:
-    found = []
-    for pid in os.listdir("/proc"):
-        if not pid.isdigit():
-            continue
-        try:
-            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
-        except OSError:
-            continue
-        if marker in cmd:
-            found.append(cmd)
-    return found
 
 
 @pytest.fixture(scope="module")
@@ -156,19 +129,14 @@ def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> N
     s = json.loads((out / "summary.json").read_text())
     assert_complete(s, 3)
     assert s["sim_seconds"] > 0
-    assert leftover_processes(marker) == []
+    assert processes_with(marker) == {}
 
 
 def _interrupt_when_flying(proc: subprocess.Popen[bytes]) -> int:
     try:
         # readiness: the launcher's line once the world steps
         assert proc.stderr is not None
-        deadline = time.monotonic() + 60
-        seen = b""
-        while b"mission started" not in seen and time.monotonic() < deadline:
-            r, _, _ = select.select([proc.stderr], [], [], 1.0)
-            if r:
-                seen += os.read(proc.stderr.fileno(), 4096)
+        seen = read_until(proc.stderr, b"mission started")
         assert b"mission started" in seen, seen
         proc.send_signal(signal.SIGINT)
         return proc.wait(timeout=90)

@@ -25,15 +25,6 @@ PER_AGENT = (
 )  # fmt: skip
 
 
-@pytest.fixture(autouse=True)
-def _private_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    home = tmp_path / "home"
-    home.mkdir()
-    monkeypatch.setenv("HOME", str(home))
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
-        monkeypatch.setenv(var, str(home / var.lower()))
-
-
 def _truth(tick: int) -> np.ndarray:
     """UAV i flies straight along its start heading at 0.2 m/s."""
     d = 0.2 * tick * DT_S

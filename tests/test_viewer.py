@@ -14,16 +14,6 @@ import pytest
 from deploy.viewer import HOST, open_viewer, port_open
 
 
-@pytest.fixture(autouse=True)
-def _private_home(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    home = tmp_path / "home"
-    home.mkdir()
-    monkeypatch.setenv("HOME", str(home))
-    for var in ("XDG_CONFIG_HOME", "XDG_DATA_HOME", "XDG_CACHE_HOME"):
-        monkeypatch.setenv(var, str(home / var.lower()))
-    monkeypatch.setenv("RUST_LOG", "warn")
-
-
 def _other_addresses() -> set[str]:
     """This machine's IPv4/IPv6 addresses other than loopback (and link-local IPv6)."""
     found: set[str] = set()
