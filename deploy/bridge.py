@@ -138,6 +138,7 @@ class _Link:
     last_tx: float = -math.inf
     publishing: bool = False
     tick: int = 0
+    frames: int = 0
     t0_ms: int | None = None
     t_ms: int = 0
     last_raw_ms: int = 0
@@ -294,7 +295,11 @@ def _emit(
         math.radians(float(s.get("stateEstimate.yaw", 0.0))),
     )
     radio, link.inbox = link.inbox[:MAX_RADIO_ITEMS], link.inbox[MAX_RADIO_ITEMS:]
-    link.tick = max(link.tick, round(link.t_ms / (RADIO_DT_S * 1000.0)))
+    # one tick a sample; re-synchronised to the Crazyflie's clock only when they part by
+    # more than a tick (the log timer jitters by milliseconds around its 100 ms period)
+    on_clock = round(link.t_ms / (RADIO_DT_S * 1000.0))
+    if link.frames == 0 or abs(on_clock - link.tick) > 1:
+        link.tick = on_clock
     frame = SensorFrame(
         tick=link.tick,
         t_s=link.t_ms / 1000.0,
@@ -304,6 +309,7 @@ def _emit(
         radio=tuple(radio),
     )
     link.tick += 1
+    link.frames += 1
     link.counters["frames"] += 1
     link.publish(frame.encode())
 
