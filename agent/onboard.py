@@ -64,6 +64,7 @@ class Onboard:
         self.rejected = 0
         self.synced = False
         self._others: dict[int, tuple[float, float, float]] = {}
+        self._poses: NDArray[np.float64] | None = None
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry | None]:
         """One whole tick: :meth:`decide`, then :meth:`finish`."""
@@ -78,8 +79,9 @@ class Onboard:
         self.radio_received += len(frame.radio)
         self.swarm.receive(frame.radio, tick)
         # 2. localise and map
+        # (this tick's beams enter the map in `finish`, after the setpoint has gone)
         self.pose = np.asarray(
-            self.slam.step(np.where(np.isfinite(beams), beams, np.nan), frame.est),
+            self.slam.localise(np.where(np.isfinite(beams), beams, np.nan), frame.est),
             dtype=np.float64,
         )
         grid = self.slam.grid
@@ -87,9 +89,10 @@ class Onboard:
         # come from the transforms held at the end of the previous tick)
         others = self.swarm.others(tick)
         self._others = others
-        # 4. cover: own footprint and the others' through the chain
+        # 4. cover: own footprint and the others' through the chain (stamped in `finish`:
+        # the target chosen below sees the coverage of the ticks before this one)
         poses = np.array([self.pose, *others.values()], dtype=np.float64).reshape(-1, 3)
-        self.explorer.stamp(t_s, poses, grid)
+        self._poses = poses
         # 5. choose a target and steer — after the initial SLAM and ICP phase (the paper's
         # "after the initial SLAM and ICP phases, the UAVs start to explore"): turning in
         # place near the start wall until aligned with a neighbour, so that the others'
@@ -106,9 +109,15 @@ class Onboard:
         return Setpoint(tick, self.uav, float(vx), float(vy), float(yaw_rate), radio)
 
     def finish(self, frame: SensorFrame) -> Telemetry | None:
-        """Step 3 — align with the neighbours (at most one ICP) — and the telemetry: every
-        ``TELEMETRY_EVERY`` ticks (5 Hz is enough to score and watch), maps once a second."""
+        """What can wait until the setpoint has gone: this tick's beams into the map, the
+        coverage stamps (step 4), aligning with the neighbours (step 3, at most one ICP), and
+        the telemetry: every ``TELEMETRY_EVERY`` ticks (5 Hz is enough to score and watch),
+        maps once a second."""
         tick = frame.tick
+        self.slam.integrate()
+        if self._poses is not None:
+            self.explorer.stamp(frame.t_s, self._poses, self.slam.grid)
+            self._poses = None
         if (tick + self.uav) % 10 == 0:
             self.swarm.update_own_points(self.slam.grid)
         self.swarm.align_one(tick)

@@ -59,6 +59,7 @@ CONFIRM_RAD = math.radians(3.0)
 REFINE_JUMP_M = 0.3
 REFINE_JUMP_RAD = math.radians(5.0)
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
+RESOLVE_EVERY = 5  # ticks between re-resolutions of the transform chain (same edges)
 MIN_OWN_POINTS = 12
 MIN_INLIERS = 8  # sparse sets early on are small; confirmation guards against wrong fits
 LATTICE_MAX = 256  # points travel as cell indices (uint16) of a lattice of at most 256 × 256:
@@ -266,8 +267,9 @@ class Swarm:
         return {j: T for j, T in self._resolve_all(tick).items() if j != self.uav}
 
     def _resolve_all(self, tick: int) -> dict[int, NDArray[np.float64]]:
-        """The chain's answers, computed once per tick and set of edges."""
-        key = (tick, tuple((e.to, e.frm, e.tick) for e in self.chain.edges()))
+        """The chain's answers, computed once per set of edges and ``RESOLVE_EVERY`` ticks
+        (only the ages of the edges change in between, and they weigh a path's cost slowly)."""
+        key = (tick // RESOLVE_EVERY, tuple((e.to, e.frm, e.tick) for e in self.chain.edges()))
         if key != self._resolved_key:
             self._resolved_key = key
             self._resolved = self.chain.resolve_all(self.uav, tick)

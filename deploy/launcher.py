@@ -136,6 +136,9 @@ class _Clock:
         self.alive: tuple[bool, ...] = ()
         #: ``(agent, alive, sim time [s], monotonic wall time [s])`` of every change
         self.flips: list[tuple[int, bool, float, float]] = []
+        #: monotonic wall time [s] of the first and the latest truth message (tick 0, the end)
+        self.first_wall: float | None = None
+        self.last_wall: float | None = None
 
     def on_truth(self, sample: zenoh.Sample) -> None:
         try:
@@ -153,6 +156,9 @@ class _Clock:
             self.alive = msg.alive
             self.tick = msg.tick
             self.t_s = msg.t_s
+            if self.first_wall is None:
+                self.first_wall = now
+            self.last_wall = now
         self.wake.set()
 
 
@@ -276,6 +282,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     previous = signal.signal(signal.SIGINT, lambda s, f: interrupted.set())
     prev_term = signal.signal(signal.SIGTERM, lambda s, f: interrupted.set())
     t0 = time.monotonic()
+    clock = _Clock()
     children: list[_Child] = []
     status = 1
     stack = contextlib.ExitStack()
@@ -404,6 +411,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             stream,
             faults,
             fault_report,
+            clock,
         )
     except LaunchError as exc:
         print(f"nanoswarm: {exc}", file=stream)
@@ -421,7 +429,15 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             c.log.close()
             if c.proc.stdout is not None:
                 c.proc.stdout.close()
-    _patch_summary(out / "summary.json", time.monotonic() - t0, fault_report if faults else None)
+    t_end = time.monotonic()
+    phases = None
+    if clock.first_wall is not None and clock.last_wall is not None:
+        phases = {
+            "startup_s": round(clock.first_wall - t0, 3),
+            "mission_s": round(clock.last_wall - clock.first_wall, 3),
+            "shutdown_s": round(t_end - clock.last_wall, 3),
+        }
+    _patch_summary(out / "summary.json", t_end - t0, fault_report if faults else None, phases)
     if interrupted.is_set():
         status = 130
     return status
@@ -439,9 +455,10 @@ def _supervise(
     stream: IO[str],
     faults: _ProcessFaults | None = None,
     fault_report: list[dict[str, Any]] | None = None,
+    clock: _Clock | None = None,
 ) -> int:
     """Watch the run until the world finishes; apply the process faults on the way."""
-    clock = _Clock()
+    clock = clock if clock is not None else _Clock()
     try:
         return _watch(
             opts, loc, run, world_p, monitor, router, agents, interrupted, stream, faults, clock
@@ -577,9 +594,14 @@ def _teardown(children: list[_Child]) -> None:
 
 
 def _patch_summary(
-    path: Path, wall_seconds: float, process_faults: list[dict[str, Any]] | None = None
+    path: Path,
+    wall_seconds: float,
+    process_faults: list[dict[str, Any]] | None = None,
+    phases: dict[str, float] | None = None,
 ) -> None:
-    """Report the whole run's wall time (start-up included) and the process faults."""
+    """Report the whole run's wall time (start-up included), where it went (``wall_phases``:
+    launch to the world's first tick, first to last tick, last tick to the files written)
+    and the process faults."""
     try:
         summary: dict[str, Any] = json.loads(path.read_text())
     except (OSError, ValueError):
@@ -587,6 +609,7 @@ def _patch_summary(
     summary["wall_seconds"] = round(wall_seconds, 3)
     sim = float(summary.get("sim_seconds") or 0.0)
     summary["realtime_factor"] = round(sim / wall_seconds, 3) if wall_seconds > 0 else 0.0
+    summary["wall_phases"] = phases
     if process_faults is not None:
         if not isinstance(summary.get("faults"), dict):
             summary["faults"] = {"injected": [], "observed": {}}

@@ -88,6 +88,14 @@ def test_that_a_three_agent_mission_runs_to_its_end_with_everyone_alive(mission_
     assert all(a["distance_m"] > 1.0 for a in s["per_agent"])  # they fly after the sync phase
 
 
+def test_that_the_summary_says_where_the_wall_time_went(mission_60s: Any) -> None:
+    _, s, _ = mission_60s
+    ph = s["wall_phases"]
+    assert set(ph) == {"startup_s", "mission_s", "shutdown_s"}
+    assert all(v > 0.0 for v in ph.values())
+    assert sum(ph.values()) == pytest.approx(s["wall_seconds"], abs=0.01)
+
+
 def test_that_the_mission_touches_no_wall(mission_60s: Any) -> None:
     _, s, _ = mission_60s
     assert s["safety"]["wall_contacts"] == 0
@@ -109,7 +117,7 @@ def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
         proc = run_cli(["--duration", "20", "--seed", "4", "--out", str(out)])
         assert proc.returncode == 0, proc.stderr
         s = json.loads((out / "summary.json").read_text())
-        for key in ("wall_seconds", "realtime_factor"):
+        for key in ("wall_seconds", "realtime_factor", "wall_phases"):
             s.pop(key)
         summaries.append(s)
     assert summaries[0] == summaries[1]
