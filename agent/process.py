@@ -21,7 +21,7 @@ from agent.onboard import AgentParams, Onboard
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, decode_as
-from protocol.zconfig import open_client
+from protocol.zconfig import direct, open_client
 
 IDLE_TIMEOUT_S = 30.0
 
@@ -35,17 +35,21 @@ def run_agent(
     map_size: int = 100,
 ) -> int:
     frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
+    dropped = [0]
     world_gone = threading.Event()
 
     def on_frame(sample: zenoh.Sample) -> None:
-        frames.put(sample.payload.to_bytes())
+        try:
+            frames.put_nowait(sample.payload.to_bytes())
+        except queue.Full:  # 256 frames behind: the world has long given up on them
+            dropped[0] += 1
 
     def on_world(sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
             world_gone.set()
 
     block = zenoh.CongestionControl.BLOCK
-    sub = session.declare_subscriber(keys.sensor(run, uav), on_frame)
+    sub = session.declare_subscriber(keys.sensor(run, uav), direct(on_frame))
     wsub = session.liveliness().declare_subscriber(keys.alive(run, "world", 0), on_world)
     sp_pub = session.declare_publisher(
         keys.setpoint(run, uav), congestion_control=block, express=True

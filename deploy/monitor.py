@@ -504,6 +504,10 @@ class _Outputs:
     def __init__(self, world: World, n_agents: int, out: Path, viewer_url: str | None) -> None:
         from deploy.recording import Recorder  # rerun costs ~0.7 s to import: only here
 
+        # matplotlib costs ~0.5 s more: import it while the mission runs, not after it
+        self._warm = threading.Thread(target=_import_report, name="import-report", daemon=True)
+        self._warm.start()
+
         self.world = world
         self.out = out
         self.rec = Recorder(
@@ -546,6 +550,7 @@ class _Outputs:
 
     def close(self, scorer: Scorer, summary: dict[str, Any]) -> None:
         self.rec.close()
+        self._warm.join(timeout=30.0)
         from deploy.report import write_report
 
         ticks = sorted(scorer.truth_poses)
@@ -576,6 +581,11 @@ class _Outputs:
             coverage_truth=summary["coverage"]["series"],
             metrics=_key_metrics(summary),
         )
+
+
+def _import_report() -> None:
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
 
 
 def _key_metrics(summary: dict[str, Any]) -> dict[str, Any]:
@@ -686,15 +696,23 @@ def run_monitor(
                     json.dumps({"t_s": scorer.last_truth.t_s, "coverage": scorer.coverage.fraction})
                 )
     finally:
-        summary = scorer.summary(time.monotonic() - t0)
+        t_end = time.monotonic()
+        summary = scorer.summary(t_end - t0)
         out.mkdir(parents=True, exist_ok=True)
         write_summary(out / "summary.json", summary)
         token.undeclare()
         for s in subs:
             s.undeclare()
+    t_sum = time.monotonic()
     if outputs is not None:
         try:
             outputs.close(scorer, summary)
+            print(
+                f"monitor: final truth to loop end {t_end - (final_at or t_end):.2f} s, "
+                f"summary {t_sum - t_end:.2f} s, recording and report "
+                f"{time.monotonic() - t_sum:.2f} s",
+                file=sys.stderr,
+            )
         except Exception as exc:
             print(
                 f"monitor: recording/report failed ({type(exc).__name__}: {exc})", file=sys.stderr

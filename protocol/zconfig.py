@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import socket
+from collections.abc import Callable
 
 import zenoh
 
@@ -68,6 +69,16 @@ def open_client(connect: str) -> zenoh.Session:
 def open_router(listen: str) -> zenoh.Session:
     """Open a router session listening on ``listen`` (use it in a ``with`` block)."""
     return zenoh.open(make_config("router", listen=[listen]))
+
+
+def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
+    """A subscriber handler that runs ``callback`` on Zenoh's own receiving thread.
+
+    zenoh-python's default hands every sample to a Python thread of its own first; on the
+    lockstep path (a frame, a setpoint each tick) that is one thread switch more per
+    message. ``callback`` must be quick and must not block: queue the sample and return.
+    """
+    return zenoh.handlers.Callback(callback, indirect=False)
 
 
 def free_port(host: str = DEFAULT_HOST) -> int:

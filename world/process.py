@@ -32,7 +32,7 @@ import zenoh
 from protocol import keys
 from protocol.lifecycle import announce_ready, die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
-from protocol.zconfig import open_client
+from protocol.zconfig import direct, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
 from world.medium import MediumParams
 from world.sim import SimParams, Simulation
@@ -58,7 +58,11 @@ class _Events:
             with self.lock:
                 self.rejected += 1
             return
-        self.q.put(("sp", msg))
+        try:
+            self.q.put_nowait(("sp", msg))
+        except queue.Full:  # runs on Zenoh's thread: never block it
+            with self.lock:
+                self.rejected += 1
 
     def on_alive(self, sample: zenoh.Sample) -> None:
         parsed = keys.parse_alive(str(sample.key_expr))
@@ -112,7 +116,7 @@ def run_world(
 
     subs = [
         session.declare_subscriber(keys.monitor_done(run), on_done),
-        session.declare_subscriber(keys.setpoints_all(run), ev.on_setpoint),
+        session.declare_subscriber(keys.setpoints_all(run), direct(ev.on_setpoint)),
         session.liveliness().declare_subscriber(keys.alive_all(run), ev.on_alive, history=True),
     ]
     block = zenoh.CongestionControl.BLOCK
