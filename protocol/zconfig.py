@@ -56,6 +56,9 @@ def make_config(
         # fail fast when nothing listens instead of retrying forever
         cfg.insert_json5("connect/timeout_ms", "3000")
         cfg.insert_json5("connect/exit_on_failure", "true")
+    # no shared-memory pool: it maps 16 MB into every process for messages over 3 kB, and
+    # ours (a map once a second) are few; they travel over the TCP link like the rest
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     cfg.insert_json5("timestamping/enabled", "false")
     cfg.insert_json5("adminspace/enabled", "false")
     return cfg
