@@ -27,14 +27,14 @@ Contents:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import ndimage
-from scipy.spatial import cKDTree
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.intp]
 
 # --------------------------------------------------------------------------------------------
 # Map cells <-> points
@@ -199,6 +199,66 @@ def _inverse(T: FloatArray) -> FloatArray:
     return np.array([xy[0], xy[1], _wrap(-T[2])])
 
 
+def distance_within(features: NDArray[np.bool_], radius: int) -> FloatArray:
+    """Each cell's exact Euclidean distance [cells] to the nearest ``features`` cell, where
+    that is at most ``radius``; ``inf`` farther.
+
+    Two separable passes over a ``2·radius + 1`` window on squared distances: along each row
+    the nearest feature column, then down each column the best of those rows.
+    """
+    rows, cols = features.shape
+    # pass 1: along rows, the squared horizontal distance to the nearest feature in the row
+    g = np.where(features, 0.0, np.inf)
+    for dc in range(1, min(radius, cols - 1) + 1):
+        dc2 = float(dc * dc)
+        np.minimum(g[:, dc:], np.where(features[:, :-dc], dc2, np.inf), out=g[:, dc:])
+        np.minimum(g[:, :-dc], np.where(features[:, dc:], dc2, np.inf), out=g[:, :-dc])
+    # pass 2: down columns, add the squared vertical offset
+    d2 = g.copy()
+    for dr in range(1, min(radius, rows - 1) + 1):
+        dr2 = float(dr * dr)
+        np.minimum(d2[dr:, :], g[:-dr, :] + dr2, out=d2[dr:, :])
+        np.minimum(d2[:-dr, :], g[dr:, :] + dr2, out=d2[:-dr, :])
+    d = np.sqrt(d2)
+    d[d > radius + 1e-9] = np.inf
+    return d
+
+
+def _sq_dists(A: FloatArray, B: FloatArray) -> FloatArray:
+    """``(len(A), len(B))`` squared distances (a few hundred points: no tree needed)."""
+    dx = A[:, 0:1] - B[None, :, 0]
+    dy = A[:, 1:2] - B[None, :, 1]
+    out: FloatArray = dx * dx + dy * dy
+    return out
+
+
+def _nearest(X: FloatArray, Q: FloatArray, max_dist: float) -> tuple[FloatArray, IntArray]:
+    """Each point of X's nearest point of Q: distance [m] (``inf`` beyond ``max_dist``) and
+    index (``len(Q)`` then)."""
+    d2 = _sq_dists(X, Q)
+    j = np.argmin(d2, axis=1)
+    d = np.sqrt(d2[np.arange(len(X)), j])
+    far = d > max_dist
+    d[far] = np.inf
+    j[far] = len(Q)
+    return d, j
+
+
+def _max_filter3(vol: FloatArray) -> FloatArray:
+    """The maximum over each cell's 3 × 3 × … neighbourhood (edges repeated)."""
+    out = vol
+    for ax in range(vol.ndim):
+        p = np.concatenate(
+            [np.take(out, [0], axis=ax), out, np.take(out, [-1], axis=ax)], axis=ax
+        )
+        n = out.shape[ax]
+        lo = np.take(p, np.arange(0, n), axis=ax)
+        mid = np.take(p, np.arange(1, n + 1), axis=ax)
+        hi = np.take(p, np.arange(2, n + 2), axis=ax)
+        out = np.maximum(np.maximum(lo, mid), hi)
+    return out
+
+
 def _transform(P: FloatArray, T: FloatArray) -> FloatArray:
     out: FloatArray = P @ _rot(T[2]).T + T[:2]
     return out
@@ -264,12 +324,11 @@ def icp_point_to_point(
     T = np.asarray(init, dtype=np.float64).reshape(3).copy()
     if len(P_) == 0 or len(Q_) == 0:
         return Alignment(T, np.inf, 0.0, 0, False, "empty")
-    tree = cKDTree(Q_)
     it = 0
     d = np.full(len(P_), np.inf)
     for it in range(1, iters + 1):
         X = _transform(P_, T)
-        d, j = tree.query(X, k=1, distance_upper_bound=max_dist)
+        d, j = _nearest(X, Q_, max_dist)
         m = np.isfinite(d)
         if m.sum() < min_matches:
             return Alignment(T, np.inf, float(m.mean()), int(m.sum()), False, "few matches", it)
@@ -283,7 +342,7 @@ def icp_point_to_point(
         if abs(th) < tol and float(np.hypot(*t)) < tol:
             break
     X = _transform(P_, T)
-    d, _ = tree.query(X, k=1, distance_upper_bound=max_dist)
+    d, _ = _nearest(X, Q_, max_dist)
     m = np.isfinite(d)
     n = int(m.sum())
     res = float(np.sqrt(np.mean(d[m] ** 2))) if n else np.inf
@@ -326,7 +385,9 @@ def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> Wall
         seg = np.concatenate([Q_, Q_], axis=1)
         return WallModel(Q_, seg, np.tile([0.0, 1.0], (n, 1)), 0.0)
     kk = min(neighbours + 1, n)
-    d, j = cKDTree(Q_).query(Q_, k=kk)
+    d2 = _sq_dists(Q_, Q_)
+    j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
+    d = np.sqrt(np.take_along_axis(d2, j, axis=1))
     spacing = float(np.median(d[:, 1]))
     src = np.repeat(np.arange(n), kk - 1)
     dst = j[:, 1:].reshape(-1)
@@ -402,8 +463,9 @@ def _score_field(
     ij = np.round((pts - lo) / res_m).astype(int)
     free = np.ones((shape[1], shape[0]), dtype=bool)
     free[ij[:, 1], ij[:, 0]] = False
-    d = ndimage.distance_transform_edt(free) * res_m
-    S: FloatArray = np.exp(-0.5 * (d / sigma_m) ** 2)
+    # beyond 4 sigma the field is below 3.4e-4: zero there
+    d = distance_within(~free, math.ceil(4.0 * sigma_m / res_m))
+    S: FloatArray = np.exp(-0.5 * (d * res_m / sigma_m) ** 2)
     return S, lo
 
 
@@ -444,7 +506,7 @@ def _coarse_search(
     cols = np.clip(cols, 0, S.shape[1] - 1)
     rows = np.clip(rows, 0, S.shape[0] - 1)
     vol = S[rows, cols].sum(axis=3)  # (R, nx, ny)
-    peaks = (vol == ndimage.maximum_filter(vol, size=3, mode="nearest")) & (vol > 0)
+    peaks = (vol == _max_filter3(vol)) & (vol > 0)
     idx = np.flatnonzero(peaks)
     order = idx[np.argsort(-vol.reshape(-1)[idx], kind="stable")][:n_best]
     out = []

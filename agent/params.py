@@ -40,7 +40,7 @@ class ExplorationParams:
     lam: float = _p(
         0.3, "λ", "—", "0…1: weight of pure staleness vs staleness × proximity (1: all agree)"
     )
-    sigma1: float = _p(0.8, "σ1", "1/m", "proximity decay with distance to own camera centre")
+    sigma1: float = _p(0.4, "σ1", "1/m", "proximity decay with distance to own camera centre")
     sigma2: float = _p(0.3, "σ2", "1/m", "proximity decay with distance to the previous target")
     geodesic: bool = _p(
         True, "—", "—", "measure σ1's distance through known free space, not straight line"

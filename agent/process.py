@@ -2,7 +2,8 @@
 
 It subscribes only to its own sensor frames (it cannot reach truth), answers each with a
 setpoint, and publishes telemetry for the monitor. It stops when the world's liveliness
-token goes away, on SIGTERM/SIGINT, or after ``IDLE_TIMEOUT_S`` without a frame.
+token has been gone for ``WORLD_GONE_GRACE_S``, on SIGTERM/SIGINT, or after
+``IDLE_TIMEOUT_S`` without a frame.
 Malformed frames are counted and dropped.
 """
 
@@ -24,6 +25,7 @@ from protocol.messages import MessageError, SensorFrame, decode_as
 from protocol.zconfig import direct, open_client
 
 IDLE_TIMEOUT_S = 30.0
+WORLD_GONE_GRACE_S = 2.0  # two leases: a process frozen past its lease reconnects within it
 
 
 def run_agent(
@@ -47,6 +49,8 @@ def run_agent(
     def on_world(sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
             world_gone.set()
+        else:  # back: e.g. this process was frozen past its lease and has reconnected
+            world_gone.clear()
 
     block = zenoh.CongestionControl.BLOCK
     sub = session.declare_subscriber(keys.sensor(run, uav), direct(on_frame))
@@ -62,16 +66,22 @@ def run_agent(
     idle = 0.0
     timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
+        gone_for = 0.0
         while not stop.is_set() and idle < IDLE_TIMEOUT_S:
             try:
-                # once the world is gone, answer what is queued (its final frame) and stop
-                data = frames.get(timeout=0.0 if world_gone.is_set() else 0.25)
+                # once the world is gone, answer what is queued (its final frame) and stop --
+                # unless it comes back within WORLD_GONE_GRACE_S (a link lost and regained)
+                data = frames.get(timeout=0.05 if world_gone.is_set() else 0.25)
             except queue.Empty:
                 if world_gone.is_set():
-                    break
+                    gone_for += 0.05
+                    if gone_for >= WORLD_GONE_GRACE_S:
+                        break
+                    continue
+                gone_for = 0.0
                 idle += 0.25
                 continue
-            idle = 0.0
+            idle = gone_for = 0.0
             try:
                 frame = decode_as(data, SensorFrame)
             except MessageError:

@@ -408,6 +408,7 @@ class Scorer:
             "sim_seconds": round(sim_seconds, 3),
             "wall_seconds": round(wall_seconds, 3),
             "realtime_factor": round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
+            "wall_phases": None,  # the launcher knows them (start-up, mission, shut-down)
             "coverage": {
                 "final": round(self.coverage.fraction, 5),
                 "t50_s": self._times(0.5),

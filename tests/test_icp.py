@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from agent.chain import (
     TransformChain,
@@ -22,6 +23,7 @@ from agent.chain import (
 from agent.icp import (
     align,
     cells_to_points,
+    distance_within,
     extract_points,
     icp_point_to_point,
     indices_to_points,
@@ -297,3 +299,16 @@ def test_that_the_chain_prefers_fresh_low_residual_edges_and_expires_old_ones() 
     assert ch.resolve(0, 2, now=150) is None
     ch.forget_agent(1)
     assert ch.edges() == []
+
+
+def test_that_the_windowed_distance_transform_is_exact_up_to_its_radius() -> None:
+    rng = np.random.default_rng(0)
+    for trial in range(40):
+        m = rng.random((int(rng.integers(3, 40)), int(rng.integers(3, 40)))) < 0.08
+        if not m.any():
+            continue
+        radius = 1 + trial % 6
+        ref = ndimage.distance_transform_edt(~m)
+        np.testing.assert_allclose(
+            distance_within(m, radius), np.where(ref <= radius + 1e-9, ref, np.inf)
+        )

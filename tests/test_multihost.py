@@ -79,7 +79,8 @@ def _wait_ready(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> None:
 
 
 def _strip(summary: dict[str, object]) -> dict[str, object]:
-    return {k: v for k, v in summary.items() if k not in ("wall_seconds", "realtime_factor")}
+    timing = ("wall_seconds", "realtime_factor", "wall_phases")
+    return {k: v for k, v in summary.items() if k not in timing}
 
 
 def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
