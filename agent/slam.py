@@ -406,6 +406,38 @@ def match_scan(
 # --------------------------------------------------------------------------------------------
 # Four beams
 # --------------------------------------------------------------------------------------------
+def constrained_direction(
+    grid: MapArray, cell_m: float, points: FloatArray, ratio: float
+) -> FloatArray | None:
+    """The one direction a scan pins down, if it pins down only one.
+
+    ``points`` ``(N, 2)`` are a scan's hits in the map frame [m]. The map's gradient at each
+    hit points across the wall it lies on; the scan constrains translation along
+    ``J = Σ n nᵀ`` of those unit normals. When J's smaller eigenvalue is below ``ratio`` times
+    the larger (all hits on parallel walls: a corridor, one wall), translation along the
+    walls is free and a match can only slide there: returns the unit vector across them
+    (J's main eigenvector). ``None`` when both directions are constrained or nothing is
+    known.
+    """
+    size = grid.shape[0]
+    ix = np.clip(np.floor(points[:, 0] / cell_m + size / 2).astype(np.int64), 1, size - 2)
+    iy = np.clip(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 1, size - 2)
+    g = grid.astype(np.float64)
+    gx = g[iy, ix + 1] - g[iy, ix - 1]
+    gy = g[iy + 1, ix] - g[iy - 1, ix]
+    norm = np.hypot(gx, gy)
+    ok = norm > 1.0
+    if ok.sum() < 3:
+        return None
+    nx, ny = gx[ok] / norm[ok], gy[ok] / norm[ok]
+    J = np.array([[np.dot(nx, nx), np.dot(nx, ny)], [np.dot(nx, ny), np.dot(ny, ny)]])
+    w, v = np.linalg.eigh(J)  # ascending
+    if w[1] <= 0.0 or w[0] >= ratio * w[1]:
+        return None
+    out: FloatArray = v[:, 1]
+    return out
+
+
 class ScanAccumulator:
     """The last ``k`` ticks of four-beam ranges, turned into one scan in the latest body frame.
 
@@ -512,6 +544,11 @@ class FourBeamSlam:
         max_drift_mps, max_yaw_drift_rps: the fastest the correction may change, a few times
             the estimator's drift (2 cm/s, 0.2°/s); ``dt_s``: the tick [s].
         seed: the matcher's random generator.
+        degenerate_ratio: when the accumulated scan's wall normals all point one way (J's
+            eigenvalue ratio below this; see :func:`constrained_direction`), the match may
+            move the pose only across those walls (0: off). Measured (4 agents, 240 s, seed
+            0, office and three HouseExpo plans): SLAM ATE median per plan 10.8 / 19.5 /
+            12.2 / 8.9 cm off, 6.6 / 14.7 / 6.3 / 9.4 cm at 0.2; two_rooms unchanged.
 
     Measurements (``tests/test_slam.py``'s two-room simulation, 180 s at 0.3 m/s, 6 seeds,
     odometry ATE 0.10-0.35 m; mean / max SLAM ATE):
@@ -561,8 +598,10 @@ class FourBeamSlam:
         max_drift_mps: float = 0.02,
         max_yaw_drift_rps: float = math.radians(0.2),
         dt_s: float = 0.1,
+        degenerate_ratio: float = 0.2,
     ) -> None:
         self.size, self.cell_m = size, cell_m
+        self.degenerate_ratio = degenerate_ratio
         self.grid = new_map(size)
         self.acc = ScanAccumulator(k)
         self.alpha, self.hole_width_m = alpha, hole_width_m
@@ -660,6 +699,17 @@ class FourBeamSlam:
                     self.batch,
                     interp=self.interp,
                 )
+                if self.degenerate_ratio > 0.0:
+                    u = constrained_direction(
+                        self.grid,
+                        self.cell_m,
+                        transform_points(matched, hits),
+                        self.degenerate_ratio,
+                    )
+                    if u is not None:  # slide only across the walls, not along them
+                        dx, dy = matched[0] - pose[0], matched[1] - pose[1]
+                        a = dx * u[0] + dy * u[1]
+                        matched = (pose[0] + a * u[0], pose[1] + a * u[1], matched[2])
                 g = self.gain
                 if self.accept_margin > 0.0:
                     gp = padded(self.grid)

@@ -74,6 +74,7 @@ def mission(
             {
                 "seed": seed,
                 "realtime_factor": round(duration / wall, 2),
+                "wall_phases": s.get("wall_phases"),
                 "coverage": s["coverage"]["final"],
                 "t90_s": s["coverage"]["t90_s"],
                 "ate_rmse_m_max": max(ates) if ates else None,

@@ -11,6 +11,7 @@ from agent.slam import (
     BEAM_ANGLES,
     FourBeamSlam,
     ScanAccumulator,
+    constrained_direction,
     eq1,
     match_scan,
     new_map,
@@ -208,3 +209,31 @@ def test_that_the_bilinear_score_is_the_mean_of_per_point_bilinear_reads() -> No
             v1 = gp[y0 + 1, x0] * (1 - fx) + gp[y0 + 1, x0 + 1] * fx
             vals.append(v0 * (1 - fy) + v1 * fy)
         assert abs(s - float(np.mean(vals))) < 1e-3  # float32 reads: ~1e-5 of a level
+
+
+def _wall_map(
+    walls_rows: list[int] | None = None, walls_cols: list[int] | None = None
+) -> np.ndarray:
+    """A 100 x 100 map, free, with full-length walls along the given rows / columns."""
+    g = np.full((100, 100), 255, dtype=np.uint8)
+    for r in walls_rows or []:
+        g[r - 1 : r + 2, :] = 0
+    for c in walls_cols or []:
+        g[:, c - 1 : c + 2] = 0
+    return g
+
+
+def test_that_hits_on_one_wall_constrain_only_the_direction_across_it() -> None:
+    # a wall along row 60 (y = 1.0 m): hits on its near face, spread along x
+    g = _wall_map(walls_rows=[60])
+    hits = np.stack([np.linspace(-2.0, 2.0, 30), np.full(30, 0.88)], axis=1)
+    u = constrained_direction(g, 0.1, hits, 0.2)
+    assert u is not None
+    assert abs(u[1]) == pytest.approx(1.0, abs=1e-6)  # across the wall: y
+
+
+def test_that_hits_on_two_walls_at_a_corner_constrain_both_directions() -> None:
+    g = _wall_map(walls_rows=[60], walls_cols=[70])
+    along_row = np.stack([np.linspace(-2.0, 1.5, 20), np.full(20, 0.88)], axis=1)
+    along_col = np.stack([np.full(20, 1.88), np.linspace(-2.0, 0.5, 20)], axis=1)
+    assert constrained_direction(g, 0.1, np.vstack([along_row, along_col]), 0.2) is None
