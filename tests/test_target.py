@@ -25,6 +25,7 @@ from agent.target import (
     plan_path,
     steer_point,
     traversable_mask,
+    wall_ends,
 )
 
 SIZE, CELL = 100, 0.1
@@ -214,3 +215,12 @@ def test_that_steer_point_follows_the_path_when_target_is_hidden() -> None:
     assert sp[1] > uav[1] + 0.5  # heads up towards the gap
     g_open = _box_room()
     assert steer_point(g_open, CELL, uav, goal, None, r_c=0.5) == pytest.approx(goal)
+
+
+def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> None:
+    occ = np.zeros((40, 40), dtype=bool)
+    occ[20, 5:30] = True  # a wall of one cell, columns 5..29
+    ends = wall_ends(occ)
+    assert ends[20, 5] and ends[20, 29]
+    assert not ends[20, 10:25].any()
+    assert not ends[~occ].any()
