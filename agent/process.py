@@ -105,7 +105,12 @@ def run_agent(
             timing["publish_s"] += time.perf_counter() - t1
             timing["ticks"] += 1
     finally:
-        print("agent: " + ", ".join(f"{k} {v:.2f}" for k, v in timing.items()), file=sys.stderr)
+        print(
+            "agent: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
+            + f", frames dropped (queue full) {dropped[0]}",
+            file=sys.stderr,
+        )
         token.undeclare()
         sub.undeclare()
         wsub.undeclare()
