@@ -116,8 +116,9 @@ def _traversable(
 
 
 #: extra inflation [m] around the ends of mapped walls (see `wall_ends`). Measured, paper
-#: mission, 20 seeds: 0 wall contacts (7 in 30 runs without it, all at door jambs) and
-#: coverage >= 95 % in 19; 0.1 and 0.15 m narrow doors enough to slow the second room.
+#: mission, 20 seeds: no wall contact and coverage >= 95 % in 19 (without it, seeds 0-9:
+#: contacts in 3 runs; those diagnosed were all at door jambs); 0.1 and 0.15 m narrow the
+#: doors enough to slow the second room (coverage >= 95 % in 5-6 of 10).
 END_EXTRA_M = 0.05
 
 
