@@ -117,7 +117,7 @@ def main() -> int:
         file=sys.stderr,
         flush=True,
     )
-    results["mission_two_rooms_3_agents_180s"] = mission(seeds=(0, 1, 2, 3, 4))
+    results["mission_two_rooms_3_agents_180s"] = mission(seeds=tuple(range(10)))
     shared = HERE.parent.parent / "shared" / "worlds" / "houseexpo"
     others = ["office"] + [
         str(shared / f"houseexpo_{h}.json")
