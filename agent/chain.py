@@ -196,15 +196,10 @@ class TransformChain:
         age = 0 if now is None else max(0, now - e.tick)
         return self.hop_cost + e.residual_m / self.residual_scale_m + age / self.age_scale_ticks
 
-    def _adjacency(
-        self, now: int | None, without: frozenset[int] = frozenset()
-    ) -> dict[int, list[tuple[int, float, FloatArray]]]:
-        """For each node a: (b, cost, T_a<-b) using each edge in both directions (not the
-        edges between two agents of ``without``)."""
+    def _adjacency(self, now: int | None) -> dict[int, list[tuple[int, float, FloatArray]]]:
+        """For each node a: (b, cost, T_a<-b) using each edge in both directions."""
         adj: dict[int, list[tuple[int, float, FloatArray]]] = {}
         for e in self._edges.values():
-            if e.to in without and e.frm in without:
-                continue
             stale = now is not None and self.max_age_ticks is not None
             if stale and now - e.tick > self.max_age_ticks:  # type: ignore[operator]
                 continue
@@ -213,13 +208,9 @@ class TransformChain:
             adj.setdefault(e.frm, []).append((e.to, c, invert(e.T)))
         return adj
 
-    def resolve_all(
-        self, i: int, now: int | None = None, without: frozenset[int] = frozenset()
-    ) -> dict[int, FloatArray]:
-        """``{j: T_i<-j}`` for every agent j reachable from i (including ``i: identity``);
-        ``without``: ignore the edges between these agents (e.g. to ask what the others
-        say of i and j)."""
-        adj = self._adjacency(now, without)
+    def resolve_all(self, i: int, now: int | None = None) -> dict[int, FloatArray]:
+        """``{j: T_i<-j}`` for every agent j reachable from i (including ``i: identity``)."""
+        adj = self._adjacency(now)
         best: dict[int, float] = {i: 0.0}
         out: dict[int, FloatArray] = {}
         heap: list[tuple[float, int, int, FloatArray]] = [(0.0, 0, i, identity())]

@@ -58,8 +58,6 @@ CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
 REFINE_JUMP_M = 0.3
 REFINE_JUMP_RAD = math.radians(5.0)
-VETO_M = 0.3  # a path through a third agent agreeing with a held transform within this ...
-VETO_RAD = math.radians(5.0)  # ... keeps it against a new result it disagrees with
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
 RESOLVE_EVERY = 5  # ticks between re-resolutions of the transform chain (same edges)
 MIN_OWN_POINTS = 12
@@ -112,7 +110,6 @@ class Swarm:
         self.alignments = 0
         self.accepted = 0
         self.confirmed = 0
-        self.vetoed = 0
 
     # -- receive ---------------------------------------------------------------------------
 
@@ -239,21 +236,9 @@ class Swarm:
             and nb.candidate_set != set_id
             and _close(a.T, nb.candidate, CONFIRM_M, CONFIRM_RAD)
         ):
-            if held is not None and not _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
-                # replacing a held transform: if the others' transforms (a path through a
-                # third agent) side with the held one, the new result is an alias -- two
-                # alike rooms match shifted onto each other
-                via = self.chain.resolve_all(self.uav, tick, frozenset((self.uav, j))).get(j)
-                if (
-                    via is not None
-                    and _close(via, held, VETO_M, VETO_RAD)
-                    and not _close(via, a.T, VETO_M, VETO_RAD)
-                ):
-                    self.vetoed += 1
-                    nb.candidate = None
-                    return
-                self.replaced += 1
             self.confirmed += 1
+            if held is not None and not _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
+                self.replaced += 1
             self.chain.add(self.uav, j, a.T, tick, a.residual_m)
             nb.candidate = None
             nb.guess = None

@@ -283,19 +283,6 @@ def test_that_the_chain_composes_along_a_path_and_survives_a_missing_link() -> N
     assert list(ch.reachable(0)) == [1, 2, 3]
 
 
-def test_that_the_chain_says_what_a_third_agent_implies_without_the_direct_edge() -> None:
-    F = _truth(3)
-    ch = TransformChain(owner=0)
-    wrong = compose(_rel(F, 0, 1), np.array([3.6, 0.0, 0.0]))  # aligned onto the other room
-    ch.add(0, 1, wrong, tick=10)
-    ch.add(0, 2, _rel(F, 0, 2), tick=10)
-    ch.add(2, 1, _rel(F, 2, 1), tick=10)
-    direct = ch.resolve_all(0, 10)[1]
-    via = ch.resolve_all(0, 10, frozenset((0, 1)))[1]
-    assert transform_error(direct, _rel(F, 0, 1))[0] > 3.0  # the cheapest path is the edge
-    assert transform_error(via, _rel(F, 0, 1))[0] < 1e-9  # the third agent tells the truth
-
-
 def test_that_the_chain_prefers_fresh_low_residual_edges_and_expires_old_ones() -> None:
     F = _truth(3)
     bad = compose(_rel(F, 0, 2), se2(0.5, 0.0, 0.0))
