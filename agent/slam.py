@@ -533,8 +533,8 @@ class FourBeamSlam:
         interp: map read between cells, ``"bilinear"``.
         warmup: ticks of pure odometry mapping before the first match (20).
         match_every: match every n-th tick (2: the scan spans 20 ticks, so a match every
-            other tick sees nearly the same points; paper mission, 4 seeds: SLAM ATE the same
-            (median 2.4 cm both), 11 % less agent CPU).
+            other tick sees nearly the same points; paper mission, 9 seeds, 1 against 2:
+            SLAM ATE alike (medians 2.0-2.9 cm both), 11 % less agent CPU).
         min_points: fewest accumulated hits for a match (12).
         gain: share of the match's correction applied (1.0).
         accept_margin: score improvement needed to accept a match (0).
