@@ -453,12 +453,11 @@ def _supervise(
     agents: list[_Child],
     interrupted: threading.Event,
     stream: IO[str],
-    faults: _ProcessFaults | None = None,
-    fault_report: list[dict[str, Any]] | None = None,
-    clock: _Clock | None = None,
+    faults: _ProcessFaults | None,
+    fault_report: list[dict[str, Any]] | None,
+    clock: _Clock,
 ) -> int:
     """Watch the run until the world finishes; apply the process faults on the way."""
-    clock = clock if clock is not None else _Clock()
     try:
         return _watch(
             opts, loc, run, world_p, monitor, router, agents, interrupted, stream, faults, clock
