@@ -130,23 +130,18 @@ def wall_ends(occ: BoolGrid, radius: int = 3) -> BoolGrid:
     decimetres often map free, and the door looks wider than it is. Planning keeps an
     extra ``END_EXTRA_M`` from wall ends.
     """
-    rows, cols = occ.shape
-    o = occ.astype(np.float64)
-    cnt = np.zeros_like(o)
-    sx = np.zeros_like(o)
-    sy = np.zeros_like(o)
-    p = np.pad(o, radius)
-    for dr in range(-radius, radius + 1):
-        for dc in range(-radius, radius + 1):
-            if dr * dr + dc * dc > radius * radius:
-                continue
-            win = p[radius + dr : radius + dr + rows, radius + dc : radius + dc + cols]
-            cnt += win
-            sx += dc * win
-            sy += dr * win
-    with np.errstate(invalid="ignore", divide="ignore"):
-        off = np.hypot(sx, sy) / cnt
-    out: BoolGrid = occ & (cnt >= 3) & (off > 1.0)
+    # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
+    r = np.arange(-radius, radius + 1)
+    dr, dc = np.meshgrid(r, r, indexing="ij")
+    disk = dr * dr + dc * dc <= radius * radius
+    dr, dc = dr[disk], dc[disk]
+    rows, cols = np.nonzero(occ)
+    padded = np.pad(occ, radius)
+    win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
+    cnt = win.sum(axis=1)
+    off = np.hypot(win @ dc, win @ dr) / cnt  # the centroid's offset [cells]; cnt >= 1
+    out: BoolGrid = np.zeros_like(occ)
+    out[rows, cols] = (cnt >= 3) & (off > 1.0)
     return out
 
 
