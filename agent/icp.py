@@ -404,6 +404,21 @@ def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> Wall
     return WallModel(Q_, seg, normals, spacing)
 
 
+_MODELS: dict[tuple[int, int], WallModel] = {}
+
+
+def _wall_model_of(Q: FloatArray) -> WallModel:
+    """`wall_model` of ``Q``, memoised on its bytes: an agent aligns every neighbour's points
+    to the same own points until it re-extracts them."""
+    key = (hash(Q.tobytes()), len(Q))
+    hit = _MODELS.get(key)
+    if hit is None or not np.array_equal(hit.points, Q):
+        if len(_MODELS) >= 4:
+            _MODELS.pop(next(iter(_MODELS)))
+        hit = _MODELS[key] = wall_model(Q)
+    return hit
+
+
 def _closest(
     X: FloatArray, model: WallModel
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
@@ -659,7 +674,7 @@ def align(
     T0 = np.asarray(init, dtype=np.float64).reshape(3).copy()
     if len(P_) < 3 or len(Q_) < 3:
         return Alignment(T0, np.inf, 0.0, 0, False, "too few points")
-    model = wall_model(Q_)
+    model = _wall_model_of(Q_)
     starts = [T0]
     if search_xy_m > 0 or search_theta > 0:
         starts += _coarse_search(
