@@ -21,9 +21,11 @@ from agent import control as ct
 from agent import coverage as cov
 from agent import target as tg
 from agent.params import ExplorationParams
+from agent.window import Window, known_window
 
 CANDIDATE_EVERY = 5  # ticks between map snapshots for planning and target checks
 PLAN_EVERY_S = 1.0
+WINDOW_MARGIN = 4  # cells around the known part of the map kept in the planning window
 STAMP_OWN_EVERY = 2
 STAMP_OTHERS_EVERY = 4
 STUCK_S = 1.5  # commanded to move but no progress for this long [s]: stuck
@@ -47,6 +49,8 @@ class Explorer:
         self._tick = 0
         self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
+        self._win: Window | None = None
+        self._win_grid: NDArray[np.uint8] = np.zeros((0, 0), dtype=np.uint8)
         self._bumps = np.zeros((size, size), dtype=bool)
         self.bumps = 0
         self._last_cmd: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -109,12 +113,15 @@ class Explorer:
             self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
         plan = self._plan_grid
         assert plan is not None
-        grid = plan
+        win = self._window(refresh, (x, y))
+        wgrid = self._win_grid
+        uav_w = win.to_window((x, y))
+        pose_w = (float(uav_w[0]), float(uav_w[1]), float(pose[2]))
         if self.target is None or refresh:
             cand = tg.candidate_mask(
-                grid,
+                wgrid,
                 self.cell_m,
-                (x, y),
+                pose_w[:2],
                 free_threshold=ft,
                 occupied_threshold=ot,
                 inflate_m=inflate,
@@ -122,9 +129,9 @@ class Explorer:
             )
             elapsed = t_s - self._chosen_at
             if tg.needs_retarget(
-                self.target,
-                pose,
-                grid,
+                None if self.target is None else win.to_window(self.target),
+                pose_w,
+                wgrid,
                 self.cell_m,
                 r_c=p.r_c,
                 w=p.w,
@@ -137,33 +144,38 @@ class Explorer:
                 occupied_threshold=ot,
                 inflate_m=inflate,
             ):
-                self._retarget(t_s, pose, grid, elapsed)
+                self._retarget(t_s, pose, win, elapsed)
         if self.target is None:
             # nothing known to explore yet: turn in place so the beams sweep the room
             return 0.0, 0.0, 0.5 * p.s_theta
+        target_w = win.to_window(self.target)
         if t_s - self._planned_at >= PLAN_EVERY_S:
-            self._path = tg.plan_path(
-                grid,
-                (x, y),
-                self.target,
+            path_w = tg.plan_path(
+                wgrid,
+                pose_w[:2],
+                target_w,
                 self.cell_m,
                 free_threshold=ft,
                 occupied_threshold=ot,
                 inflate_m=inflate,
                 snap_m=p.snap_m,
             )
+            self._path = None if path_w is None else win.to_map(path_w)
             self._planned_at = t_s
-        steer = tg.steer_point(
-            grid,
+        steer_w = tg.steer_point(
+            wgrid,
             self.cell_m,
-            (x, y),
-            self.target,
-            self._path,
+            pose_w[:2],
+            target_w,
+            None if self._path is None else win.to_window(self._path),
             r_c=p.r_c,
             free_threshold=ft,
             occupied_threshold=ot,
             inflate_m=inflate,
         )
+        sx, sy = win.to_map(steer_w)
+        steer = (float(sx), float(sy))
+        grid = plan
         since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
         cmd = ct.exploration_setpoint(
             pose,
@@ -195,6 +207,22 @@ class Explorer:
         self._last_cmd = cmd
         return cmd
 
+    def _window(self, refresh: bool, uav_xy: tuple[float, float]) -> Window:
+        """The known part of the plan snapshot (`agent.window`), re-cut with each snapshot or
+        when the UAV nears its edge; planning on it gives the whole map's result."""
+        win = self._win
+        if refresh or win is None or not win.holds(uav_xy, margin=WINDOW_MARGIN // 2):
+            assert self._plan_grid is not None
+            keep: list[tuple[float, float]] = [uav_xy]
+            if self.target is not None:
+                keep.append(self.target)
+            if self._path is not None:
+                keep.extend((float(a), float(b)) for a, b in self._path)
+            win = known_window(self._plan_grid, self.cell_m, keep, WINDOW_MARGIN)
+            self._win = win
+            self._win_grid = win.crop(self._plan_grid)
+        return win
+
     def _stuck(self, t_s: float, pose: NDArray[np.float64]) -> bool:
         """Commanded to fly for ``STUCK_S`` but not moving: something the beams miss (a door
         jamb between two beams, a wall end) holds the UAV."""
@@ -224,26 +252,25 @@ class Explorer:
         self._last_cmd = self._escape_cmd
         self.target = None
         self._plan_grid = None
+        self._win = None
         return self._escape_cmd
 
-    def _retarget(
-        self, t_s: float, pose: NDArray[np.float64], grid: NDArray[np.uint8], elapsed: float
-    ) -> None:
+    def _retarget(self, t_s: float, pose: NDArray[np.float64], win: Window, elapsed: float) -> None:
         p = self.p
         if self.target is not None and elapsed > p.retarget_timeout_s:
             d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
             self._exclude |= d <= p.exclude_radius_m
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-        cam = (x + p.r_c * math.cos(th), y + p.r_c * math.sin(th))
+        cam = win.to_window((x + p.r_c * math.cos(th), y + p.r_c * math.sin(th)))
         k = cov.time_step(t_s, p.dt_stamp_s)
-        new = tg.choose_target(
-            self.coverage,
-            grid,
+        found = tg.choose_target(
+            win.crop(self.coverage),
+            self._win_grid,
             self.cell_m,
             k,
             cam,
-            self.target,
-            (x, y),
+            None if self.target is None else win.to_window(self.target),
+            win.to_window((x, y)),
             p.lam,
             p.sigma1,
             p.sigma2,
@@ -252,8 +279,9 @@ class Explorer:
             inflate_m=p.inflate_m,
             snap_m=p.snap_m,
             geodesic=p.geodesic,
-            exclude=self._exclude,
+            exclude=win.crop(self._exclude),
         )
+        new = None if found is None else win.cell_to_map(found)  # a cell centre, exactly
         if new is not None and new != self.target:
             self._chosen_at = t_s
             self.targets_chosen += 1

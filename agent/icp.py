@@ -248,9 +248,7 @@ def _max_filter3(vol: FloatArray) -> FloatArray:
     """The maximum over each cell's 3 × 3 × … neighbourhood (edges repeated)."""
     out = vol
     for ax in range(vol.ndim):
-        p = np.concatenate(
-            [np.take(out, [0], axis=ax), out, np.take(out, [-1], axis=ax)], axis=ax
-        )
+        p = np.concatenate([np.take(out, [0], axis=ax), out, np.take(out, [-1], axis=ax)], axis=ax)
         n = out.shape[ax]
         lo = np.take(p, np.arange(0, n), axis=ax)
         mid = np.take(p, np.arange(1, n + 1), axis=ax)

@@ -156,7 +156,9 @@ def snap_to_mask(mask: BoolGrid, xy: XY, cell_m: float, snap_m: float) -> tuple[
         return None
     px = (cols - size / 2 + 0.5) * cell_m
     py = (rows - size / 2 + 0.5) * cell_m
-    d = np.hypot(px - float(xy[0]), py - float(xy[1]))
+    # rounded to a nanometre: equidistant cells tie exactly, and the first in row-major order
+    # wins whatever the float noise of the query point (the same cell in any window)
+    d = np.round(np.hypot(px - float(xy[0]), py - float(xy[1])), 9)
     i = int(np.argmin(d))
     if d[i] > snap_m:
         return None
@@ -405,7 +407,8 @@ def choose_target(
         d2 = np.hypot(gx - float(p[0]), gy - float(p[1]))
         f = np.exp(-sigma1 * d1 - sigma2 * d2)
         score = age * (lam + (1.0 - lam) * f)
-    score = np.where(cand, score, -1.0)
+    # rounded like `snap_to_mask`'s distances: ties are exact, the first cell wins
+    score = np.where(cand, np.round(score, 9), -1.0)
     i = int(np.argmax(score))
     return _xy_of(i // size, i % size, size, cell_m)
 

@@ -27,6 +27,7 @@ from agent.target import (
     traversable_mask,
     wall_ends,
 )
+from agent.window import known_window
 
 SIZE, CELL = 100, 0.1
 FREE, OCC, UNKNOWN = 255, 0, 127
@@ -224,3 +225,44 @@ def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> No
     assert ends[20, 5] and ends[20, 29]
     assert not ends[20, 10:25].any()
     assert not ends[~occ].any()
+
+
+def test_that_planning_on_the_known_window_gives_the_whole_maps_result() -> None:
+    g = _box_room(r0=12, r1=40, c0=55, c1=90)  # an off-centre room, the rest unknown
+    g[12:34, 72] = OCC  # a wall with a gap at the top
+    uav, goal = _xy(20, 60), _xy(20, 85)
+    win = known_window(g, CELL, [uav])
+    assert win.side < SIZE and win.holds(uav)
+    wg = win.crop(g)
+    # the same candidate cells, the same path, the same target
+    np.testing.assert_array_equal(
+        win.crop(candidate_mask(g, CELL, uav)), candidate_mask(wg, CELL, win.to_window(uav))
+    )
+    outside = np.ones_like(g, dtype=bool)
+    outside[win.r0 : win.r0 + win.side, win.c0 : win.c0 + win.side] = False
+    assert not candidate_mask(g, CELL, uav)[outside].any()
+    full = plan_path(g, uav, goal, CELL)
+    part = plan_path(wg, win.to_window(uav), win.to_window(goal), CELL)
+    assert full is not None and part is not None
+    np.testing.assert_allclose(win.to_map(part), full, atol=1e-9)
+    cov = np.zeros_like(g)
+    cov[20:30, 60:70] = 5  # seen at step 5; the rest never
+    args = (7, win.to_window(uav), None, win.to_window(uav), 0.5, 0.4, 0.4)
+    t_full = choose_target(cov, g, CELL, 7, uav, None, uav, 0.5, 0.4, 0.4)
+    t_win = choose_target(win.crop(cov), wg, CELL, *args)
+    assert t_full is not None and t_win is not None
+    assert win.cell_to_map(t_win) == t_full  # the exact cell centre
+
+
+def test_that_the_window_holds_every_known_cell_and_round_trips_points() -> None:
+    g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
+    g[70, 10] = FREE
+    g[75, 30] = OCC
+    win = known_window(g, CELL, [], margin=2)
+    assert win.r0 <= 68 and win.r0 + win.side >= 78
+    assert win.c0 <= 8 and win.c0 + win.side >= 33
+    assert (win.crop(g) != UNKNOWN).sum() == 2
+    for rc in ((70, 10), (75, 30)):
+        p = np.array(_xy(*rc))
+        assert win.cell_to_map(win.to_window(p)) == _xy(*rc)
+        np.testing.assert_allclose(win.to_map(win.to_window(p)), p, atol=1e-12)
