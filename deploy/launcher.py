@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import math
 import os
 import secrets
 import select
@@ -139,6 +140,9 @@ class _Clock:
         #: monotonic wall time [s] of the first and the latest truth message (tick 0, the end)
         self.first_wall: float | None = None
         self.last_wall: float | None = None
+        #: the supervisor wakes on a truth message only from this simulated time on [s] (the
+        #: next process fault); otherwise it looks every 0.1 s wall, not every tick
+        self.wake_at_s = math.inf
 
     def on_truth(self, sample: zenoh.Sample) -> None:
         try:
@@ -159,7 +163,9 @@ class _Clock:
             if self.first_wall is None:
                 self.first_wall = now
             self.last_wall = now
-        self.wake.set()
+            wake = msg.t_s >= self.wake_at_s or msg.final
+        if wake:
+            self.wake.set()
 
 
 class _ProcessFaults:
@@ -179,6 +185,11 @@ class _ProcessFaults:
         self.frozen: list[tuple[Fault, int]] = []  # (fault, pid stopped)
         self.records: list[dict[str, Any]] = []
         self.spawned = [0] * len(agents)
+
+    def next_s(self) -> float:
+        """Simulated time [s] of the next thing to apply (``inf``: nothing left)."""
+        times = [f.end_s for f, _ in self.frozen] + [f.start_s for f in self.todo[:1]]
+        return min(times, default=math.inf)
 
     def due(self, t_s: float) -> None:
         """Apply everything due at simulated time ``t_s`` (call from the main thread)."""
@@ -500,6 +511,8 @@ def _watch(
         sub = session.declare_subscriber(progress_key(run), on_progress)
         tsub = session.declare_subscriber(keys.truth(run), clock.on_truth)
         _ = keys  # keys of the run are built by the children
+        if faults is not None:
+            clock.wake_at_s = faults.next_s()
         announced = False
         while not interrupted.is_set():
             if not world_p.alive():
@@ -520,6 +533,7 @@ def _watch(
                     )
             if faults is not None and clock.t_s >= 0:
                 faults.due(clock.t_s)
+                clock.wake_at_s = faults.next_s()
             if time.monotonic() > deadline:
                 print("nanoswarm: the mission exceeded its wall-time budget", file=stream)
                 return 1
