@@ -19,6 +19,26 @@ def pids_with(*markers: str) -> list[int]:
     return out
 
 
+def comm(pid: int) -> str:
+    """The process name (``/proc/PID/comm``), '' when it is gone."""
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
+def pss_mb(pid: int) -> float | None:
+    """Proportional set size of ``pid`` [MB]: its resident pages, each shared page divided
+    among the processes sharing it (agents forked from one server share their libraries)."""
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
 def rss_mb(pid: int) -> float | None:
     """Resident memory of ``pid`` [MB], or None when it is gone."""
     try:

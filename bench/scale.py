@@ -15,18 +15,23 @@ import threading
 import time
 from pathlib import Path
 
-from bench.procs import pids_with, rss_mb
+from bench.procs import comm, pids_with, pss_mb, rss_mb
+from deploy.forkserver import SERVER_NAME
 
-COUNTS = (3, 8, 16, 32)
+COUNTS = (3, 8, 16, 32, 64)
 DURATION_S = 30.0
 
 
-def _rss_sampler(marker: str, stop: threading.Event, out: list[float]) -> None:
+def _rss_sampler(marker: str, stop: threading.Event, out: list[float], pss: list[float]) -> None:
     while not stop.wait(1.0):
         for pid in pids_with(marker, "agent.process"):
-            mb = rss_mb(pid)
+            if comm(pid) == SERVER_NAME:  # the fork server shares the agents' command line
+                continue
+            mb, p = rss_mb(pid), pss_mb(pid)
             if mb is not None:
                 out.append(mb)
+            if p is not None:
+                pss.append(p)
 
 
 def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> dict[str, float]:
@@ -54,8 +59,9 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
             stderr=subprocess.DEVNULL,
         )
         rss: list[float] = []
+        pss: list[float] = []
         stop = threading.Event()
-        sampler = threading.Thread(target=_rss_sampler, args=(f"--run r{proc.pid}", stop, rss))
+        sampler = threading.Thread(target=_rss_sampler, args=(f"--run r{proc.pid}", stop, rss, pss))
         sampler.start()
         try:
             code = proc.wait(timeout=1800)
@@ -70,6 +76,9 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
         "realtime_factor": round(duration / wall, 3),
         "agent_rss_mb_max": round(max(rss), 1) if rss else float("nan"),
         "agent_rss_mb_mean": round(sum(rss) / len(rss), 1) if rss else float("nan"),
+        "agent_pss_mb_max": round(max(pss), 1) if pss else float("nan"),
+        "agent_pss_mb_mean": round(sum(pss) / len(pss), 1) if pss else float("nan"),
+        "wall_phases": s.get("wall_phases"),
         "coverage": s.get("coverage", {}).get("final", float("nan")),
         "wall_contacts": s.get("safety", {}).get("wall_contacts", -1),
     }

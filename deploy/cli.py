@@ -15,6 +15,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import NoReturn
 
+from protocol.messages import MAX_MAP_SIDE
 from world.worldfile import WorldError
 
 
@@ -37,6 +38,13 @@ def _positive_int(name: str, text: str) -> int:
         raise BadInputError(f"{name} {text!r}: not an integer") from None
     if v <= 0:
         raise BadInputError(f"{name} {text}: must be positive")
+    return v
+
+
+def _map_size(text: str) -> int:
+    v = _positive_int("--map-size", text)
+    if v > MAX_MAP_SIDE:
+        raise BadInputError(f"--map-size {v}: at most {MAX_MAP_SIDE} cells (a telemetry map)")
     return v
 
 
@@ -170,7 +178,7 @@ def _run(args: argparse.Namespace) -> int:
         viewer=args.viewer,
         quiet=args.quiet,
         crtp=args.crtp,
-        map_size=_positive_int("--map-size", args.map_size) if args.map_size else None,
+        map_size=_map_size(args.map_size) if args.map_size else None,
     )
     status = run_mission(opts)
     summary = out / "summary.json"

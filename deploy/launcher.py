@@ -36,9 +36,10 @@ from typing import IO, Any, TextIO, cast
 
 import zenoh
 
+from deploy.forkserver import become_subreaper
 from deploy.monitor import progress_key
 from protocol import keys
-from protocol.messages import MessageError, Truth, decode_as
+from protocol.messages import MAX_MAP_SIDE, MessageError, Truth, decode_as
 from protocol.zconfig import endpoint, free_port, open_client
 from world.faults import Fault, FaultSchedule, load_faults
 from world.worldfile import WorldError, load_world
@@ -90,20 +91,128 @@ class _Child:
             return None
 
 
+class _Forked:
+    """The part of `subprocess.Popen` the launcher uses, for an agent that the fork server
+    (`deploy.forkserver`) started and that this process adopted as its subreaper."""
+
+    stdout = None
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # not ours (any more): count it as gone
+                self.returncode = -1
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float) -> int:
+        if self.poll() is None:
+            try:
+                fd = os.pidfd_open(self.pid)
+            except (ProcessLookupError, OSError):
+                fd = -1
+            if fd >= 0:
+                try:
+                    ready, _, _ = select.select([fd], [], [], timeout)
+                finally:
+                    os.close(fd)
+                if not ready:
+                    raise subprocess.TimeoutExpired(str(self.pid), timeout)
+            if self.poll() is None:
+                raise subprocess.TimeoutExpired(str(self.pid), timeout)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+
 def _spawn(
-    name: str, module: str, args: list[str], logs: Path, pgid: int, stdout: int = subprocess.DEVNULL
+    name: str,
+    module: str,
+    args: list[str],
+    logs: Path,
+    pgid: int,
+    stdout: int = subprocess.DEVNULL,
+    stdin: int = subprocess.DEVNULL,
+    env_extra: dict[str, str] | None = None,
 ) -> _Child:
     log = (logs / f"{name}.log").open("wb")
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
     proc = subprocess.Popen(
         [sys.executable, "-m", module, *args],
-        stdin=subprocess.DEVNULL,
+        stdin=stdin,
         stdout=stdout,
         stderr=log,
         process_group=pgid,
         env=env,
     )
     return _Child(name, proc, log)
+
+
+class _ForkServer:
+    """Starts agents through `deploy.forkserver` (one import for all of them)."""
+
+    def __init__(self, logs: Path, pgid: int, run: str) -> None:
+        self.logs = logs
+        self.child = _spawn(
+            "forkserver",
+            "deploy.forkserver",
+            ["--run", run, "agent.process"],
+            logs,
+            pgid,
+            stdout=subprocess.PIPE,
+            stdin=subprocess.PIPE,
+            env_extra={"OPENBLAS_NUM_THREADS": "1"},
+        )
+
+    def ready(self, timeout: float) -> None:
+        _wait_line(self.child, "READY forkserver", timeout)
+
+    def spawn(self, name: str, module_args: list[str], timeout: float) -> _Child:
+        """Ask for an agent with these `agent.process` arguments; its log is ``name``.log."""
+        proc = self.child.proc
+        assert proc.stdin is not None and proc.stdout is not None
+        log = (self.logs / f"{name}.log").open("wb")
+        req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
+        try:
+            proc.stdin.write((json.dumps(req) + "\n").encode())
+            proc.stdin.flush()
+        except (BrokenPipeError, OSError) as exc:
+            log.close()
+            raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
+        line = _read_line(self.child, timeout)
+        if not line.startswith("PID "):
+            log.close()
+            raise LaunchError(f"the fork server did not start {name}: {line or 'no answer'}")
+        return _Child(name, _Forked(int(line[4:])), log)  # type: ignore[arg-type]
+
+
+def _read_line(child: _Child, timeout: float) -> str:
+    """One line from the child's stdout within ``timeout`` [s] ('' if none)."""
+    assert child.proc.stdout is not None
+    fd = child.proc.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while b"\n" not in buf:
+        left = deadline - time.monotonic()
+        if left <= 0 or not child.alive():
+            return ""
+        ready, _, _ = select.select([fd], [], [], min(left, 0.1))
+        if ready:
+            chunk = os.read(fd, 1)  # byte by byte: never read past the line
+            if not chunk:
+                return ""
+            buf += chunk
+    return buf.decode(errors="replace").strip()
 
 
 def _wait_line(child: _Child, expected: str, timeout: float) -> None:
@@ -283,7 +392,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     if opts.crtp and opts.speed != 1.0:
         print("nanoswarm: --crtp flies in real time (--speed 1)", file=stream)
         opts = dataclasses.replace(opts, speed=1.0)
-    map_size = opts.map_size or world.map_cells_needed(opts.agents)
+    map_size = opts.map_size or min(world.map_cells_needed(opts.agents), MAX_MAP_SIDE)
     out = opts.out
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
@@ -304,6 +413,10 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         # the others start while the router comes up: a client retries its connection for
         # a few seconds (protocol.zconfig), so their imports overlap the router's start-up
         common = ["--connect", loc, "--run", run]
+        # agents fork from one process that has imported their code (deploy.forkserver)
+        forks = _ForkServer(logs, pgid, run) if become_subreaper() else None
+        if forks is not None:
+            children.append(forks.child)
         world_spec = opts.world
         viewer_args: list[str] = []
         if opts.viewer:
@@ -340,15 +453,16 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         children.append(monitor)
 
         def spawn_agent(i: int, name: str) -> _Child:
-            child = _spawn(
-                name,
-                "agent.process",
-                [*common, "--id", str(i), "--seed", str(opts.seed), "--map-size", str(map_size)],
-                logs,
-                pgid,
-            )
+            args = [*common, "--id", str(i), "--seed", str(opts.seed), "--map-size", str(map_size)]
+            if forks is not None:
+                child = forks.spawn(name, args, ROUTER_READY_TIMEOUT_S)
+            else:
+                child = _spawn(name, "agent.process", args, logs, pgid)
             children.append(child)
             return child
+
+        if forks is not None:
+            forks.ready(ROUTER_READY_TIMEOUT_S)
 
         agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
         faults = (

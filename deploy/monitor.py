@@ -336,16 +336,21 @@ class Scorer:
 
     def telemetry_caught_up(self) -> bool:
         """Whether every live agent's telemetry has reached the last truth tick."""
+        return not self.telemetry_behind()
+
+    def telemetry_behind(self) -> dict[int, int | None]:
+        """``{agent: its last telemetry tick}`` of the live agents not at the last truth tick."""
         if self.last_truth is None:
-            return True
+            return {}
+        out: dict[int, int | None] = {}
         for i, a in enumerate(self.agents):
             # the world's word on who is alive: an agent's liveliness token may vanish before
             # its last telemetry arrives (they travel separately)
             # (pose telemetry comes on even ticks: the last even tick is the one to wait for)
             due = self.last_truth.tick - self.last_truth.tick % 2
             if self.last_truth.alive[i] and (a.last is None or a.last.tick < due):
-                return False
-        return True
+                out[i] = None if a.last is None else a.last.tick
+        return out
 
     def _times(self, threshold: float) -> float | None:
         for t, f in self.series:
@@ -650,9 +655,14 @@ def run_monitor(
     try:
         while not stop.is_set():
             now = time.monotonic()
-            if final_at is not None and (
-                scorer.telemetry_caught_up() or now - final_at > FINAL_TELEMETRY_WAIT_S
-            ):
+            if final_at is not None and scorer.telemetry_caught_up():
+                break
+            if final_at is not None and now - final_at > FINAL_TELEMETRY_WAIT_S:
+                behind = scorer.telemetry_behind()
+                print(
+                    f"monitor: gave up waiting for the last telemetry of {behind} (agent: tick)",
+                    file=sys.stderr,
+                )
                 break
             if world_gone.is_set() and final_at is None:
                 final_at = now

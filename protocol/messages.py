@@ -23,8 +23,9 @@ import msgpack
 VERSION = 1
 NO_RETURN_MM = 32767
 #: the largest message any topic accepts (telemetry carries two maps, up to 512 × 512 each)
-MAX_MESSAGE_BYTES = 1 << 20
-MAX_MAP_BYTES = 1 << 18
+MAX_MAP_SIDE = 1024  # cells: a 100 m floor plan at 10 cm
+MAX_MAP_BYTES = MAX_MAP_SIDE * MAX_MAP_SIDE
+MAX_MESSAGE_BYTES = 2 * MAX_MAP_BYTES + (1 << 20)  # telemetry with both maps, and the rest
 MAX_RADIO_ITEMS = 64
 MAX_RADIO_ITEM_BYTES = 1024
 MAX_UAVS = 1024
@@ -185,7 +186,7 @@ class Telemetry(Message):
         _list(_list(_float, 4, exact=4), MAX_UAVS),
         _optional(_bytes(MAX_MAP_BYTES)),
         _optional(_bytes(MAX_MAP_BYTES)),
-        _int(0, 256),
+        _int(0, MAX_MAP_SIDE),
         _float,
         _int(0, 2**31),
         _list(_list(_float, 4, exact=4), MAX_UAVS),

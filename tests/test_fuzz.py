@@ -242,7 +242,8 @@ def test_that_a_flooded_swarm_keeps_flying_and_counts_every_rejection(tmp_path: 
             loc = m.group(1).decode()
             marker = f"--run r{proc.pid}"
             before = run_processes(marker)
-            assert len(before) == 5  # monitor, world, three agents (the router has no run id)
+            # monitor, world, the fork server and its three agents (the router has no run id)
+            assert len(before) == 6
             with open_client(loc) as session:
                 sent = flood(session, f"r{proc.pid}" + _run_suffix(before, proc.pid), 3, 150)
                 assert run_processes(marker) == before  # nobody died under the flood

@@ -19,6 +19,7 @@ from protocol.messages import (
     Telemetry,
     Truth,
     decode,
+    decode_as,
 )
 from protocol.zconfig import make_config
 
@@ -118,3 +119,11 @@ def test_that_key_segments_cannot_escape_the_run() -> None:
         keys.sensor("a/b", 1)
     with pytest.raises(ValueError):
         keys.alive("abc", "*", 1)
+
+
+def test_that_telemetry_carries_the_maps_of_a_large_world() -> None:
+    # the warehouse's agents map 400 x 400 cells; a 256-cell limit once dropped all of it
+    side = 400
+    msg = Telemetry(3, 1, (0.0, 0.0, 0.0), slam_map=bytes(side * side), map_size=side)
+    back = decode_as(msg.encode(), Telemetry)
+    assert back.map_size == side and back.slam_map == msg.slam_map
