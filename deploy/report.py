@@ -47,6 +47,9 @@ AGENT_COLOURS: tuple[tuple[int, int, int], ...] = (
 PANEL_IN = 3.6
 DPI = 100
 MAX_AGENTS_PER_ROW = 4
+#: agents with map panels of their own; a larger swarm's other maps are in the recording
+#: (128 panels would take seconds to draw and be too small to read)
+MAX_AGENT_PANELS = 8
 
 
 def agent_colour(i: int) -> tuple[int, int, int]:
@@ -79,6 +82,7 @@ def walls_in_map_frame(walls: FloatArray, start: FloatArray) -> FloatArray:
 
 
 def _grid_shape(n_agents: int) -> tuple[int, int]:
+    n_agents = min(n_agents, MAX_AGENT_PANELS)
     per_row = max(1, min(n_agents, MAX_AGENTS_PER_ROW))
     groups = max(1, math.ceil(n_agents / per_row))
     return 1 + per_row, 2 * groups
@@ -172,7 +176,7 @@ def write_report(
     ax_w.set_aspect("equal")
     ax_w.set_title("truth (world frame)", fontsize=9)
     ax_w.tick_params(labelsize=7)
-    if n:
+    if 0 < n <= MAX_AGENT_PANELS:
         ax_w.legend(fontsize=7, loc="best")
 
     # 2. Coverage against time.
@@ -195,7 +199,15 @@ def write_report(
     # 3. Per agent: SLAM map with path (figure 3) and coverage map (figure 4).
     map_im: Any = None
     cov_im: Any = None
-    for k, a in enumerate(agents):
+    if n > MAX_AGENT_PANELS:
+        fig.text(
+            0.5,
+            0.895,
+            f"maps of the first {MAX_AGENT_PANELS} of {n} UAVs; all of them are in the recording",
+            ha="center",
+            fontsize=8,
+        )
+    for k, a in enumerate(agents[:MAX_AGENT_PANELS]):
         i = int(a["id"])
         row, col = 2 * (k // per_row), 1 + k % per_row
         ax_m = fig.add_subplot(gs[row, col])

@@ -131,3 +131,18 @@ def test_that_summary_table_tolerates_nulls_and_lists_every_agent() -> None:
     assert rows[0].split()[:2] == ["0", "yes"] and rows[1].split()[:2] == ["1", "no"]
     assert "0.250" in rows[1]
     assert summary_table({}).count("–") > 5
+
+
+def test_that_a_large_swarms_report_draws_the_first_agents_maps_only(tmp_path: Path) -> None:
+    import matplotlib.image as mpimg
+
+    from deploy.report import MAX_AGENT_PANELS
+
+    base = _agents(True)
+    agents = [dict(base[i % len(base)], id=i) for i in range(20)]
+    starts = np.array([STARTS[i % len(STARTS)] for i in range(20)])
+    out = tmp_path / "report.png"
+    write_report(out, world_name="box", seed=0, walls=WALLS, starts=starts, agents=agents)
+    img = mpimg.imread(out)
+    assert (img.shape[1], img.shape[0]) == report_size_px(MAX_AGENT_PANELS)
+    assert report_size_px(20) == report_size_px(MAX_AGENT_PANELS) != report_size_px(3)
