@@ -22,7 +22,7 @@ from agent.onboard import AgentParams, Onboard
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, decode_as
-from protocol.zconfig import direct, open_client
+from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client
 
 IDLE_TIMEOUT_S = 30.0
 WORLD_GONE_GRACE_S = 2.0  # two leases: a process frozen past its lease reconnects within it
@@ -120,6 +120,7 @@ def run_agent(
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nanoswarm agent", description="one UAV's onboard software")
     p.add_argument("--connect", required=True)
+    p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -131,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     die_with_parent()
     stop = stop_on_signals()
-    with open_client(args.connect) as session:
+    with open_client(args.connect, args.peer_listen) as session:
         return run_agent(session, args.run, args.id, args.seed, stop, args.map_size)
 
 

@@ -57,7 +57,7 @@ from protocol.messages import (
     Setpoint,
     decode_as,
 )
-from protocol.zconfig import open_client
+from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.medium import Medium, MediumParams
 
 COMMAND_PERIOD_S = 0.05  # the commander's setpoint rate: 20 Hz
@@ -624,6 +624,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--uri", action="append", required=True, help="cflib URI, once per UAV")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--ids", type=int, nargs="+", default=None, help="agent ids (default 0..N-1)")
     p.add_argument("--height", type=float, default=0.4, help="height of the first UAV [m]")
@@ -723,7 +724,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGQUIT, on_quit)
     # old firmware makes cflib warn on every legacy setpoint: once is enough
     warnings.filterwarnings("once", category=DeprecationWarning, module=r"cflib\..*")
-    with open_client(opt.connect) as session:
+    with open_client(opt.connect, args.peer_listen) as session:
         return run_bridge(session, opt, stop, kill)
 
 

@@ -412,7 +412,9 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         pgid = router.proc.pid
         # the others start while the router comes up: a client retries its connection for
         # a few seconds (protocol.zconfig), so their imports overlap the router's start-up
-        common = ["--connect", loc, "--run", run]
+        # on one host the run's processes link directly (Zenoh peers on loopback, see
+        # protocol.zconfig): frames and setpoints skip the router's hop
+        common = ["--connect", loc, "--run", run, "--peer-listen", "tcp/127.0.0.1:0"]
         # agents fork from one process that has imported their code (deploy.forkserver)
         forks = _ForkServer(logs, pgid, run) if become_subreaper() else None
         if forks is not None:

@@ -46,7 +46,7 @@ from deploy.metrics import (
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MessageError, Telemetry, Truth, decode_as
-from protocol.zconfig import open_client
+from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
 from world.worldfile import World, WorldError, load_world
 
@@ -735,6 +735,7 @@ def run_monitor(
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nanoswarm monitor", description="metrics, recording, summary")
     p.add_argument("--connect", required=True)
+    p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--world", default="two_rooms")
     p.add_argument("--agents", type=int, default=3)
@@ -764,7 +765,7 @@ def main(argv: list[str] | None = None) -> int:
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    with open_client(args.connect) as session:
+    with open_client(args.connect, args.peer_listen) as session:
         return run_monitor(
             session,
             args.run,

@@ -1,9 +1,13 @@
 """The one place that builds Zenoh configurations and opens sessions.
 
-Every process of a run is a *client* of one router listening on ``tcp/127.0.0.1:<port>``.
-Multicast scouting is always off (it would send to a multicast group off this machine) and
-the link lease is about one second, so a frozen process is noticed within about a second.
-Nothing else in the project calls ``zenoh.Config()`` or ``zenoh.open()``.
+Every process of a run connects to one router listening on ``tcp/127.0.0.1:<port>``: as a
+*client* (all its traffic through the router), or, given a ``peer_listen`` locator, as a
+*peer* that also listens there, so that the peers of a run learn each other's locators from
+the router (gossip) and link directly: the lockstep frames and setpoints then skip the
+router's hop (`nanoswarm run` does this on loopback). Multicast scouting is always off (it
+would send to a multicast group off this machine) and the link lease is about one second, so
+a frozen process is noticed within about a second. Nothing else in the project calls
+``zenoh.Config()`` or ``zenoh.open()``.
 """
 
 from __future__ import annotations
@@ -35,9 +39,10 @@ def make_config(
     """Build a Zenoh config.
 
     Args:
-        mode: ``"router"`` (listens on ``listen``) or ``"client"`` (connects to ``connect``).
+        mode: ``"router"`` (listens on ``listen``), ``"client"`` (connects to ``connect``) or
+            ``"peer"`` (connects to ``connect``, listens on ``listen``, gossips locators).
         connect: locators to connect to, e.g. ``["tcp/127.0.0.1:7447"]``.
-        listen: locators to listen on (router only).
+        listen: locators to listen on (router and peer).
         lease_ms: link lease [ms]; a peer silent for this long is considered gone.
     """
     if mode not in ("router", "client", "peer"):
@@ -52,7 +57,7 @@ def make_config(
     cfg.insert_json5("scouting/delay", "0")
     cfg.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     cfg.insert_json5("transport/link/tx/keep_alive", "4")
-    if mode == "client":
+    if mode in ("client", "peer"):
         # fail fast when nothing listens instead of retrying forever
         cfg.insert_json5("connect/timeout_ms", "3000")
         cfg.insert_json5("connect/exit_on_failure", "true")
@@ -64,8 +69,11 @@ def make_config(
     return cfg
 
 
-def open_client(connect: str) -> zenoh.Session:
-    """Open a client session to the router at ``connect`` (use it in a ``with`` block)."""
+def open_client(connect: str, peer_listen: str | None = None) -> zenoh.Session:
+    """Open a session to the router at ``connect`` (use it in a ``with`` block): a client, or
+    with ``peer_listen`` (e.g. ``tcp/127.0.0.1:0``, any free port) a peer listening there."""
+    if peer_listen:
+        return zenoh.open(make_config("peer", connect=[connect], listen=[peer_listen]))
     return zenoh.open(make_config("client", connect=[connect]))
 
 
@@ -90,3 +98,9 @@ def free_port(host: str = DEFAULT_HOST) -> int:
         s.bind((host, 0))
         port: int = s.getsockname()[1]
         return port
+
+
+PEER_LISTEN_HELP = (
+    "also listen on this locator (e.g. tcp/127.0.0.1:0) as a Zenoh peer, so that the run's "
+    "processes link directly instead of through the router"
+)

@@ -32,7 +32,7 @@ import zenoh
 from protocol import keys
 from protocol.lifecycle import announce_ready, die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
-from protocol.zconfig import direct, open_client
+from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
 from world.medium import MediumParams
 from world.sim import SimParams, Simulation
@@ -331,6 +331,7 @@ def truth_message(
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nanoswarm world", description="the world process")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
+    p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--world", default="two_rooms")
     p.add_argument("--agents", type=int, default=3)
@@ -358,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    with open_client(args.connect) as session:
+    with open_client(args.connect, args.peer_listen) as session:
         return run_world(
             session,
             args.run,
