@@ -58,6 +58,9 @@ CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
 REFINE_JUMP_M = 0.3
 REFINE_JUMP_RAD = math.radians(5.0)
+#: rejections of a held transform's refinement that say the maps overlap too little, not that
+#: the transform is wrong (agent.icp.align's reasons)
+SHARED_TOO_LITTLE = ("few inliers", "low overlap", "low reverse overlap")
 POSE_FRESH_TICKS = 20  # a neighbour's pose older than this (2 s) is not used
 RESOLVE_EVERY = 5  # ticks between re-resolutions of the transform chain (same edges)
 MIN_OWN_POINTS = 12
@@ -106,6 +109,7 @@ class Swarm:
         self._reset_at: dict[int, int] = {}
         self.resets = 0
         self.replaced = 0
+        self.skipped_searches = 0  # refinement misses that did not start a search
         self.rejected = 0
         self.alignments = 0
         self.accepted = 0
@@ -216,6 +220,12 @@ class Swarm:
             if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
                 self.accepted += 1
                 self.chain.add(self.uav, j, a.T, tick, a.residual_m)
+                return
+            if a.reason in SHARED_TOO_LITTLE and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
+                # the held transform still fits what the two maps share; they share too little
+                # to confirm it (the other flies where this one has not mapped): a search
+                # cannot do better, and its aliases could replace a good transform
+                self.skipped_searches += 1
                 return
             # a miss: search again around the held transform; two agreeing results elsewhere
             # replace it (the link went stale), and until then it stays in use
