@@ -1,0 +1,89 @@
+"""The agent's rules for keeping, refining and replacing the transforms to its neighbours."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+import agent.swarm as swarm_mod
+from agent.chain import apply_points, invert
+from agent.swarm import Swarm
+
+FloatArray = NDArray[np.float64]
+
+
+def _wall(x0: float, y0: float, x1: float, y1: float, step: float = 0.1) -> FloatArray:
+    n = max(2, round(float(np.hypot(x1 - x0, y1 - y0)) / step) + 1)
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return np.hstack([x0 + t * (x1 - x0), y0 + t * (y1 - y0)])
+
+
+def _room(x0: float, y0: float, x1: float, y1: float, step: float) -> FloatArray:
+    return np.vstack(
+        [
+            _wall(x0, y0, x1, y0, step),
+            _wall(x1, y0, x1, y1, step),
+            _wall(x1, y1, x0, y1, step),
+            _wall(x0, y1, x0, y0, step),
+        ]
+    )
+
+
+@pytest.fixture
+def spy(monkeypatch: pytest.MonkeyPatch) -> list[dict[str, Any]]:
+    """Record every ICP call the swarm makes (its search ranges), running the real one."""
+    calls: list[dict[str, Any]] = []
+    real: Callable[..., Any] = swarm_mod.align
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(swarm_mod, "align", counted)
+    return calls
+
+
+def test_that_a_held_transform_is_kept_without_a_search_when_the_maps_share_too_little(
+    spy: list[dict[str, Any]],
+) -> None:
+    # this agent mapped room A (its own frame); the neighbour mapped room A's east wall and
+    # then room B beyond it, which this agent has never seen
+    own = Swarm(0, 100, 0.1)
+    own._q_points = _room(0.0, 0.0, 3.0, 3.0, 0.1)
+    T = np.array([1.0, -0.5, np.deg2rad(20.0)])  # neighbour frame -> own frame
+    shared_wall = _wall(3.0, 0.0, 3.0, 3.0, 0.35)
+    seen_by_neighbour = np.vstack([shared_wall, _room(3.1, 0.0, 7.0, 3.0, 0.35)])
+    P = apply_points(invert(T), seen_by_neighbour)
+    own.chain.add(0, 1, T, 10, 0.01)
+    nb = own.neighbours.setdefault(1, swarm_mod._Neighbour())
+
+    own._align(1, nb, P, T, 20, 1)
+
+    assert len(spy) == 1 and spy[0]["search_xy_m"] == 0.0  # the refinement only
+    assert own.skipped_searches == 1
+    held = own.chain.direct(0, 1)
+    assert held is not None
+    np.testing.assert_allclose(held.T, T, atol=1e-12)
+
+
+def test_that_a_held_transform_that_no_longer_fits_starts_a_search(
+    spy: list[dict[str, Any]],
+) -> None:
+    own = Swarm(0, 100, 0.1)
+    own._q_points = _room(0.0, 0.0, 3.0, 3.0, 0.1)
+    T = np.array([1.0, -0.5, np.deg2rad(20.0)])
+    P = apply_points(invert(T), _room(0.0, 0.0, 3.0, 3.0, 0.35))
+    wrong = T + np.array([0.6, 0.0, 0.0])  # held, but 0.6 m off: the refinement jumps
+    own.chain.add(0, 1, wrong, 10, 0.01)
+    nb = own.neighbours.setdefault(1, swarm_mod._Neighbour())
+
+    own._align(1, nb, P, wrong, 20, 1)
+
+    assert len(spy) == 2 and "search_xy_m" not in spy[1]  # refinement, then a full search
+    assert own.skipped_searches == 0
+    assert nb.candidate is not None  # one result: a candidate until a second agrees
+    assert np.hypot(*(nb.candidate[:2] - T[:2])) < 0.05
