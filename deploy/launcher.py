@@ -45,7 +45,23 @@ from world.faults import Fault, FaultSchedule, load_faults
 from world.worldfile import WorldError, load_world
 
 ROUTER_READY_TIMEOUT_S = 15.0
+#: the most agents that link directly (as Zenoh peers) to the world, the monitor and each
+#: other. Peers form a full mesh: measured on warehouse, 20 s, peers vs clients of the router,
+#: real-time factor 2.96 / 2.82 (8 agents), 1.95 / 2.32 (16), 0.67 / 1.12 (32); 64 peers ran
+#: at 0.02x. The paper mission (3 agents) gains ~6 % as peers.
+PEER_AGENTS_MAX = 8
 MONITOR_FINISH_TIMEOUT_S = 60.0
+
+
+def agent_link_args(common: list[str], n_agents: int) -> list[str]:
+    """The agents' share of the roles' common arguments: ``--peer-listen`` dropped when the
+    swarm is larger than `PEER_AGENTS_MAX` (its agents then stay clients of the router)."""
+    if n_agents <= PEER_AGENTS_MAX or "--peer-listen" not in common:
+        return list(common)
+    k = common.index("--peer-listen")
+    return common[:k] + common[k + 2 :]
+
+
 TERM_GRACE_S = 5.0
 
 
@@ -415,6 +431,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         # on one host the run's processes link directly (Zenoh peers on loopback, see
         # protocol.zconfig): frames and setpoints skip the router's hop
         common = ["--connect", loc, "--run", run, "--peer-listen", "tcp/127.0.0.1:0"]
+        agent_common = agent_link_args(common, opts.agents)
         # agents fork from one process that has imported their code (deploy.forkserver)
         forks = _ForkServer(logs, pgid, run) if become_subreaper() else None
         if forks is not None:
@@ -455,7 +472,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         children.append(monitor)
 
         def spawn_agent(i: int, name: str) -> _Child:
-            args = [*common, "--id", str(i), "--seed", str(opts.seed), "--map-size", str(map_size)]
+            args = [*agent_common, "--id", str(i), "--seed", str(opts.seed)]
+            args += ["--map-size", str(map_size)]
             if forks is not None:
                 child = forks.spawn(name, args, ROUTER_READY_TIMEOUT_S)
             else:

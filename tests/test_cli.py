@@ -109,3 +109,14 @@ def test_that_worlds_lists_every_builtin_world_with_its_free_area(
         assert name in out
     two = next(line for line in out.splitlines() if line.startswith("two_rooms"))
     assert "7.2 x 4.0" in two
+
+
+def test_that_a_small_swarm_links_as_peers_and_a_large_one_through_the_router() -> None:
+    from deploy.launcher import PEER_AGENTS_MAX, agent_link_args
+
+    common = ["--connect", "tcp/127.0.0.1:7447", "--run", "r1", "--peer-listen", "tcp/127.0.0.1:0"]
+    assert agent_link_args(common, 3) == common
+    assert agent_link_args(common, PEER_AGENTS_MAX) == common
+    large = agent_link_args(common, PEER_AGENTS_MAX + 1)
+    assert large == ["--connect", "tcp/127.0.0.1:7447", "--run", "r1"]
+    assert common[-2:] == ["--peer-listen", "tcp/127.0.0.1:0"]  # the caller's list is kept
