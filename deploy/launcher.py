@@ -51,6 +51,7 @@ ROUTER_READY_TIMEOUT_S = 15.0
 #: at 0.02x. The paper mission (3 agents) gains ~6 % as peers.
 PEER_AGENTS_MAX = 8
 MONITOR_FINISH_TIMEOUT_S = 60.0
+TERM_GRACE_S = 5.0
 
 
 def agent_link_args(common: list[str], n_agents: int) -> list[str]:
@@ -60,9 +61,6 @@ def agent_link_args(common: list[str], n_agents: int) -> list[str]:
         return list(common)
     k = common.index("--peer-listen")
     return common[:k] + common[k + 2 :]
-
-
-TERM_GRACE_S = 5.0
 
 
 @dataclass(frozen=True)
