@@ -15,7 +15,14 @@ Beyond the paper:
   full of right angles make a single fit wrong a few percent of the time;
 * *re-alignment as maps grow*: once held, a transform is refined every ``REALIGN_EVERY``
   ticks from its current value (no search), and replaced only by an accepted result close
-  to it.
+  to it;
+* *a search budget*: a full ICP search (`agent.icp.align`'s coarse grid: ~10 ms here, far
+  more on the Crazyflie's STM32) spends a token of a bucket that holds ``SEARCH_BURST`` and
+  refills by one every ``SEARCH_EVERY`` ticks; a neighbour whose turn finds the bucket empty
+  waits for the next. Three UAVs never empty it (at most two searches a second while they
+  are unaligned); in a swarm of dozens, every UAV hears dozens of point sets a second, and
+  without the budget it searched every tick (measured: 44 % of the ticks of 32 UAVs on
+  ``warehouse``, 69 % of their CPU).
 """
 
 from __future__ import annotations
@@ -53,6 +60,8 @@ OWN_MAX_POINTS = 160
 POINTS_EVERY = 10  # ticks between point sets (1 s)
 TRANSFORMS_EVERY = 10
 ALIGN_EVERY = 10  # ticks between alignment attempts with one neighbour before it is held
+SEARCH_EVERY = 10  # the search budget refills by one search every this many ticks (1 s)
+SEARCH_BURST = 20  # and holds at most this many searches
 REALIGN_EVERY = 50  # ticks between refinements of a held transform
 CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
@@ -110,6 +119,10 @@ class Swarm:
         self.resets = 0
         self.replaced = 0
         self.skipped_searches = 0  # refinement misses that did not start a search
+        self.searches = 0  # full ICP searches run
+        self.budget_waits = 0  # turns that found the search budget empty
+        self._tokens = float(SEARCH_BURST)
+        self._tokens_tick: int | None = None
         self.rejected = 0
         self.alignments = 0
         self.accepted = 0
@@ -185,6 +198,7 @@ class Swarm:
         senders = [s for s in self.assembler.senders() if s != self.uav]
         if not senders or len(self._q_points) < MIN_OWN_POINTS:
             return
+        self._refill(tick)
         for k in range(len(senders)):
             j = senders[(self._rr + k) % len(senders)]
             nb = self.neighbours.setdefault(j, _Neighbour())
@@ -192,6 +206,9 @@ class Swarm:
             due = REALIGN_EVERY if held is not None else ALIGN_EVERY
             set_id = self.assembler.set_id(j)
             if tick - nb.tried_at < due or set_id == nb.aligned_set:
+                continue
+            if held is None and self._tokens < 1.0:
+                self.budget_waits += 1  # its turn needs a search: the next tick's turn
                 continue
             cells = self.assembler.cells(j)
             if len(cells) < MIN_OWN_POINTS:
@@ -202,6 +219,22 @@ class Swarm:
             P = indices_to_points(np.asarray(cells, dtype=np.int64), self._lat, self._lat_cell)
             self._align(j, nb, P, held.T if held is not None else None, tick, set_id)
             return
+
+    def _refill(self, tick: int) -> None:
+        """Refill the search budget for the ticks since the last call."""
+        if self._tokens_tick is not None:
+            gained = (tick - self._tokens_tick) / SEARCH_EVERY
+            self._tokens = min(float(SEARCH_BURST), self._tokens + gained)
+        self._tokens_tick = tick
+
+    def _search_token(self) -> bool:
+        """Spend one search from the budget, if there is one."""
+        if self._tokens < 1.0:
+            self.budget_waits += 1
+            return False
+        self._tokens -= 1.0
+        self.searches += 1
+        return True
 
     def _align(
         self,
@@ -229,6 +262,8 @@ class Swarm:
                 return
             # a miss: search again around the held transform; two agreeing results elsewhere
             # replace it (the link went stale), and until then it stays in use
+        if not self._search_token():
+            return
         init = held if held is not None else nb.guess
         if init is None:
             init = self.chain.resolve(self.uav, j, tick)

@@ -87,3 +87,62 @@ def test_that_a_held_transform_that_no_longer_fits_starts_a_search(
     assert own.skipped_searches == 0
     assert nb.candidate is not None  # one result: a candidate until a second agrees
     assert np.hypot(*(nb.candidate[:2] - T[:2])) < 0.05
+
+
+def _hear_point_sets(own: Swarm, points: dict[int, FloatArray], tick: int) -> None:
+    """Deliver each neighbour's point set of this second over the radio path."""
+    from agent.icp import points_to_indices
+    from protocol.radio import encode_points
+
+    set_id = tick // swarm_mod.POINTS_EVERY % 256
+    for j, P in points.items():
+        cells = points_to_indices(P, own._lat, own._lat_cell)
+        own.receive(tuple(encode_points(j, set_id, [int(c) for c in cells])), tick)
+
+
+def _searches(calls: list[dict[str, Any]]) -> int:
+    return sum(1 for kw in calls if "search_xy_m" not in kw)
+
+
+def test_that_a_crowd_of_unaligned_neighbours_costs_at_most_the_search_budget(
+    spy: list[dict[str, Any]],
+) -> None:
+    # 30 neighbours whose maps share nothing with this one: every turn is a futile search
+    own = Swarm(0, 100, 0.1)
+    own._q_points = _room(-1.5, -1.5, 1.5, 1.5, 0.1)
+    far = {j: _room(-4.5 + 0.1 * j, 2.0, -2.5 + 0.1 * j, 4.0, 0.35) for j in range(1, 31)}
+    ticks = 200
+    for tick in range(ticks):
+        if tick % swarm_mod.POINTS_EVERY == 0:
+            _hear_point_sets(own, far, tick)
+        own.align_one(tick)
+
+    budget = swarm_mod.SEARCH_BURST + ticks // swarm_mod.SEARCH_EVERY
+    assert _searches(spy) == own.searches
+    assert budget - 1 <= own.searches <= budget  # without the budget: one search a tick
+    assert own.budget_waits > 0
+    assert not own.chain.edges()
+
+
+def test_that_two_neighbours_are_searched_at_every_turn_while_the_budget_lasts(
+    spy: list[dict[str, Any]],
+) -> None:
+    # the paper's three UAVs align within seconds; two neighbours that never overlap are
+    # searched at every turn (every ALIGN_EVERY ticks) for 15 s, then share the refill
+    own = Swarm(0, 100, 0.1)
+    own._q_points = _room(-1.5, -1.5, 1.5, 1.5, 0.1)
+    far = {j: _room(-4.5 + j, 2.0, -2.5 + j, 4.0, 0.35) for j in (1, 2)}
+    for tick in range(150):
+        if tick % swarm_mod.POINTS_EVERY == 0:
+            _hear_point_sets(own, far, tick)
+        own.align_one(tick)
+    assert own.budget_waits == 0
+    assert own.searches == _searches(spy) == 2 * 150 // swarm_mod.ALIGN_EVERY
+
+    before = own.searches
+    for tick in range(150, 450):
+        if tick % swarm_mod.POINTS_EVERY == 0:
+            _hear_point_sets(own, far, tick)
+        own.align_one(tick)
+    assert own.budget_waits > 0
+    assert own.searches - before <= 300 // swarm_mod.SEARCH_EVERY + 5  # what is left + refill
