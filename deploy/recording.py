@@ -32,10 +32,13 @@ in the map frame through a static scale (cell_m) and translation (−size·cell_
 ``agent/{i}/map`` and ``agent/{i}/coverage``: pixel (col c, row r) covers the cell whose centre
 is x = (c − size/2 + 0.5)·cell_m, y = (r − size/2 + 0.5)·cell_m.
 
-Cost: `log_truth` and `log_agent_pose` only append to Python buffers; every ``flush_every``
-ticks (or ``flush_s`` of wall time, whichever comes first) the buffers go out as one
-`rr.send_columns` call per entity, and each trail/path is re-logged once (decimated to every
-``trail_every``-th tick). Maps are logged as they arrive (~1 Hz per agent).
+Cost: `log_truth` and `log_agent_pose` only append to Python buffers, and so does
+`log_agent_maps`; every ``flush_every`` ticks (or, with a live viewer to keep fresh,
+``flush_s`` of wall time, whichever comes first) the buffers go out as one `rr.send_columns`
+call per entity (maps as image columns), and each trail/path is re-logged once (decimated
+to every ``trail_every``-th tick). A flush costs about a millisecond per UAV: flushing a
+file-only recording twice a second made the monitor of 64 UAVs, which run slower than real
+time, spend half its CPU there; logging each map as it came (~1 Hz per UAV), a third.
 """
 
 from __future__ import annotations
@@ -235,7 +238,8 @@ class Recorder:
             viewer_url: gRPC proxy URL of a live viewer (``rerun+http://127.0.0.1:P/proxy``).
             application_id: Rerun application id.
             flush_every: ticks buffered before a batch is sent.
-            flush_s: wall-time bound on buffering [s] (keeps a live viewer fresh).
+            flush_s: wall-time bound on buffering [s] with a live viewer (keeps it fresh);
+                a file-only recording flushes every ``flush_every`` ticks only.
             trail_every: trajectories keep every this-many-th pose.
         """
         self.path = Path(path)
@@ -244,7 +248,7 @@ class Recorder:
         self.cell_m = float(cell_m)
         self.camera = (float(camera[0]), float(camera[1]), float(camera[2]))
         self.flush_every = max(1, int(flush_every))
-        self.flush_s = float(flush_s)
+        self.flush_s = float(flush_s) if viewer_url is not None else float("inf")
         self.trail_every = max(1, int(trail_every))
         self._walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
         self._starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
@@ -262,6 +266,7 @@ class Recorder:
         self._n_truth = 0
         self._agents: dict[int, _PoseBuffer] = {}
         self._scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
+        self._images: dict[str, tuple[list[int], list[float], list[NDArray[np.uint8]], str]] = {}
         self._last_flush = time.monotonic()
         self.counts: dict[str, int] = {"truth": 0, "pose": 0, "maps": 0, "scalars": 0}
 
@@ -380,19 +385,25 @@ class Recorder:
         slam_map: NDArray[np.uint8] | None,
         coverage_map: NDArray[np.uint8] | None,
     ) -> None:
-        """Log agent ``agent_id``'s SLAM map and coverage map (uint8 grids, either may be None)."""
-        rec = self.rec
-        rec.set_time("tick", sequence=int(tick))
-        rec.set_time("sim_time", duration=float(t_s))
+        """Buffer agent ``agent_id``'s SLAM map and coverage map (uint8 grids, either may be
+        None); they go out with the next flush, as image columns."""
         if slam_map is not None:
-            rec.log(
-                f"agent/{agent_id}/map",
-                rr.Image(np.asarray(slam_map, dtype=np.uint8), color_model="L"),
-            )
+            self._buffer_image(f"agent/{agent_id}/map", tick, t_s, slam_map, "L")
         if coverage_map is not None:
             rgba = self._lut[np.asarray(coverage_map, dtype=np.uint8)]
-            rec.log(f"agent/{agent_id}/coverage", rr.Image(rgba, color_model="RGBA"))
+            self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, rgba, "RGBA")
         self.counts["maps"] += 1
+
+    def _buffer_image(
+        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], model: str
+    ) -> None:
+        buf = self._images.setdefault(entity, ([], [], [], model))
+        if buf[2] and buf[2][0].shape != image.shape:
+            self._flush_images(entity)  # one column holds one image size
+            buf = self._images.setdefault(entity, ([], [], [], model))
+        buf[0].append(int(tick))
+        buf[1].append(float(t_s))
+        buf[2].append(np.array(image, dtype=np.uint8))
 
     def log_scalars(self, tick: int, t_s: float, values: Mapping[str, float | None]) -> None:
         """Buffer time-series values; key ``k`` goes to entity ``series/k`` (None skipped).
@@ -426,7 +437,23 @@ class Recorder:
         for i, b in self._agents.items():
             self._flush_agent(i, b)
         self._flush_scalars()
+        for entity in list(self._images):
+            self._flush_images(entity)
         self._last_flush = time.monotonic()
+
+    def _flush_images(self, entity: str) -> None:
+        ticks, t_s, images, model = self._images.pop(entity)
+        if not images:
+            return
+        h, w = images[0].shape[:2]
+        fmt = rr.components.ImageFormat(width=w, height=h, color_model=model, channel_datatype="U8")
+        self.rec.send_columns(
+            entity,
+            indexes=_times(ticks, t_s),
+            columns=rr.Image.columns(
+                buffer=np.stack(images).reshape(len(images), -1), format=[fmt] * len(images)
+            ),
+        )
 
     def _flush_truth(self) -> None:
         if not self._truth_ticks:

@@ -175,3 +175,32 @@ def test_that_only_recording_and_viewer_import_rerun() -> None:
     )
 
     assert out.stdout.strip() == "False"
+
+
+def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> None:
+    from deploy.recording import Recorder
+
+    rng = np.random.default_rng(3)
+    maps = {k: rng.integers(0, 256, (80, 100), dtype=np.uint8) for k in (0, 10, 20)}
+    bigger = rng.integers(0, 256, (120, 120), dtype=np.uint8)  # a restart with a larger map
+    path = tmp_path / "maps.rrd"
+    with Recorder(path, world_name="box", walls=WALLS, starts=STARTS, n_agents=1) as rec:
+        for k, m in maps.items():
+            rec.log_agent_maps(k, k * DT_S, 0, m, None)
+        rec.log_agent_maps(30, 30 * DT_S, 0, bigger, None)
+
+    got: dict[int, np.ndarray] = {}
+    for b in _chunks(path)["agent/0/map"]:
+        for tick, buf, fmt in zip(
+            b.column("tick").to_pylist(),
+            b.column("Image:buffer").to_pylist(),
+            b.column("Image:format").to_pylist(),
+            strict=True,
+        ):
+            got[int(tick)] = np.asarray(buf[0], dtype=np.uint8).reshape(
+                fmt[0]["height"], fmt[0]["width"]
+            )
+    assert sorted(got) == [0, 10, 20, 30]
+    for k, m in maps.items():
+        np.testing.assert_array_equal(got[k], m)
+    np.testing.assert_array_equal(got[30], bigger)
