@@ -48,7 +48,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import rerun as rr
@@ -189,6 +189,9 @@ def build_blueprint(
     )
 
 
+_ColorModel = Literal["L", "RGBA"]
+
+
 class _PoseBuffer:
     """Columns of one agent's pose reports awaiting `send_columns`."""
 
@@ -266,7 +269,9 @@ class Recorder:
         self._n_truth = 0
         self._agents: dict[int, _PoseBuffer] = {}
         self._scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
-        self._images: dict[str, tuple[list[int], list[float], list[NDArray[np.uint8]], str]] = {}
+        self._images: dict[
+            str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ColorModel]
+        ] = {}
         self._last_flush = time.monotonic()
         self.counts: dict[str, int] = {"truth": 0, "pose": 0, "maps": 0, "scalars": 0}
 
@@ -395,7 +400,7 @@ class Recorder:
         self.counts["maps"] += 1
 
     def _buffer_image(
-        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], model: str
+        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], model: _ColorModel
     ) -> None:
         buf = self._images.setdefault(entity, ([], [], [], model))
         if buf[2] and buf[2][0].shape != image.shape:
