@@ -19,10 +19,11 @@ Beyond the paper:
 * *a search budget*: a full ICP search (`agent.icp.align`'s coarse grid: ~10 ms here, far
   more on the Crazyflie's STM32) spends a token of a bucket that holds ``SEARCH_BURST`` and
   refills by one every ``SEARCH_EVERY`` ticks; a neighbour whose turn finds the bucket empty
-  waits for the next. Three UAVs never empty it (at most two searches a second while they
-  are unaligned); in a swarm of dozens, every UAV hears dozens of point sets a second, and
-  without the budget it searched every tick (measured: 44 % of the ticks of 32 UAVs on
-  ``warehouse``, 69 % of their CPU).
+  waits for the next. No UAV of the paper mission empties it (seeds 0–9 give the same
+  commands as without it); two neighbours that never share walls drain it in ~17 s and then
+  share one search a second. In a swarm of dozens, every UAV hears dozens of point sets a
+  second, and without the budget it searched every tick (measured: 44 % of the ticks of 32
+  UAVs on ``warehouse``, 69 % of their CPU).
 """
 
 from __future__ import annotations

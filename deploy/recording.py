@@ -190,6 +190,9 @@ def build_blueprint(
 
 
 _ColorModel = Literal["L", "RGBA"]
+#: maps buffered beyond this many bytes are sent before the next flush (64 UAVs with
+#: 400-cell maps report 50 MB of images a second)
+IMAGE_BUFFER_BYTES = 16 * 2**20
 
 
 class _PoseBuffer:
@@ -272,6 +275,7 @@ class Recorder:
         self._images: dict[
             str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ColorModel]
         ] = {}
+        self._image_bytes = 0
         self._last_flush = time.monotonic()
         self.counts: dict[str, int] = {"truth": 0, "pose": 0, "maps": 0, "scalars": 0}
 
@@ -409,6 +413,10 @@ class Recorder:
         buf[0].append(int(tick))
         buf[1].append(float(t_s))
         buf[2].append(np.array(image, dtype=np.uint8))
+        self._image_bytes += image.nbytes
+        if self._image_bytes > IMAGE_BUFFER_BYTES:
+            for e in list(self._images):
+                self._flush_images(e)
 
     def log_scalars(self, tick: int, t_s: float, values: Mapping[str, float | None]) -> None:
         """Buffer time-series values; key ``k`` goes to entity ``series/k`` (None skipped).
@@ -448,6 +456,7 @@ class Recorder:
 
     def _flush_images(self, entity: str) -> None:
         ticks, t_s, images, model = self._images.pop(entity)
+        self._image_bytes -= sum(m.nbytes for m in images)
         if not images:
             return
         h, w = images[0].shape[:2]

@@ -204,3 +204,19 @@ def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> Non
     for k, m in maps.items():
         np.testing.assert_array_equal(got[k], m)
     np.testing.assert_array_equal(got[30], bigger)
+
+
+def test_that_buffered_maps_are_sent_before_they_outgrow_the_buffer(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import deploy.recording as recording
+
+    monkeypatch.setattr(recording, "IMAGE_BUFFER_BYTES", 25_000)  # two 100 x 100 maps
+    path = tmp_path / "maps.rrd"
+    rec = recording.Recorder(path, world_name="box", walls=WALLS, starts=STARTS, n_agents=1)
+    m = np.zeros((100, 100), dtype=np.uint8)
+    for k in range(7):
+        rec.log_agent_maps(k, k * DT_S, 0, m, None)
+        assert rec._image_bytes <= 25_000
+    rec.close()
+    assert _ticks(_chunks(path)["agent/0/map"]) == list(range(7))
