@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import heapq
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -95,6 +95,20 @@ def apply_poses(T: ArrayLike, poses: ArrayLike) -> FloatArray:
     return res
 
 
+def apply_poses_each(T: ArrayLike, poses: ArrayLike) -> FloatArray:
+    """Pose ``k`` of ``(K, 3)`` re-expressed through transform ``k`` of ``(K, 3)``, all at once
+    (the same numbers as `apply_poses` one pair at a time)."""
+    t = np.asarray(T, dtype=np.float64).reshape(-1, 3)
+    q = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    c, s = np.cos(t[:, 2]), np.sin(t[:, 2])
+    R = np.empty((len(t), 2, 2))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
+    out = np.empty_like(q)
+    out[:, :2] = (q[:, None, :2] @ R.transpose(0, 2, 1))[:, 0, :] + t[:, :2]
+    out[:, 2] = wrap_angle(q[:, 2] + t[:, 2])
+    return out
+
+
 def transform_error(estimate: ArrayLike, truth: ArrayLike) -> tuple[float, float]:
     """Translation error [m] and absolute rotation error [rad] of ``estimate`` against ``truth``.
 
@@ -123,6 +137,8 @@ class Edge:
     T: FloatArray
     tick: int
     residual_m: float = 0.0
+    T_inv: FloatArray = field(default_factory=lambda: np.zeros(3), compare=False, repr=False)
+    """``T_frm<-to`` (`invert` of ``T``), kept with the edge: the search uses both directions."""
 
 
 class TransformChain:
@@ -157,7 +173,7 @@ class TransformChain:
             return False
         t = np.asarray(T, dtype=np.float64).reshape(3).copy()
         t[2] = float(wrap_angle(t[2]))
-        new = Edge(to, frm, t, int(tick), float(residual_m))
+        new = Edge(to, frm, t, int(tick), float(residual_m), invert(t))
         old = self._edges.get((to, frm))
         if old is not None and (
             old.tick > new.tick or (old.tick == new.tick and old.residual_m < new.residual_m)
@@ -205,7 +221,7 @@ class TransformChain:
                 continue
             c = self._cost(e, now)
             adj.setdefault(e.to, []).append((e.frm, c, e.T))
-            adj.setdefault(e.frm, []).append((e.to, c, invert(e.T)))
+            adj.setdefault(e.frm, []).append((e.to, c, e.T_inv))
         return adj
 
     def resolve_all(self, i: int, now: int | None = None) -> dict[int, FloatArray]:
@@ -213,18 +229,22 @@ class TransformChain:
         adj = self._adjacency(now)
         best: dict[int, float] = {i: 0.0}
         out: dict[int, FloatArray] = {}
-        heap: list[tuple[float, int, int, FloatArray]] = [(0.0, 0, i, identity())]
+        # an entry holds its parent's transform and the edge's: composed only when it wins
+        heap: list[tuple[float, int, int, FloatArray, FloatArray | None]] = [
+            (0.0, 0, i, identity(), None)
+        ]
         counter = 1
         while heap:
-            cost, _, node, T_i_node = heapq.heappop(heap)
+            cost, _, node, T_i_parent, T_parent_node = heapq.heappop(heap)
             if node in out:
                 continue
+            T_i_node = T_i_parent if T_parent_node is None else compose(T_i_parent, T_parent_node)
             out[node] = T_i_node
             for nb, c, T_node_nb in adj.get(node, []):
                 nc = cost + c
                 if nb not in out and nc < best.get(nb, np.inf):
                     best[nb] = nc
-                    heapq.heappush(heap, (nc, counter, nb, compose(T_i_node, T_node_nb)))
+                    heapq.heappush(heap, (nc, counter, nb, T_i_node, T_node_nb))
                     counter += 1
         return out
 

@@ -296,17 +296,23 @@ class Swarm:
 
     def others(self, tick: int) -> dict[int, tuple[float, float, float]]:
         """Where the others are, in this agent's map frame (fresh poses with a known transform)."""
-        out: dict[int, tuple[float, float, float]] = {}
         resolved = self._resolve_all(tick)
+        ids: list[int] = []
+        Ts: list[NDArray[np.float64]] = []
+        poses: list[tuple[float, float, float]] = []
         for j, nb in self.neighbours.items():
             if nb.pose is None or tick - nb.pose_tick > POSE_FRESH_TICKS:
                 continue
             T = resolved.get(j)
             if T is None:
                 continue
-            p = chain.apply_poses(T, np.asarray([nb.pose]))[0]
-            out[j] = (float(p[0]), float(p[1]), float(p[2]))
-        return out
+            ids.append(j)
+            Ts.append(T)
+            poses.append(nb.pose)
+        if not ids:
+            return {}
+        placed = chain.apply_poses_each(np.asarray(Ts), np.asarray(poses)).tolist()
+        return {j: (p[0], p[1], p[2]) for j, p in zip(ids, placed, strict=True)}
 
     def transforms(self, tick: int) -> dict[int, NDArray[np.float64]]:
         """Every transform T_self<-j this agent can compose, direct or chained."""
