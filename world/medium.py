@@ -107,17 +107,24 @@ class Medium:
             flight = [flight[k] for k in keep]
         p_ok = (1.0 - self.p.base_loss) * (1.0 - self.p.loss)
         receivers = np.nonzero(alive)[0]
-        for sender, data in flight:
-            for r in receivers:
-                if r == sender:
-                    continue
-                ok = p_ok
-                if self.extra_loss is not None:
-                    ok *= 1.0 - self.extra_loss(sender, int(r), tick)
-                if self._rng.random() < ok:
-                    inbox[r].append(data)
-                    self.delivered += 1
-                    self.received_by_uav[r] += 1
-                else:
-                    self.lost += 1
+        if not flight or not len(receivers):
+            return inbox
+        senders = np.array([sender for sender, _ in flight])
+        # one draw per (packet, receiver other than its sender), packet-major: the order of
+        # a loop over packets and receivers, drawn at once
+        pair = receivers[None, :] != senders[:, None]  # (F, R)
+        ok = np.full(pair.shape, p_ok)
+        if self.extra_loss is not None:
+            for f, r in zip(*np.nonzero(pair), strict=True):
+                ok[f, r] *= 1.0 - self.extra_loss(int(senders[f]), int(receivers[r]), tick)
+        got = np.zeros(pair.shape, dtype=bool)
+        got[pair] = self._rng.random(int(pair.sum())) < ok[pair]
+        n_got = int(got.sum())
+        self.delivered += n_got
+        self.lost += int(pair.sum()) - n_got
+        for c, r in enumerate(receivers):
+            idx = np.flatnonzero(got[:, c])
+            if len(idx):
+                inbox[r] = [flight[k][1] for k in idx]
+                self.received_by_uav[r] += len(idx)
         return inbox
