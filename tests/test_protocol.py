@@ -127,3 +127,23 @@ def test_that_telemetry_carries_the_maps_of_a_large_world() -> None:
     msg = Telemetry(3, 1, (0.0, 0.0, 0.0), slam_map=bytes(side * side), map_size=side)
     back = decode_as(msg.encode(), Telemetry)
     assert back.map_size == side and back.slam_map == msg.slam_map
+
+
+def test_that_batch_scheduling_marks_the_process_cpu_bound() -> None:
+    import multiprocessing as mp
+    import os
+
+    from protocol.lifecycle import batch_scheduling
+
+    def child(q: mp.Queue[tuple[bool, int]]) -> None:
+        ok = batch_scheduling()
+        q.put((ok, os.sched_getscheduler(0)))
+
+    ctx = mp.get_context("fork")
+    q: mp.Queue[tuple[bool, int]] = ctx.Queue()
+    p = ctx.Process(target=child, args=(q,))
+    p.start()
+    ok, policy = q.get(timeout=10)
+    p.join(timeout=10)
+    assert ok and policy == os.SCHED_BATCH
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the parent is untouched
