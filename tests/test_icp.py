@@ -312,3 +312,35 @@ def test_that_the_windowed_distance_transform_is_exact_up_to_its_radius() -> Non
         np.testing.assert_allclose(
             distance_within(m, radius), np.where(ref <= radius + 1e-9, ref, np.inf)
         )
+
+
+def test_that_refining_starts_together_gives_the_numbers_of_refining_each_alone() -> None:
+    from agent.icp import _refine_all, _wall_model_of
+
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 1.0, 31)[:, None]
+    Q = np.vstack(
+        [
+            np.hstack([3.0 * t, 0.0 * t]),
+            np.hstack([3.0 + 0.0 * t, 2.0 * t]),
+            np.hstack([3.0 * t, 2.0 + 0.0 * t]),
+            np.hstack([1.2 + 0.0 * t, 1.2 + 0.8 * t]),
+        ]
+    )
+    T_true = np.array([0.3, -0.2, 0.15])
+    P = apply_points(invert(T_true), Q[::3]) + rng.normal(0.0, 0.01, (len(Q[::3]), 2))
+    model = _wall_model_of(Q)
+    starts = [
+        np.zeros(3),
+        T_true + np.array([0.1, 0.05, -0.05]),
+        T_true + np.array([-0.2, 0.1, 0.1]),
+        np.array([20.0, 20.0, 0.0]),  # nothing within the gate: stops at once
+    ]
+    together = _refine_all(P, model, starts, (0.5,), 0.05, 20, 1e-4)
+    alone = [_refine_all(P, model, [s], (0.5,), 0.05, 20, 1e-4)[0] for s in starts]
+
+    for (Ta, na), (Tb, nb) in zip(together, alone, strict=True):
+        assert na == nb
+        assert np.array_equal(Ta, Tb)
+    assert np.hypot(*(together[1][0][:2] - T_true[:2])) < 0.02  # and it converges
+    assert together[3][1] == 1 and np.array_equal(together[3][0], starts[3])
