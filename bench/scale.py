@@ -22,16 +22,22 @@ COUNTS = (3, 8, 16, 32, 64)
 DURATION_S = 30.0
 
 
+PSS_EVERY = 5  # RSS samples per PSS sample: smaps_rollup of 64 agents costs ~70 ms of CPU
+
+
 def _rss_sampler(marker: str, stop: threading.Event, out: list[float], pss: list[float]) -> None:
+    k = 0
     while not stop.wait(1.0):
         for pid in pids_with(marker, "agent.process"):
             if comm(pid) == SERVER_NAME:  # the fork server shares the agents' command line
                 continue
-            mb, p = rss_mb(pid), pss_mb(pid)
+            mb = rss_mb(pid)
             if mb is not None:
                 out.append(mb)
+            p = pss_mb(pid) if k % PSS_EVERY == 0 else None
             if p is not None:
                 pss.append(p)
+        k += 1
 
 
 def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> dict[str, float]:
