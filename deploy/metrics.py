@@ -122,13 +122,18 @@ def map_cells_world(
 
 
 def map_scores(
-    world: World, grid: NDArray[np.uint8], cell_m: float, start: FloatArray
+    world: World,
+    grid: NDArray[np.uint8],
+    cell_m: float,
+    start: FloatArray,
+    samples: FloatArray | None = None,
 ) -> tuple[float | None, float | None]:
     """``(map_precision, map_wall_coverage)`` of an agent's SLAM map.
 
     precision: share of its occupied cells within 0.2 m of a true wall.
     wall coverage: share of the true reachable wall length (walls sampled every 5 cm, kept when
     within 0.15 m of free space) that has an occupied cell within 0.15 m.
+    ``samples``: `wall_samples` of ``world``, when the caller scores many maps of one world.
     """
     from scipy.spatial import cKDTree  # scipy costs ~0.5 s to import: only when scoring maps
 
@@ -136,7 +141,8 @@ def map_scores(
     if len(occ) == 0:
         return None, 0.0
     precision = float(np.mean(distance_to_walls(world.walls, occ) <= 0.2))
-    samples = wall_samples(world)
+    if samples is None:
+        samples = wall_samples(world)
     if len(samples) == 0:
         return precision, None
     d, _ = cKDTree(occ).query(samples, k=1)

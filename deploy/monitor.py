@@ -42,6 +42,7 @@ from deploy.metrics import (
     to_frame,
     transform_error,
     true_transform,
+    wall_samples,
 )
 from protocol import keys
 from protocol.lifecycle import die_with_parent, stop_on_signals
@@ -363,12 +364,17 @@ class Scorer:
         sim_seconds = lt.t_s if lt is not None else 0.0
         per_agent: list[dict[str, Any]] = []
         pairs: list[dict[str, Any]] = []
+        samples = None  # the world's wall samples, the same for every map scored
         for i, a in enumerate(self.agents):
             ate, ate_odo = self._ate(i)
             precision = wall_cov = None
             if a.slam_map is not None and a.last is not None:
                 origin = self.faults.origin_at(i, a.last.tick)
-                precision, wall_cov = map_scores(self.world, a.slam_map, a.last.cell_m, origin)
+                if samples is None:
+                    samples = wall_samples(self.world)
+                precision, wall_cov = map_scores(
+                    self.world, a.slam_map, a.last.cell_m, origin, samples
+                )
             last = a.last
             per_agent.append(
                 {
