@@ -137,8 +137,11 @@ class Edge:
     T: FloatArray
     tick: int
     residual_m: float = 0.0
-    T_inv: FloatArray = field(default_factory=lambda: np.zeros(3), compare=False, repr=False)
+    T_inv: FloatArray = field(init=False, compare=False, repr=False)
     """``T_frm<-to`` (`invert` of ``T``), kept with the edge: the search uses both directions."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "T_inv", invert(self.T))
 
 
 class TransformChain:
@@ -173,7 +176,7 @@ class TransformChain:
             return False
         t = np.asarray(T, dtype=np.float64).reshape(3).copy()
         t[2] = float(wrap_angle(t[2]))
-        new = Edge(to, frm, t, int(tick), float(residual_m), invert(t))
+        new = Edge(to, frm, t, int(tick), float(residual_m))
         old = self._edges.get((to, frm))
         if old is not None and (
             old.tick > new.tick or (old.tick == new.tick and old.residual_m < new.residual_m)
