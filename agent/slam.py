@@ -564,6 +564,14 @@ class FourBeamSlam:
         * Known floor: with walls exactly on cell boundaries (a start pose at round
           coordinates in a world of round coordinates) the estimate snaps half a cell in
           x and y early on: a constant ~7 cm offset (bilinear's minimum sits on a cell centre).
+          Measured on the paper mission, 30 seeds: `two_rooms` (wall faces near the agents'
+          cell centres) median 2.5 cm; the same plan with 10 cm thick walls (faces on cell
+          boundaries) median 6.5 cm, each agent off by a near-constant 4-5 cm per axis; 20 cm
+          walls (faces near centres again, 10 seeds) 2.6 cm. Not fixed by the read: the
+          B-spline gives 7.1 cm, and an exact read of the sampled trough (max over the four
+          cells of value - slope x distance; unbiased and of the same depth at any sub-cell
+          offset on a synthetic wall) 7.3 cm with more contacts -- the map, built from the
+          snapped pose, follows it.
 
     ROTATION: the four beams only form a scan when they sweep. The tour in the test turns
     90-180 degrees at every waypoint at up to 1 rad/s (about every 5-10 s) and that suffices;

@@ -118,6 +118,14 @@ def main() -> int:
         flush=True,
     )
     results["mission_two_rooms_3_agents_180s"] = mission(seeds=tuple(range(10)))
+    print("bench: paper mission with 10 cm thick walls ...", file=sys.stderr, flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        thick = Path(tmp) / "two_rooms_thick.json"
+        plan = json.loads((HERE.parent / "world" / "builtin" / "two_rooms.json").read_text())
+        thick.write_text(json.dumps({**plan, "name": "two_rooms_thick", "wall_thickness_m": 0.1}))
+        results["mission_two_rooms_thick_walls_3_agents_180s"] = mission(
+            str(thick), seeds=tuple(range(10))
+        )
     shared = HERE.parent.parent / "shared" / "worlds" / "houseexpo"
     others = ["office"] + [
         str(shared / f"houseexpo_{h}.json")

@@ -183,3 +183,38 @@ def test_that_a_world_with_a_gap_in_its_walls_is_not_enclosed() -> None:
     walls = BOX4.tolist()[:3]
     with pytest.raises(WorldError, match="not enclosed"):
         build_world({"name": "open", "walls": walls, "starts": [[1, 1, 0]]}, "open.json")
+
+
+def test_that_a_thick_wall_is_met_at_its_face_and_its_end() -> None:
+    # a 10 cm wall along x = 2 from y = 0 to y = 3 (a door above it, to y = 4)
+    walls = np.vstack([BOX4, [[2.0, 0.0, 2.0, 3.0]]])
+    world = build_world(
+        {"name": "jamb", "walls": walls.tolist(), "starts": [[1, 1, 0]], "wall_thickness_m": 0.1},
+        "jamb.json",
+    )
+    front = _beams(world.walls, (1.0, 1.0, 0.0), n=400)[:, 0].mean() / 1000
+    assert front == pytest.approx(0.95, abs=0.01)  # the face, 5 cm before the centre line
+    # a beam along the wall, 3 cm beside its centre line, meets the end cap at y = 3
+    up = _beams(world.walls, (2.03, 3.5, -math.pi / 2), n=400)[:, 0].mean() / 1000
+    assert up == pytest.approx(0.5, abs=0.01)
+    # the door between the wall's end and the outer wall keeps its width (butt ends)
+    assert world.free.contains(np.array([[2.0, 3.5]])).all()
+    assert not world.free.contains(np.array([[2.0, 1.5]])).any()  # inside the wall
+
+
+def test_that_a_bad_wall_thickness_is_refused_by_name() -> None:
+    from world.worldfile import WorldError
+
+    for bad in (-0.1, "thick", 2.0, True):
+        with pytest.raises(WorldError, match="wall_thickness_m"):
+            build_world(
+                {"walls": BOX4.tolist(), "starts": [[1, 1, 0]], "wall_thickness_m": bad}, "w.json"
+            )
+
+
+def test_that_a_start_inside_a_thick_wall_is_refused() -> None:
+    from world.worldfile import WorldError
+
+    walls = np.vstack([BOX4, [[2.0, 0.0, 2.0, 3.0]]]).tolist()
+    with pytest.raises(WorldError, match=r"starts\[0\] lies inside a wall"):
+        build_world({"walls": walls, "starts": [[2.08, 1, 0]], "wall_thickness_m": 0.1}, "w.json")

@@ -15,6 +15,29 @@ FloatArray = NDArray[np.float64]
 _EPS = 1e-12
 
 
+def thicken(walls: FloatArray, thickness_m: float) -> FloatArray:
+    """The surfaces of walls ``thickness_m`` [m] thick drawn along centre lines ``walls``.
+
+    Each ``(M, 4)`` centre segment becomes its rectangle's outline: the two faces at
+    ±thickness/2 and the two end caps (butt ends: a door between two walls keeps its width).
+    Returns ``(4M, 4)`` segments [m]; ``walls`` itself when the thickness is 0.
+    """
+    if thickness_m <= 0.0 or len(walls) == 0:
+        return walls
+    a, b = walls[:, 0:2], walls[:, 2:4]
+    e = b - a
+    n = np.stack([-e[:, 1], e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+    off = 0.5 * thickness_m * n
+    faces = [
+        np.hstack([a + off, b + off]),
+        np.hstack([b - off, a - off]),
+        np.hstack([a - off, a + off]),
+        np.hstack([b + off, b - off]),
+    ]
+    out: FloatArray = np.concatenate(faces)
+    return out
+
+
 def cast_rays(walls: FloatArray, origins: FloatArray, angles: FloatArray) -> FloatArray:
     """Distance from each origin along its heading to the nearest wall.
 

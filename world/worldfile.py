@@ -2,7 +2,13 @@
 
 A world file (JSON, metres, degrees)::
 
-    {"name": "office_a", "walls": [[x1, y1, x2, y2], ...], "starts": [[x, y, yaw_deg], ...]}
+    {"name": "office_a", "walls": [[x1, y1, x2, y2], ...], "starts": [[x, y, yaw_deg], ...],
+     "wall_thickness_m": 0.1}
+
+Walls are surfaces (zero-thickness segments, e.g. a floor plan's traced outline) unless the
+optional ``wall_thickness_m`` says they are the centre lines of walls that thick: each then
+becomes its rectangle's outline (`world.geometry.thicken`), so range beams meet the faces and
+the ends of a wall (a door jamb) as a real sensor would.
 
 Free space is the set of 10 cm cells reachable from the first start without crossing a wall
 (a flood fill over the cell grid in which two neighbouring cells are joined when the segment
@@ -22,11 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from world.geometry import distance_to_walls, segments_cross
+from world.geometry import distance_to_walls, segments_cross, thicken
 
 #: a UAV's radius [m] (the Crazyflie 2.1 is 92 mm across the motors)
 UAV_RADIUS_M = 0.05
 FREE_CELL_M = 0.1
+MAX_WALL_THICKNESS_M = 1.0
 
 
 class WorldError(ValueError):
@@ -120,7 +127,8 @@ def _numbers(entry: Any, n: int, what: str, index: int, source: str) -> list[flo
 
 
 def parse_world(data: Any, source: str) -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
-    """Check the JSON structure; return name, walls ``(M, 4)`` and starts ``(K, 3)`` (yaw rad)."""
+    """Check the JSON structure; return name, wall surfaces ``(M, 4)`` (thick walls already
+    outlined) and starts ``(K, 3)`` (yaw rad)."""
     if not isinstance(data, dict):
         raise WorldError(f"{source}: a world file must be a JSON object")
     name = data.get("name", Path(source).stem)
@@ -145,7 +153,17 @@ def parse_world(data: Any, source: str) -> tuple[str, NDArray[np.float64], NDArr
         [_numbers(s, 3, "starts", i, source) for i, s in enumerate(starts_raw)], dtype=np.float64
     )
     starts[:, 2] = np.radians(starts[:, 2])
-    return name, walls, starts
+    thickness = data.get("wall_thickness_m", 0.0)
+    if (
+        not isinstance(thickness, int | float)
+        or isinstance(thickness, bool)
+        or not math.isfinite(thickness)
+        or not 0.0 <= thickness <= MAX_WALL_THICKNESS_M
+    ):
+        raise WorldError(
+            f"{source}: 'wall_thickness_m' must be a number from 0 to {MAX_WALL_THICKNESS_M:g}"
+        )
+    return name, thicken(walls, float(thickness)), starts
 
 
 def free_space(
