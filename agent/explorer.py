@@ -144,6 +144,8 @@ class Explorer:
                 occupied_threshold=ot,
                 inflate_m=inflate,
             ):
+                if self._occluded_in_view(pose, plan):
+                    elapsed = math.inf  # `_retarget` excludes it: it cannot be seen from here
                 self._retarget(t_s, pose, win, elapsed)
         if self.target is None:
             # nothing known to explore yet: turn in place so the beams sweep the room
@@ -223,6 +225,30 @@ class Explorer:
             self._win_grid = win.crop(self._plan_grid)
         return win
 
+    def _occluded_in_view(self, pose: NDArray[np.float64], grid: NDArray[np.uint8]) -> bool:
+        """The target lies in the camera footprint but a believed wall hides it.
+
+        Such a cell is never stamped seen, so it stays the stalest and nearest and would be
+        chosen again and again, the UAV facing the wall until the timeout: a cell behind a
+        door jamb, counted reachable because the free space on both sides joins through the
+        door (two_rooms with 10 cm walls, seed 1: one UAV held for 130 s)."""
+        p = self.p
+        if self.target is None or not p.occlude_footprint:
+            return False
+        if not cov.in_footprint(self.target, pose, p.r_c, p.w, p.l):
+            return False
+        row, col = cov.xy_to_cell(self.target, self.size, self.cell_m)
+        if not (0 <= row < self.size and 0 <= col < self.size):
+            return False
+        seen = cov.visible_cells(
+            grid,
+            self.cell_m,
+            (float(pose[0]), float(pose[1])),
+            _one_cell(self.size, row, col),
+            p.occupied_threshold,
+        )
+        return not bool(seen[row, col])
+
     def _stuck(self, t_s: float, pose: NDArray[np.float64]) -> bool:
         """Commanded to fly for ``STUCK_S`` but not moving: something the beams miss (a door
         jamb between two beams, a wall end) holds the UAV."""
@@ -294,3 +320,9 @@ class Explorer:
     def state_bytes(self) -> int:
         """Bytes on the UAV: the coverage map, excluded and bumped cells (bits), target state."""
         return int(self.coverage.nbytes + 2 * (self._exclude.size // 8) + 64)
+
+
+def _one_cell(size: int, row: int, col: int) -> NDArray[np.bool_]:
+    mask = np.zeros((size, size), dtype=bool)
+    mask[row, col] = True
+    return mask

@@ -560,15 +560,22 @@ def plan_path(
 
 
 def next_waypoint(path: FloatArray, mask: BoolGrid, cell_m: float, pos_xy: XY) -> FloatArray:
-    """The farthest vertex of ``path`` visible from ``pos_xy`` through ``mask``.
+    """The farthest vertex of ``path`` visible from ``pos_xy`` through ``mask``, or the
+    second vertex (the snapped start) when none is visible.
 
-    Falls back to the second vertex (the snapped start) when none is visible.
+    A vertex within a cell of the UAV is reached: the next one is taken instead. The snapped
+    start is often a centimetre or two from the UAV, and a bearing to it is noise — steering
+    on it turned the UAV back and forth on the spot for a minute (two_rooms with 10 cm walls,
+    seed 0, beside a door jamb where no later vertex was visible).
     """
     vis = visible_from(mask, cell_m, pos_xy, path[1:])
-    if vis.any():
-        out: FloatArray = path[1 + int(np.nonzero(vis)[0].max())]
-        return out
-    return path[min(1, len(path) - 1)]
+    i = 1 + (int(np.nonzero(vis)[0].max()) if vis.any() else 0)
+    i = min(i, len(path) - 1)
+    px, py = float(pos_xy[0]), float(pos_xy[1])
+    while i < len(path) - 1 and math.hypot(path[i, 0] - px, path[i, 1] - py) <= cell_m:
+        i += 1
+    out: FloatArray = path[i]
+    return out
 
 
 def steer_point(

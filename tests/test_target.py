@@ -22,6 +22,7 @@ from agent.target import (
     choose_target,
     line_of_sight,
     needs_retarget,
+    next_waypoint,
     plan_path,
     steer_point,
     traversable_mask,
@@ -216,6 +217,41 @@ def test_that_steer_point_follows_the_path_when_target_is_hidden() -> None:
     assert sp[1] > uav[1] + 0.5  # heads up towards the gap
     g_open = _box_room()
     assert steer_point(g_open, CELL, uav, goal, None, r_c=0.5) == pytest.approx(goal)
+
+
+def test_that_a_waypoint_the_uav_is_already_at_is_passed() -> None:
+    # the UAV, pushed just outside the traversable set beside a wall, sees no vertex; the
+    # first vertex (the snapped start) is 2 cm away: its bearing would be noise
+    g = _box_room()
+    g[30:62, 50] = OCC
+    trav = traversable_mask(g, CELL)
+    uav = np.array(_xy(45, 48))  # 0.2 m inflation: cols 48-52 are out
+    path = np.array([uav, uav + np.array([0.0, 0.02]), _xy(64, 46), _xy(64, 54), _xy(45, 60)])
+    assert not trav[_cell(*uav)]
+    wp = next_waypoint(path, trav, CELL, uav)
+    np.testing.assert_allclose(wp, path[2])
+    # a vertex more than a cell away is kept as it was
+    path2 = np.array([uav, uav + np.array([0.0, 0.3]), _xy(64, 46)])
+    np.testing.assert_allclose(next_waypoint(path2, trav, CELL, uav), path2[1])
+
+
+def test_that_a_target_hidden_behind_a_wall_in_the_footprint_is_given_up() -> None:
+    from agent.explorer import Explorer
+
+    g = _box_room()
+    g[30:70, 55] = OCC  # a wall the footprint reaches across
+    ex = Explorer(SIZE, CELL)
+    pose = np.array([*_xy(50, 51), 0.0])  # camera centre 0.5 m ahead: col 56, behind it
+    hidden = _xy(50, 56)
+    assert in_footprint(hidden, pose, ex.p.r_c, ex.p.w, ex.p.l)
+    ex.target = hidden
+    assert ex._occluded_in_view(pose, g)
+    g_open = _box_room()
+    assert not ex._occluded_in_view(pose, g_open)
+    # in a step, the hidden target is excluded and another chosen
+    ex.step(1.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex._exclude[_cell(*hidden)]
+    assert ex.target != hidden
 
 
 def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> None:
