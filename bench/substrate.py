@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from protocol.messages import Telemetry, Truth, decode
 from world.sim import Simulation
 from world.worldfile import World, build_world
 
@@ -33,5 +34,25 @@ def world_tick_ms(n: int, ticks: int = 300) -> float:
     return float(np.median(times) * 1000.0)
 
 
+def decode_us(n: int, reps: int = 2000) -> dict[str, float]:
+    """Mean decode time [µs] of the monitor's per-tick messages with ``n`` UAVs:
+    a `Truth` and one agent's `Telemetry` (two 100 × 100 maps, ``n - 1`` others and transforms)."""
+    poses = tuple((1.0 * i, 2.0, 0.3) for i in range(n))
+    truth = Truth(5, 0.5, poses, poses, (True,) * n, 0, 0, (1,) * 8, False, (100,) * n)
+    rows = tuple((float(i), 1.0, 2.0, 0.3) for i in range(n - 1))
+    tel = Telemetry(5, 0, (1.0, 2.0, 0.1), rows, bytes(10_000), bytes(10_000), 100, 0.1, 0, rows)
+    out = {}
+    for name, msg in (("truth", truth), ("telemetry", tel)):
+        data = msg.encode()
+        t0 = time.perf_counter()
+        for _ in range(reps):
+            decode(data)
+        out[f"decode_{name}_us_{n}_uavs"] = round((time.perf_counter() - t0) / reps * 1e6, 1)
+    return out
+
+
 def run() -> dict[str, float]:
-    return {f"world_tick_ms_{n}_uavs": round(world_tick_ms(n), 4) for n in (1, 8, 32)}
+    out = {f"world_tick_ms_{n}_uavs": round(world_tick_ms(n), 4) for n in (1, 8, 32)}
+    for n in (3, 64):
+        out.update(decode_us(n))
+    return out

@@ -21,6 +21,7 @@ from typing import Any, ClassVar, TypeVar
 import msgpack
 
 VERSION = 1
+_INF = math.inf
 NO_RETURN_MM = 32767
 #: the largest message any topic accepts (telemetry carries two maps, up to 512 × 512 each)
 MAX_MAP_SIDE = 1024  # cells: a 100 m floor plan at 10 cm
@@ -40,7 +41,7 @@ Validator = Callable[[Any], Any]
 
 def _int(lo: int = -(2**62), hi: int = 2**62) -> Validator:
     def check(v: Any) -> int:
-        if not isinstance(v, int) or isinstance(v, bool) or not lo <= v <= hi:
+        if type(v) is not int or not lo <= v <= hi:  # (bool is a subclass: excluded)
             raise MessageError(f"expected an integer in [{lo}, {hi}], got {v!r:.40}")
         return v
 
@@ -48,6 +49,8 @@ def _int(lo: int = -(2**62), hi: int = 2**62) -> Validator:
 
 
 def _float(v: Any) -> float:
+    if type(v) is float and -_INF < v < _INF:  # the common case, first (NaN fails it too)
+        return v
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
         raise MessageError(f"expected a finite number, got {v!r:.40}")
     return float(v)
@@ -74,7 +77,7 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
             raise MessageError(f"expected a list of at most {max_len} items")
         if exact is not None and len(v) != exact:
             raise MessageError(f"expected exactly {exact} items, got {len(v)}")
-        return tuple(item(x) for x in v)
+        return tuple(map(item, v))
 
     return check
 
