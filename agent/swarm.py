@@ -13,6 +13,9 @@ Beyond the paper:
 * *confirmation*: a first alignment becomes a held transform only when a second one, from a
   later point set, agrees with it (within ``CONFIRM_M`` and ``CONFIRM_RAD``) — floor plans
   full of right angles make a single fit wrong a few percent of the time;
+* *plausibility*: a searched fit that puts the neighbour within ``MIN_SEPARATION_M`` of this
+  UAV or in a cell this map holds occupied is dropped (`Swarm._plausible`): two UAVs
+  cannot be there, but an alias in a repetitive plan puts them there;
 * *re-alignment as maps grow*: once held, a transform is refined every ``REALIGN_EVERY``
   ticks from its current value (no search), and replaced only by an accepted result close
   to it;
@@ -85,6 +88,7 @@ def lattice_side(size: int) -> int:
 
 
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
+MIN_SEPARATION_M = 0.25  # two UAVs are never closer (contact at 0.15 m, plus ICP error)
 
 
 @dataclass
@@ -126,6 +130,9 @@ class Swarm:
         self._tokens_tick: int | None = None
         self.rejected = 0
         self.alignments = 0
+        self.implausible = 0  # searched fits that put the neighbour where it cannot be
+        self._own_pose: tuple[float, float, float] | None = None
+        self._grid: NDArray[np.uint8] | None = None
         self.accepted = 0
         self.confirmed = 0
 
@@ -191,6 +198,7 @@ class Swarm:
             occupied_below=OCCUPIED_BELOW,
             max_points=OWN_MAX_POINTS,
         )
+        self._grid = grid
         self.own_points = refine_subcell(sparse, grid, self.cell_m)
         self._q_points = refine_subcell(dense, grid, self.cell_m)
 
@@ -276,6 +284,9 @@ class Swarm:
         )
         if not a.accepted:
             return
+        if not self._plausible(a.T, nb, tick):
+            self.implausible += 1
+            return
         self.accepted += 1
         if (
             nb.candidate is not None
@@ -291,6 +302,31 @@ class Swarm:
         else:
             nb.candidate = np.asarray(a.T, dtype=np.float64)
             nb.candidate_set = set_id
+
+    def _plausible(self, T: NDArray[np.float64], nb: _Neighbour, tick: int) -> bool:
+        """Whether ``T`` puts the neighbour (its fresh pose, through ``T``) where a UAV can be:
+        farther than ``MIN_SEPARATION_M`` from this one and not in a cell this map holds
+        occupied.
+
+        A search fits the neighbour's points wherever they look like this agent's walls; in a
+        repetitive plan (``warehouse``'s aisles) two UAVs that see the same shelving from
+        different aisles fit at the identity: measured, 64 UAVs, 30 s, 55 of the 81 direct
+        transforms held were such aliases, off by their start distance (0.6–13 m), and the
+        chain handed them on to everyone (median error 5.2 m over 1,655 pairs). An alias at
+        the identity puts the neighbour on top of this UAV.
+        """
+        if nb.pose is None or tick - nb.pose_tick > POSE_FRESH_TICKS or self._own_pose is None:
+            return True  # nothing to check against
+        x, y, _ = chain.as_tuple(chain.compose(T, np.asarray(nb.pose)))
+        if math.hypot(x - self._own_pose[0], y - self._own_pose[1]) < MIN_SEPARATION_M:
+            return False
+        g = self._grid
+        if g is None:
+            return True
+        row = math.floor(y / self.cell_m + self.size / 2)
+        col = math.floor(x / self.cell_m + self.size / 2)
+        inside = 0 <= row < self.size and 0 <= col < self.size
+        return not (inside and int(g[row, col]) < OCCUPIED_BELOW)
 
     # -- use -------------------------------------------------------------------------------
 
@@ -331,6 +367,7 @@ class Swarm:
 
     def outgoing(self, tick: int, pose: tuple[float, float, float]) -> list[bytes]:
         """This tick's packets: pose always; points and held transforms once a second."""
+        self._own_pose = pose
         out = [encode_pose(PosePacket.from_si(self.uav, tick, *pose))]
         phase = tick + self.uav
         if phase % POINTS_EVERY == 0 and len(self.own_points) >= MIN_OWN_POINTS:

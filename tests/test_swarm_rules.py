@@ -146,3 +146,30 @@ def test_that_two_neighbours_are_searched_at_every_turn_while_the_budget_lasts(
         own.align_one(tick)
     assert own.budget_waits > 0
     assert own.searches - before <= 300 // swarm_mod.SEARCH_EVERY + 5  # what is left + refill
+
+
+def _hear_pose(own: Swarm, j: int, pose: tuple[float, float, float], tick: int) -> None:
+    from protocol.radio import PosePacket, encode_pose
+
+    own.receive((encode_pose(PosePacket.from_si(j, tick, *pose)),), tick)
+
+
+@pytest.mark.parametrize(("j_start_x", "held"), [(0.0, False), (1.0, True)])
+def test_that_a_fit_putting_the_neighbour_on_top_of_this_uav_is_never_held(
+    j_start_x: float, held: bool
+) -> None:
+    # the neighbour's points fit this map at the identity (two identical aisles of a
+    # repetitive plan look like this). Hovering at its map's origin, the identity puts it on
+    # top of this UAV, which hovers at its own: an alias, never held. Having flown 1 m from
+    # its origin, the identity puts it 1 m away: plausible, held once confirmed.
+    own = Swarm(0, 100, 0.1)
+    own._q_points = _room(-1.5, -1.2, 1.7, 1.4, 0.1)
+    P = {1: _room(-1.5, -1.2, 1.7, 1.4, 0.35)}
+    for tick in range(60):
+        own.outgoing(tick, (0.0, 0.0, 0.0))
+        _hear_pose(own, 1, (j_start_x, 0.0, 0.0), tick)
+        if tick % swarm_mod.POINTS_EVERY == 0:
+            _hear_point_sets(own, P, tick)
+        own.align_one(tick)
+    assert (own.chain.direct(0, 1) is not None) is held
+    assert (own.implausible > 0) is (not held)
