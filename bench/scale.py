@@ -87,6 +87,9 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
         "wall_phases": s.get("wall_phases"),
         "coverage": s.get("coverage", {}).get("final", float("nan")),
         "wall_contacts": s.get("safety", {}).get("wall_contacts", -1),
+        # how well the swarm places its members: aliases in warehouse's aisles show here
+        "icp_pairs": len(s.get("icp", {}).get("pairs", [])),
+        "icp_trans_err_m_median": s.get("icp", {}).get("trans_err_m_median"),
     }
 
 
