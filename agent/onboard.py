@@ -29,6 +29,7 @@ TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz) between maps in the telemetry
 SYNC_MAX_S = 20.0  # the initial SLAM and ICP phase lasts at most this long
 ALONE_AFTER_S = 3.0  # heard no other agent by then: explore alone
 SYNC_YAW_RATE = 0.5  # rad/s: turning in place lets four beams map all round
+LAYOUT_LATE_TICKS = 10  # an agent whose first frame is later than this was not at its start
 
 
 def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float64]:
@@ -45,6 +46,9 @@ class AgentParams:
     map_size: int = 100
     cell_m: float = 0.1
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
+    #: start poses (x, y [m], yaw [rad]) of agents 0, 1, … in one frame, when the operator
+    #: put the UAVs down at known places (`agent.swarm.Swarm.layout_prior`); None: unknown
+    layout: tuple[tuple[float, float, float], ...] | None = None
 
 
 class Onboard:
@@ -55,7 +59,8 @@ class Onboard:
         self.p = params or AgentParams()
         size, cell = self.p.map_size, self.p.cell_m
         self.slam = FourBeamSlam(size=size, cell_m=cell, seed=int(seed) * 1000 + uav)
-        self.swarm = Swarm(uav, size, cell)
+        self.swarm = Swarm(uav, size, cell, self.p.layout)
+        self._first_frame = True
         self.explorer = Explorer(size, cell, self.p.exploration)
         self.pose = np.zeros(3)
         self.radio_sent = 0
@@ -74,6 +79,10 @@ class Onboard:
     def decide(self, frame: SensorFrame) -> Setpoint:
         """Steps 1–2 and 4–6: what the UAV must be told this tick, as soon as possible."""
         tick, t_s = frame.tick, frame.t_s
+        if self._first_frame:
+            self._first_frame = False
+            if tick > LAYOUT_LATE_TICKS:  # started mid-mission (a restart): not at its layout pose
+                self.swarm.forget_layout()
         # 1. sense
         beams = ranges_m(frame.ranges_mm)
         self.radio_received += len(frame.radio)

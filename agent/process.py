@@ -20,6 +20,7 @@ import zenoh
 
 from agent.onboard import AgentParams, Onboard
 from protocol import keys
+from protocol.layout import parse_layout
 from protocol.lifecycle import batch_scheduling, die_with_parent, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client
@@ -35,6 +36,7 @@ def run_agent(
     seed: int,
     stop: threading.Event,
     map_size: int = 100,
+    layout: tuple[tuple[float, float, float], ...] | None = None,
 ) -> int:
     frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
     dropped = [0]
@@ -62,7 +64,7 @@ def run_agent(
         keys.telemetry(run, uav), congestion_control=block, express=True
     )
     token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
-    onboard = Onboard(uav, seed, AgentParams(map_size=map_size))
+    onboard = Onboard(uav, seed, AgentParams(map_size=map_size, layout=layout))
     idle = 0.0
     timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
@@ -125,7 +127,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--map-size", type=int, default=100, help="SLAM map side [cells of 10 cm]")
+    p.add_argument(
+        "--layout",
+        type=_layout_arg,
+        default=None,
+        help="start poses of agents 0, 1, ... as 'x,y,yaw;x,y,yaw;...' [m, m, rad], one frame",
+    )
     return p
+
+
+def _layout_arg(text: str) -> tuple[tuple[float, float, float], ...]:
+    try:
+        return parse_layout(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -134,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     batch_scheduling()
     stop = stop_on_signals()
     with open_client(args.connect, args.peer_listen) as session:
-        return run_agent(session, args.run, args.id, args.seed, stop, args.map_size)
+        return run_agent(session, args.run, args.id, args.seed, stop, args.map_size, args.layout)
 
 
 if __name__ == "__main__":

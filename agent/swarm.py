@@ -32,6 +32,7 @@ Beyond the paper:
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,6 +89,8 @@ def lattice_side(size: int) -> int:
 
 
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
+LAYOUT_SEARCH_M = 0.3  # search window around the layout's transform: placement error
+LAYOUT_SEARCH_RAD = math.radians(8.0)
 MIN_SEPARATION_M = 0.25  # two UAVs are never closer (contact at 0.15 m, plus ICP error)
 
 
@@ -105,8 +108,21 @@ class _Neighbour:
 class Swarm:
     """Agent ``uav``'s view of the swarm, in its own map frame (metres, radians)."""
 
-    def __init__(self, uav: int, size: int, cell_m: float) -> None:
+    def __init__(
+        self,
+        uav: int,
+        size: int,
+        cell_m: float,
+        layout: Sequence[tuple[float, float, float]] | None = None,
+    ) -> None:
+        """``layout``: the start poses (x, y [m], yaw [rad]) of agents 0, 1, … in one frame,
+        when the operator knows where each UAV was put down (see `layout_prior`)."""
         self.uav = uav
+        self._layout: dict[int, tuple[float, float, float]] = (
+            {k: (float(p[0]), float(p[1]), float(p[2])) for k, p in enumerate(layout)}
+            if layout is not None and uav < len(layout)
+            else {}
+        )
         self.size = size
         self.cell_m = cell_m
         self._lat = lattice_side(size)
@@ -178,6 +194,7 @@ class Swarm:
         """
         last = self.others(tick - 1).get(j)
         self.chain.forget_agent(j)
+        self._layout.pop(j, None)  # its new map starts where it restarted, not where it began
         self.neighbours[j] = _Neighbour()
         if last is not None:
             self.neighbours[j].guess = chain.compose(np.asarray(last), chain.invert(new_pose))
@@ -274,15 +291,31 @@ class Swarm:
         if not self._search_token():
             return
         init = held if held is not None else nb.guess
+        prior = None
+        if init is None:
+            init = prior = self.layout_prior(j)
         if init is None:
             init = self.chain.resolve(self.uav, j, tick)
-        a = align(
-            P,
-            self._q_points,
-            init if init is not None else chain.identity(),
-            min_inliers=MIN_INLIERS,
-        )
+        if prior is None:
+            a = align(
+                P,
+                self._q_points,
+                init if init is not None else chain.identity(),
+                min_inliers=MIN_INLIERS,
+            )
+        else:  # around where the layout says: a small window
+            a = align(
+                P,
+                self._q_points,
+                prior,
+                search_xy_m=LAYOUT_SEARCH_M,
+                search_theta=LAYOUT_SEARCH_RAD,
+                min_inliers=MIN_INLIERS,
+            )
         if not a.accepted:
+            return
+        if prior is not None and not _close(a.T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD):
+            self.implausible += 1  # refinement slid along a corridor, off the placement
             return
         if not self._plausible(a.T, nb, tick):
             self.implausible += 1
@@ -302,6 +335,25 @@ class Swarm:
         else:
             nb.candidate = np.asarray(a.T, dtype=np.float64)
             nb.candidate_set = set_id
+
+    def layout_prior(self, j: int) -> NDArray[np.float64] | None:
+        """``T_self<-j`` from the start layout, if both maps still start there.
+
+        Without a layout the first search starts at the identity and covers ±1.2 m, ±36°: it
+        can only find neighbours that started that close (the paper's swarm takes off from
+        one spot). Spread over a floor plan, as ``warehouse``'s 64 UAVs are, the operator
+        knows where each was put down (Crazyswarm lists every Crazyflie's initial position):
+        the search starts there and covers ``LAYOUT_SEARCH_M``, ``LAYOUT_SEARCH_RAD``
+        (placement error), which is also 70 times less work.
+        """
+        own, other = self._layout.get(self.uav), self._layout.get(j)
+        if own is None or other is None:
+            return None
+        return chain.compose(chain.invert(np.asarray(own)), np.asarray(other))
+
+    def forget_layout(self) -> None:
+        """This agent's map no longer starts at its layout pose (it restarted mid-mission)."""
+        self._layout.clear()
 
     def _plausible(self, T: NDArray[np.float64], nb: _Neighbour, tick: int) -> bool:
         """Whether ``T`` puts the neighbour (its fresh pose, through ``T``) where a UAV can be:

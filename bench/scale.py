@@ -58,6 +58,7 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
                 str(duration),
                 "--map-size",
                 "100",
+                "--known-starts",  # spread over the plan: see agent.swarm.Swarm.layout_prior
                 "--out",
                 tmp,
             ],

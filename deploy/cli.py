@@ -91,6 +91,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="SLAM map side in 10 cm cells (default: 100, or what the world needs)",
     )
 
+    r.add_argument(
+        "--known-starts",
+        action="store_true",
+        help="tell the agents where each UAV starts (for swarms spread over the plan)",
+    )
+
     sub.add_parser("worlds", help="list the built-in worlds")
 
     s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
@@ -179,6 +185,7 @@ def _run(args: argparse.Namespace) -> int:
         quiet=args.quiet,
         crtp=args.crtp,
         map_size=_map_size(args.map_size) if args.map_size else None,
+        known_starts=args.known_starts,
     )
     status = run_mission(opts)
     summary = out / "summary.json"

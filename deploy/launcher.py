@@ -39,6 +39,7 @@ import zenoh
 from deploy.forkserver import become_subreaper
 from deploy.monitor import progress_key
 from protocol import keys
+from protocol.layout import format_layout
 from protocol.messages import MAX_MAP_SIDE, MessageError, Truth, decode_as
 from protocol.zconfig import endpoint, free_port, open_client
 from world.faults import Fault, FaultSchedule, load_faults
@@ -77,6 +78,7 @@ class RunOptions:
     quiet: bool = False
     crtp: bool = False
     map_size: int | None = None  # SLAM map side [cells]; None: 100, or what the world needs
+    known_starts: bool = False  # tell every agent the start layout (agent.swarm.layout_prior)
 
 
 class LaunchError(RuntimeError):
@@ -472,6 +474,8 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         def spawn_agent(i: int, name: str) -> _Child:
             args = [*agent_common, "--id", str(i), "--seed", str(opts.seed)]
             args += ["--map-size", str(map_size)]
+            if opts.known_starts:
+                args += ["--layout", format_layout(world.starts[: opts.agents])]
             if forks is not None:
                 child = forks.spawn(name, args, ROUTER_READY_TIMEOUT_S)
             else:

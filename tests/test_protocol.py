@@ -147,3 +147,14 @@ def test_that_batch_scheduling_marks_the_process_cpu_bound() -> None:
     p.join(timeout=10)
     assert ok and policy == os.SCHED_BATCH
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the parent is untouched
+
+
+def test_that_a_start_layout_survives_its_text_form_exactly_and_bad_text_is_named() -> None:
+    from protocol.layout import format_layout, parse_layout
+
+    starts = [(0.1, 2.0 / 3.0, -3.141592653589793), (12.5, -0.3, 1e-9)]
+    assert parse_layout(format_layout(starts)) == tuple(starts)
+    with pytest.raises(ValueError, match="start 1 '3,4': expected three numbers"):
+        parse_layout("1,2,0;3,4")
+    with pytest.raises(ValueError, match="start 0 'nan,1,0': not finite"):
+        parse_layout("nan,1,0")

@@ -173,3 +173,37 @@ def test_that_a_fit_putting_the_neighbour_on_top_of_this_uav_is_never_held(
         own.align_one(tick)
     assert (own.chain.direct(0, 1) is not None) is held
     assert (own.implausible > 0) is (not held)
+
+
+def _aisles(x0: float, x1: float, step: float) -> FloatArray:
+    """Shelving every 3 m along x (x = 1.5 + 3k), between two long walls at y = ±1."""
+    shelves = [_wall(x, -1.0, x, 1.0, step) for x in np.arange(-4.5, 7.6, 3.0) if x0 <= x <= x1]
+    return np.vstack([_wall(x0, -1.0, x1, -1.0, step), _wall(x0, 1.0, x1, 1.0, step), *shelves])
+
+
+@pytest.mark.parametrize("layout", [None, ((0.0, 0.0, 0.0), (3.05, -0.1, 0.05))])
+def test_that_a_known_start_layout_aligns_a_neighbour_one_aisle_away(
+    layout: tuple[tuple[float, float, float], ...] | None,
+) -> None:
+    # the neighbour was put down 3 m east, one shelving period away (the layout says 3.05 m,
+    # -0.1 m, 3°: placement error); from there it sees what this UAV sees from here. Blind,
+    # the search fits it at the identity — on top of this UAV — and nothing is ever held; with
+    # the layout the search starts 3 m east and finds the true transform
+    T_true = np.array([3.0, 0.0, 0.0])
+    own = Swarm(0, 160, 0.1, layout)
+    own._q_points = _aisles(-3.2, 6.2, 0.1)
+    P = {1: apply_points(invert(T_true), _aisles(-0.2, 6.2, 0.35))}  # its map frame
+    for tick in range(60):
+        own.outgoing(tick, (0.0, 0.0, 0.0))
+        _hear_pose(own, 1, (0.0, 0.0, 0.0), tick)
+        if tick % swarm_mod.POINTS_EVERY == 0:
+            _hear_point_sets(own, P, tick)
+        own.align_one(tick)
+    held = own.chain.direct(0, 1)
+    if layout is None:
+        assert held is None
+        assert own.implausible > 0
+    else:
+        assert held is not None
+        assert np.hypot(*(held.T[:2] - T_true[:2])) < 0.05
+        assert abs(held.T[2]) < np.deg2rad(1.0)
