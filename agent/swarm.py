@@ -52,6 +52,7 @@ from protocol.radio import (
     PosePacket,
     RadioDecodeError,
     TransformPacket,
+    decode_poses,
     decode_radio,
     encode_points,
     encode_pose,
@@ -156,7 +157,12 @@ class Swarm:
 
     def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
         """Take in this tick's radio packets; malformed ones are counted and dropped."""
-        for data in packets:
+        poses = decode_poses(packets)  # most of the traffic, decoded at once
+        for data, pose in zip(packets, poses, strict=True):
+            if pose is not None:
+                if pose[0] != self.uav:
+                    self._take_pose(pose[0], (pose[1], pose[2], pose[3]), tick)
+                continue
             try:
                 pkt = decode_radio(data)
             except RadioDecodeError:
@@ -164,25 +170,32 @@ class Swarm:
                 continue
             if pkt.sender == self.uav:
                 continue
-            nb = self.neighbours.setdefault(pkt.sender, _Neighbour())
-            if isinstance(pkt, PosePacket):
-                pose = (pkt.x_m, pkt.y_m, pkt.theta_rad)
-                if nb.pose is not None and _restarted(nb.pose, pose, tick - nb.pose_tick):
-                    self._forget(pkt.sender, tick, pose)
-                    nb = self.neighbours[pkt.sender]
-                nb.pose = pose
-                nb.pose_tick = tick
+            if isinstance(pkt, PosePacket):  # (decode_poses took every valid one)
+                self._take_pose(pkt.sender, (pkt.x_m, pkt.y_m, pkt.theta_rad), tick)
             elif isinstance(pkt, PointsChunk):
+                self.neighbours.setdefault(pkt.sender, _Neighbour())
                 self.assembler.add(pkt)
-            elif (
-                isinstance(pkt, TransformPacket)
-                and pkt.to_id != self.uav
-                and pkt.tick > self._reset_at.get(pkt.to_id, -1)
-                and pkt.tick > self._reset_at.get(pkt.from_id, -1)
-            ):
-                # a transform another agent holds: it chains ours to agents we cannot align
-                # (one into this agent's map places that agent too: the chain inverts it)
-                self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
+            elif isinstance(pkt, TransformPacket):
+                self.neighbours.setdefault(pkt.sender, _Neighbour())
+                if (
+                    pkt.to_id != self.uav
+                    and pkt.tick > self._reset_at.get(pkt.to_id, -1)
+                    and pkt.tick > self._reset_at.get(pkt.from_id, -1)
+                ):
+                    # a transform another agent holds: it chains ours to agents we cannot
+                    # align (one into this agent's map places that agent too: the chain
+                    # inverts it)
+                    self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
+
+    def _take_pose(self, j: int, pose: tuple[float, float, float], tick: int) -> None:
+        nb = self.neighbours.get(j)
+        if nb is None:
+            nb = self.neighbours[j] = _Neighbour()
+        elif nb.pose is not None and _restarted(nb.pose, pose, tick - nb.pose_tick):
+            self._forget(j, tick, pose)
+            nb = self.neighbours[j]
+        nb.pose = pose
+        nb.pose_tick = tick
 
     def _forget(self, j: int, tick: int, new_pose: tuple[float, float, float]) -> None:
         """Agent ``j`` started a new map (it restarted): drop every transform to its old one
@@ -466,6 +479,8 @@ def _restarted(
     if step > JUMP_M + MAX_STEP_M * max(ticks, 1):
         return True
     silent = ticks > POSE_FRESH_TICKS
+    if not silent:
+        return False
     at_origin = math.hypot(after[0], after[1]) < RESTART_NEAR_M and abs(after[2]) < RESTART_TURN
     turned = abs(math.atan2(math.sin(after[2] - before[2]), math.cos(after[2] - before[2])))
     was_away = step > 2 * RESTART_NEAR_M or turned > 2 * RESTART_TURN

@@ -10,7 +10,7 @@ Every packet is ``header | body | crc``:
 
 Bodies:
 
-* pose (:class:`PosePacket`, 16 bytes in all): tick uint32, x and y int32 [mm], heading
+* pose (:class:`PosePacket`, 17 bytes in all): tick uint32, x and y int32 [mm], heading
   int16 [centi-degrees, (−18000, 18000]] — the sender's pose in its own map frame.
 * point-set chunk (:class:`PointsChunk`, 6 + 2 n bytes, n ≤ 27): set id uint8, chunk index
   uint8, chunk count uint8, then n map cell indices uint16 (``row * size + col``, see
@@ -33,6 +33,9 @@ import struct
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
+
+import numpy as np
+from numpy.typing import NDArray
 
 MTU = 60
 VERSION = 1
@@ -201,7 +204,7 @@ RadioPacket = PosePacket | PointsChunk | TransformPacket
 
 
 def encode_pose(p: PosePacket) -> bytes:
-    """16 bytes."""
+    """:data:`POSE_BYTES` bytes."""
     _check_cdeg(p.theta_cdeg)
     try:
         body = _POSE.pack(p.tick, p.x_mm, p.y_mm, p.theta_cdeg)
@@ -313,6 +316,66 @@ def decode_radio(data: bytes) -> RadioPacket:
             raise RadioDecodeError("transform field out of range")
         return TransformPacket(sender, tick, fi, ti, x, y, th, res, ov)
     raise RadioDecodeError(f"unknown kind {kind}")
+
+
+POSE_BYTES = _HEAD.size + _POSE.size + 1
+_POSE_HEAD = KIND_POSE << 4 | VERSION
+#: the whole pose packet, for reading many at once (little-endian, packed)
+_POSE_DTYPE = np.dtype(
+    [
+        ("kv", "u1"),
+        ("sender", "u1"),
+        ("tick", "<u4"),
+        ("x", "<i4"),
+        ("y", "<i4"),
+        ("th", "<i2"),
+        ("crc", "u1"),
+    ]
+)
+
+
+@cache
+def _crc_by_position(n: int) -> NDArray[np.uint8]:
+    """``(n, 256)``: row r holds the CRC-8 of a byte followed by r zero bytes. The CRC (initial
+    0, no final XOR) is linear over GF(2): a message's CRC is the XOR of its bytes' rows."""
+    return np.array(
+        [[crc8(bytes([b]) + bytes(r)) for b in range(256)] for r in range(n)], dtype=np.uint8
+    )
+
+
+def decode_poses(packets: Sequence[bytes]) -> list[tuple[int, float, float, float] | None]:
+    """The pose packets among ``packets``, decoded at once: for each packet, ``(sender, x [m],
+    y [m], heading [rad])`` — the values `decode_radio` gives, the same floats — when it is a
+    valid pose packet, else None (another kind, or malformed: `decode_radio` says which).
+
+    A swarm's radio is mostly poses (every UAV, every tick: 63 a tick for each of 64 UAVs);
+    one CRC and field check over all of them replaces a loop over their bytes.
+    """
+    out: list[tuple[int, float, float, float] | None] = [None] * len(packets)
+    idx = [
+        k
+        for k, d in enumerate(packets)
+        if isinstance(d, bytes) and len(d) == POSE_BYTES and d[0] == _POSE_HEAD
+    ]
+    if not idx:
+        return out
+    raw = np.frombuffer(b"".join(packets[k] for k in idx), dtype=np.uint8).reshape(-1, POSE_BYTES)
+    n = POSE_BYTES - 1
+    crc = np.bitwise_xor.reduce(_crc_by_position(n)[np.arange(n - 1, -1, -1), raw[:, :n]], axis=1)
+    rec = raw.view(_POSE_DTYPE)[:, 0]
+    ok = (crc == raw[:, n]) & (rec["th"] > -18000) & (rec["th"] <= 18000)
+    for k, good, sender, x, y, th in zip(
+        idx,
+        ok.tolist(),
+        rec["sender"].tolist(),
+        rec["x"].tolist(),
+        rec["y"].tolist(),
+        rec["th"].tolist(),
+        strict=True,
+    ):
+        if good:
+            out[k] = (sender, x / 1000.0, y / 1000.0, math.radians(th / 100.0))
+    return out
 
 
 class PointSetAssembler:

@@ -208,3 +208,44 @@ def test_that_garbage_with_a_valid_crc_decodes_or_raises_only_radio_decode_error
     except RadioDecodeError:
         return
     assert encode_radio(p) == sealed
+
+
+def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives() -> None:
+    from protocol.radio import (
+        PosePacket,
+        RadioDecodeError,
+        TransformPacket,
+        decode_poses,
+        decode_radio,
+        encode_pose,
+        encode_transform,
+    )
+
+    rng = np.random.default_rng(7)
+    packets: list[bytes] = []
+    for _ in range(3000):
+        pose = PosePacket.from_si(
+            int(rng.integers(256)),
+            int(rng.integers(2**32)),
+            *rng.uniform(-60.0, 60.0, 2),
+            float(rng.uniform(-4.0, 4.0)),
+        )
+        data = bytearray(encode_pose(pose))
+        if rng.random() < 0.3:  # a flipped bit anywhere: the CRC or the fields reject it
+            data[rng.integers(len(data))] ^= 1 << int(rng.integers(8))
+        packets.append(bytes(data))
+    packets += [encode_transform(TransformPacket.from_si(1, 2, 3, 4, 0.1, 0.2, 0.3, 0.01, 0.5))]
+    packets += [b"", b"\x11" * 17, encode_pose(PosePacket(5, 1, 0, 0, 0))[:-2]]
+
+    expected = []
+    for data in packets:
+        try:
+            p = decode_radio(data)
+        except RadioDecodeError:
+            p = None
+        expected.append(
+            (p.sender, p.x_m, p.y_m, p.theta_rad) if isinstance(p, PosePacket) else None
+        )
+    got = decode_poses(packets)
+    assert got == expected
+    assert 1800 < sum(g is not None for g in got) < 2500
