@@ -31,6 +31,7 @@ Beyond the paper:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -90,7 +91,7 @@ def lattice_side(size: int) -> int:
 
 
 OCCUPIED_BELOW = 90  # a map cell darker than this is an obstacle (as the planner believes)
-LAYOUT_SEARCH_M = 0.3  # search window around the layout's transform: placement error
+LAYOUT_SEARCH_M = 0.15  # search and acceptance window around the layout's transform
 LAYOUT_SEARCH_RAD = math.radians(8.0)
 MIN_SEPARATION_M = 0.25  # two UAVs are never closer (contact at 0.15 m, plus ICP error)
 
@@ -285,10 +286,15 @@ class Swarm:
         set_id: int | None,
     ) -> None:
         self.alignments += 1
+        prior = self.layout_prior(j)
         if held is not None:
             a = align(
                 P, self._q_points, held, search_xy_m=0.0, search_theta=0.0, min_inliers=MIN_INLIERS
             )
+            if prior is not None and not _close(a.T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD):
+                # refinements along a weakly constrained direction (a corridor, an aisle)
+                # creep; with a layout they stay within its window
+                a = dataclasses.replace(a, accepted=False, reason="off the layout")
             if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
                 self.accepted += 1
                 self.chain.add(self.uav, j, a.T, tick, a.residual_m)
@@ -304,9 +310,6 @@ class Swarm:
         if not self._search_token():
             return
         init = held if held is not None else nb.guess
-        prior = None
-        if init is None:
-            init = prior = self.layout_prior(j)
         if init is None:
             init = self.chain.resolve(self.uav, j, tick)
         if prior is None:
@@ -328,7 +331,7 @@ class Swarm:
         if not a.accepted:
             return
         if prior is not None and not _close(a.T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD):
-            self.implausible += 1  # refinement slid along a corridor, off the placement
+            self.implausible += 1  # it slid along a corridor, off the placement
             return
         if not self._plausible(a.T, nb, tick):
             self.implausible += 1
@@ -357,7 +360,8 @@ class Swarm:
         one spot). Spread over a floor plan, as ``warehouse``'s 64 UAVs are, the operator
         knows where each was put down (Crazyswarm lists every Crazyflie's initial position):
         the search starts there and covers ``LAYOUT_SEARCH_M``, ``LAYOUT_SEARCH_RAD``
-        (placement error), which is also 70 times less work.
+        (placement error), which is also ~70 times less work; a transform outside that window is
+        never kept (along an aisle, fits and their refinements slide).
         """
         own, other = self._layout.get(self.uav), self._layout.get(j)
         if own is None or other is None:
