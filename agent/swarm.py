@@ -31,7 +31,6 @@ Beyond the paper:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -291,11 +290,13 @@ class Swarm:
             a = align(
                 P, self._q_points, held, search_xy_m=0.0, search_theta=0.0, min_inliers=MIN_INLIERS
             )
-            if prior is not None and not _close(a.T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD):
-                # refinements along a weakly constrained direction (a corridor, an aisle)
-                # creep; with a layout they stay within its window
-                a = dataclasses.replace(a, accepted=False, reason="off the layout")
-            if a.accepted and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD):
+            # refinements along a weakly constrained direction (a corridor, an aisle) creep:
+            # with a layout they stay within its window
+            if (
+                a.accepted
+                and _in_window(a.T, prior)
+                and _close(a.T, held, REFINE_JUMP_M, REFINE_JUMP_RAD)
+            ):
                 self.accepted += 1
                 self.chain.add(self.uav, j, a.T, tick, a.residual_m)
                 return
@@ -330,7 +331,7 @@ class Swarm:
             )
         if not a.accepted:
             return
-        if prior is not None and not _close(a.T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD):
+        if not _in_window(a.T, prior):
             self.implausible += 1  # it slid along a corridor, off the placement
             return
         if not self._plausible(a.T, nb, tick):
@@ -489,6 +490,11 @@ def _restarted(
     turned = abs(math.atan2(math.sin(after[2] - before[2]), math.cos(after[2] - before[2])))
     was_away = step > 2 * RESTART_NEAR_M or turned > 2 * RESTART_TURN
     return silent and at_origin and was_away
+
+
+def _in_window(T: NDArray[np.float64], prior: NDArray[np.float64] | None) -> bool:
+    """Whether ``T`` lies within the layout's window around ``prior`` (always, without one)."""
+    return prior is None or _close(T, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD)
 
 
 def _close(a: NDArray[np.float64], b: NDArray[np.float64], dist_m: float, rad: float) -> bool:
