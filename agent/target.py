@@ -105,14 +105,44 @@ def _traversable(
     occ = grid <= occupied_threshold
     if not occ.any():
         return free
-    d = ndimage.distance_transform_edt(~occ) * cell_m
-    trav: BoolGrid = free & (d > inflate_m + 1e-9)
+    trav: BoolGrid = free & ~within(occ, inflate_m + 1e-9, cell_m)
     if END_EXTRA_M > 0.0:
         ends = wall_ends(occ)
         if ends.any():
-            d_end = ndimage.distance_transform_edt(~ends) * cell_m
-            trav &= d_end > inflate_m + END_EXTRA_M + 1e-9
+            trav &= ~within(ends, inflate_m + END_EXTRA_M + 1e-9, cell_m)
     return trav
+
+
+def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
+    """Cells whose centre lies within ``radius_m`` [m] of the centre of a ``mask`` cell.
+
+    The same cells as ``distance_transform_edt(~mask) * cell_m <= radius_m`` (an offset
+    (dr, dc) counts when ``sqrt(dr² + dc²) · cell_m <= radius_m``, the transform's own
+    arithmetic), by dilation with that disk: one shifted OR per row run of the disk, a few
+    microseconds each, instead of a whole transform when only a threshold is wanted.
+    """
+    reach = max(int(radius_m / cell_m) + 1, 0)
+    rows, cols = mask.shape
+    pad = np.zeros((rows + 2 * reach, cols + 2 * reach), dtype=bool)
+    pad[reach : reach + rows, reach : reach + cols] = mask
+    # rows of the disk: half-width w(dr) = the largest dc with the offset inside
+    half: dict[int, int] = {}
+    for dr in range(-reach, reach + 1):
+        ws = [dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m]
+        if ws:
+            half[dr] = max(ws)
+    # horizontal dilations by 0 … max half-width, built up one shift at a time
+    wide = [pad]
+    for w in range(1, max(half.values(), default=0) + 1):
+        prev = wide[-1]
+        cur = prev.copy()
+        cur[:, w:] |= pad[:, :-w]
+        cur[:, :-w] |= pad[:, w:]
+        wide.append(cur)
+    out: BoolGrid = np.zeros(mask.shape, dtype=bool)
+    for dr, w in half.items():
+        out |= wide[w][reach - dr : reach - dr + rows, reach : reach + cols]
+    return out
 
 
 #: extra inflation [m] around the ends of mapped walls (see `wall_ends`). Measured, paper
@@ -227,8 +257,8 @@ def candidate_mask(
     labels, _ = ndimage.label(free, structure=_FOUR)
     comps = np.unique(labels[reachable])
     comps = comps[comps > 0]
-    d = ndimage.distance_transform_edt(~reachable) * cell_m
-    out: BoolGrid = free & np.isin(labels, comps) & (d <= inflate_m + cell_m + 1e-9)
+    near = within(reachable, inflate_m + cell_m + 1e-9, cell_m)
+    out: BoolGrid = free & np.isin(labels, comps) & near
     if key is not None:
         _memo_put(key, out.copy())
     return out

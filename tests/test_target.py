@@ -27,6 +27,7 @@ from agent.target import (
     steer_point,
     traversable_mask,
     wall_ends,
+    within,
 )
 from agent.window import known_window
 
@@ -261,6 +262,25 @@ def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> No
     assert ends[20, 5] and ends[20, 29]
     assert not ends[20, 10:25].any()
     assert not ends[~occ].any()
+
+
+def test_that_within_is_the_distance_transform_thresholded() -> None:
+    # the inflation is a disk dilation; it must pick exactly the cells the Euclidean
+    # distance transform puts within the radius, float edge cases at whole cells included
+    ndimage = pytest.importorskip("scipy.ndimage")
+    rng = np.random.default_rng(7)
+    for k in range(400):
+        shape = (int(rng.integers(1, 40)), int(rng.integers(1, 40)))
+        mask = rng.random(shape) < rng.choice([0.002, 0.02, 0.1, 0.5])
+        if not mask.any():
+            continue
+        cell = float(rng.choice([0.05, 0.1, 0.2]))
+        radius = float(rng.uniform(0.0, 0.5)) if k % 2 else (int(rng.integers(0, 4)) * cell + 1e-9)
+        truth = ndimage.distance_transform_edt(~mask) * cell <= radius
+        assert np.array_equal(within(mask, radius, cell), truth), (shape, cell, radius)
+    one = np.zeros((9, 9), dtype=bool)
+    one[4, 4] = True
+    assert int(within(one, 0.2 + 1e-9, 0.1).sum()) == 13  # the disk of radius 2 cells
 
 
 def test_that_planning_on_the_known_window_gives_the_whole_maps_result() -> None:
