@@ -559,6 +559,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             faults,
             fault_report,
             clock,
+            lambda: _release(children),
         )
     except LaunchError as exc:
         print(f"nanoswarm: {exc}", file=stream)
@@ -603,11 +604,23 @@ def _supervise(
     faults: _ProcessFaults | None,
     fault_report: list[dict[str, Any]] | None,
     clock: _Clock,
+    release: Callable[[], None] = lambda: None,
 ) -> int:
     """Watch the run until the world finishes; apply the process faults on the way."""
     try:
         return _watch(
-            opts, loc, run, world_p, monitor, router, agents, interrupted, stream, faults, clock
+            opts,
+            loc,
+            run,
+            world_p,
+            monitor,
+            router,
+            agents,
+            interrupted,
+            stream,
+            faults,
+            clock,
+            release,
         )
     finally:
         if faults is not None:
@@ -629,7 +642,11 @@ def _watch(
     stream: IO[str],
     faults: _ProcessFaults | None,
     clock: _Clock,
+    release: Callable[[], None] = lambda: None,
 ) -> int:
+    """The supervision loop; once the world has finished and the monitor has written the
+    summary (its liveliness token goes), ``release`` stops the agents and the router while
+    the monitor still writes its recording and report (they no longer need them)."""
     from deploy.terminal import Progress
 
     progress: dict[str, float] = {}
@@ -643,10 +660,18 @@ def _watch(
     budget = 120.0 + (opts.duration / opts.speed * 2.0 if opts.speed > 0 else opts.duration * 5.0)
     deadline = time.monotonic() + budget
     t0 = time.monotonic()
+    summary_written = threading.Event()
+
+    def on_monitor(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            summary_written.set()
+        else:  # (back) after a lost link: it has not finished
+            summary_written.clear()
+
     with open_client(loc) as session:
         sub = session.declare_subscriber(progress_key(run), on_progress)
         tsub = session.declare_subscriber(keys.truth(run), clock.on_truth)
-        _ = keys  # keys of the run are built by the children
+        msub = session.liveliness().declare_subscriber(keys.alive(run, "monitor", 0), on_monitor)
         if faults is not None:
             clock.wake_at_s = faults.next_s()
         announced = False
@@ -685,10 +710,20 @@ def _watch(
                 bar.update(t, progress.get("coverage"), t / max(time.monotonic() - t0, 1e-6))
             clock.wake.wait(0.1)
             clock.wake.clear()
+        released = False
+        if not interrupted.is_set() and not world_p.alive() and world_p.proc.returncode == 0:
+            finish_by = time.monotonic() + MONITOR_FINISH_TIMEOUT_S
+            while monitor.alive() and time.monotonic() < finish_by:
+                if summary_written.wait(0.05):
+                    released = True
+                    break
         sub.undeclare()
         tsub.undeclare()
+        msub.undeclare()
         if bar is not None:
             bar.close()
+    if released:
+        release()
     if interrupted.is_set():
         return 130
     # the world has finished: let the monitor write its files
@@ -714,6 +749,13 @@ def _free_udp_ports(n: int) -> list[int]:
     finally:
         for s in socks:
             s.close()
+
+
+def _release(children: list[_Child]) -> None:
+    """Ask everyone but the world and the monitor to stop (`_teardown` waits for them)."""
+    for c in children:
+        if c.name not in ("world", "monitor"):
+            c.signal(signal.SIGTERM)
 
 
 def _teardown(children: list[_Child]) -> None:

@@ -790,4 +790,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    # Everything is written and closed by now (summary, recording, report, the Zenoh
+    # session). The interpreter's own teardown with rerun and matplotlib loaded takes another
+    # 0.24 s, on the run's critical path: skip it.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)

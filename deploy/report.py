@@ -257,4 +257,5 @@ def write_report(
 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    # zlib level 1: a fifth of the default's encoding time (~0.1 s of the run's shut-down)
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
