@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test bench lint clean
+.PHONY: install pyc demo test bench lint clean
 
 install: $(STAMP)
 
@@ -15,18 +15,23 @@ $(STAMP): pyproject.toml
 	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest" 
 	@touch $(STAMP)
 
+# Compiled modules for every process of a run: where PYTHONDONTWRITEBYTECODE is set, each
+# one would otherwise compile the project's sources afresh (0.05-0.1 s of CPU a process).
+pyc: $(STAMP)
+	@$(BIN)/python -m compileall -q agent world protocol deploy bench > /dev/null
+
 # The paper's mission: three UAVs exploring two adjacent rooms for 180 s, at 4x real time,
 # in a live viewer (native with a display, else a web page on 127.0.0.1; its URL is printed).
-demo: $(STAMP)
+demo: pyc
 	$(BIN)/nanoswarm run --world two_rooms --agents 3 --duration 180 --speed 4 --viewer --out runs/demo $(DEMO_ARGS)
 
-test: $(STAMP)
+test: pyc
 	$(BIN)/nanoswarm --version
 	$(BIN)/ruff check agent world protocol deploy tests bench
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
-bench: $(STAMP)
+bench: pyc
 	$(BIN)/python -m bench.run
 
 lint: $(STAMP)
