@@ -269,6 +269,15 @@ class _Clock:
         #: next process fault); otherwise it looks every 0.1 s wall, not every tick
         self.wake_at_s = math.inf
 
+    def on_done(self, sample: zenoh.Sample) -> None:
+        """The monitor has the final tick (`keys.monitor_done`): the mission's end, for a
+        supervisor that stopped following the truth topic after its first message."""
+        now = time.monotonic()
+        with self.lock:
+            if self.first_wall is not None:
+                self.last_wall = max(self.last_wall or now, now)
+        self.wake.set()
+
     def on_truth(self, sample: zenoh.Sample) -> None:
         try:
             msg = decode_as(sample.payload.to_bytes(), Truth)
@@ -670,7 +679,13 @@ def _watch(
 
     with open_client(loc) as session:
         sub = session.declare_subscriber(progress_key(run), on_progress)
-        tsub = session.declare_subscriber(keys.truth(run), clock.on_truth)
+        # Without process faults only the truth topic's first tick matters here (the mission's
+        # start; its end comes with the monitor's acknowledgement): following all 1,800 ticks
+        # of a paper mission costs this process and the world ~0.3 s of CPU.
+        tsub: zenoh.Subscriber[None] | None = session.declare_subscriber(
+            keys.truth(run), clock.on_truth
+        )
+        dsub = session.declare_subscriber(keys.monitor_done(run), clock.on_done)
         msub = session.liveliness().declare_subscriber(keys.alive(run, "monitor", 0), on_monitor)
         if faults is not None:
             clock.wake_at_s = faults.next_s()
@@ -692,6 +707,9 @@ def _watch(
                         "the mission goes on",
                         file=stream,
                     )
+            if faults is None and tsub is not None and clock.first_wall is not None:
+                tsub.undeclare()
+                tsub = None
             if faults is not None and clock.t_s >= 0:
                 faults.due(clock.t_s)
                 clock.wake_at_s = faults.next_s()
@@ -718,7 +736,9 @@ def _watch(
                     released = True
                     break
         sub.undeclare()
-        tsub.undeclare()
+        if tsub is not None:
+            tsub.undeclare()
+        dsub.undeclare()
         msub.undeclare()
         if bar is not None:
             bar.close()
