@@ -422,9 +422,9 @@ def constrained_direction(
     size = grid.shape[0]
     ix = np.clip(np.floor(points[:, 0] / cell_m + size / 2).astype(np.int64), 1, size - 2)
     iy = np.clip(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 1, size - 2)
-    g = grid.astype(np.float64)
-    gx = g[iy, ix + 1] - g[iy, ix - 1]
-    gy = g[iy + 1, ix] - g[iy - 1, ix]
+    # the four neighbours of each hit only (not the whole map converted to floats)
+    gx = grid[iy, ix + 1].astype(np.float64) - grid[iy, ix - 1]
+    gy = grid[iy + 1, ix].astype(np.float64) - grid[iy - 1, ix]
     norm = np.hypot(gx, gy)
     ok = norm > 1.0
     if ok.sum() < 3:
