@@ -310,6 +310,19 @@ def combine_commands(
     3. add the LRF push (`lrf_avoidance`) away from those beams (and from that cell);
     4. saturate ‖(vx, vy)‖ ≤ S_x and |yaw_rate| ≤ S_θ.
     """
+    if map_obstacle_world is None or map_obstacle_world[1] >= lrf_threshold_m:
+        # the usual tick (no map cell within the threshold): the same formulas in float math
+        return _combine_one(
+            u_world,
+            u_theta,
+            theta,
+            ranges_m,
+            lrf_threshold_m,
+            lrf_gain,
+            repulsion_world,
+            s_x,
+            s_theta,
+        )
     v = np.asarray(u_world, dtype=np.float64).reshape(2)
     if repulsion_world is not None:
         v = v + np.asarray(repulsion_world, dtype=np.float64).reshape(2)
@@ -329,6 +342,47 @@ def combine_commands(
         vb = vb - lrf_gain * (lrf_threshold_m - map_obstacle_world[1]) * dir_b
     vb = saturate_norm(vb, s_x)
     return float(vb[0]), float(vb[1]), float(np.clip(u_theta, -s_theta, s_theta))
+
+
+def _combine_one(
+    u_world: ArrayLike,
+    u_theta: float,
+    theta: float,
+    ranges_m: ArrayLike,
+    lrf_threshold_m: float,
+    lrf_gain: float,
+    repulsion_world: ArrayLike | None,
+    s_x: float,
+    s_theta: float,
+) -> tuple[float, float, float]:
+    """`combine_commands` without a map obstacle, term by term in floats (the same numbers:
+    the beam directions are axis-aligned, so their dot products are exact)."""
+    u = np.asarray(u_world, dtype=np.float64).reshape(2)
+    vx, vy = float(u[0]), float(u[1])
+    if repulsion_world is not None:
+        rep = np.asarray(repulsion_world, dtype=np.float64).reshape(2)
+        vx, vy = vx + float(rep[0]), vy + float(rep[1])
+    c, s = math.cos(theta), math.sin(theta)
+    bx, by = c * vx + s * vy, -s * vx + c * vy
+    r = [float(x) for x in np.asarray(ranges_m, dtype=np.float64).reshape(4)]
+    # front (+x), back (−x), left (+y), right (−y): drop the velocity toward a close beam
+    close = [math.isfinite(x) and x < lrf_threshold_m for x in r]
+    if close[0] and bx > 0.0:
+        bx = 0.0
+    if close[1] and -bx > 0.0:
+        bx = 0.0
+    if close[2] and by > 0.0:
+        by = 0.0
+    if close[3] and -by > 0.0:
+        by = 0.0
+    push = [lrf_gain * max(lrf_threshold_m - (x if math.isfinite(x) else math.inf), 0.0) for x in r]
+    bx += -(push[0] - push[1])
+    by += -(push[2] - push[3])
+    n = math.sqrt(bx * bx + by * by)
+    if n > s_x:
+        k = s_x / n
+        bx, by = bx * k, by * k
+    return bx, by, float(min(max(u_theta, -s_theta), s_theta))
 
 
 def _wrap1(a: float) -> float:
