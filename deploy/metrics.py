@@ -60,44 +60,48 @@ class CoverageTruth:
         return float(self.seen.sum()) / max(self._total, 1)
 
     def update(self, poses: FloatArray, active: NDArray[np.bool_]) -> None:
-        """Mark what each active UAV's camera sees at true poses ``(N, 3)`` [world frame]."""
+        """Mark what each active UAV's camera sees at true poses ``(N, 3)`` [world frame].
+
+        All UAVs at once: each one's cells not yet seen within its footprint's bounding box,
+        gathered from one ``(N, B, B)`` window stack, tested for the footprint and for line of
+        sight in one expression each (64 UAVs: a Python loop over them cost 6 ms a tick).
+        """
         free = self.world.free
         h, wdt = free.mask.shape
         cell = free.cell_m
-        for pose, on in zip(poses, active, strict=True):
-            if not on:
-                continue
-            cx = pose[0] + self.r_c * math.cos(pose[2])
-            cy = pose[1] + self.r_c * math.sin(pose[2])
-            half = math.hypot(self.w / 2, self.l / 2)
-            c0 = max(int((cx - half - free.origin[0]) / cell), 0)
-            c1 = min(int((cx + half - free.origin[0]) / cell) + 1, wdt)
-            r0 = max(int((cy - half - free.origin[1]) / cell), 0)
-            r1 = min(int((cy + half - free.origin[1]) / cell) + 1, h)
-            if c0 >= c1 or r0 >= r1:
-                continue
-            sub = free.mask[r0:r1, c0:c1] & ~self.seen[r0:r1, c0:c1]
-            rows, cols = np.nonzero(sub)
-            if len(rows) == 0:
-                continue
-            pts = np.stack(
-                [
-                    free.origin[0] + (cols + c0 + 0.5) * cell,
-                    free.origin[1] + (rows + r0 + 0.5) * cell,
-                ],
-                axis=1,
-            )
-            c, s = math.cos(pose[2]), math.sin(pose[2])
-            d = pts - (cx, cy)
-            inside = (np.abs(d[:, 0] * c + d[:, 1] * s) <= self.w / 2) & (
-                np.abs(-d[:, 0] * s + d[:, 1] * c) <= self.l / 2
-            )
-            if not inside.any():
-                continue
-            pts, rows, cols = pts[inside], rows[inside], cols[inside]
-            origin = np.repeat(pose[None, :2], len(pts), axis=0)
-            visible = ~segments_cross(self.world.walls, origin, pts)
-            self.seen[rows[visible] + r0, cols[visible] + c0] = True
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(active, dtype=bool)]
+        if len(p) == 0:
+            return
+        # per UAV in float math, as the footprint test below reads them
+        cos = np.array([math.cos(t) for t in p[:, 2]])
+        sin = np.array([math.sin(t) for t in p[:, 2]])
+        cx = p[:, 0] + self.r_c * cos
+        cy = p[:, 1] + self.r_c * sin
+        half = math.hypot(self.w / 2, self.l / 2)
+        c0 = np.floor((cx - half - free.origin[0]) / cell).astype(np.int64)
+        r0 = np.floor((cy - half - free.origin[1]) / cell).astype(np.int64)
+        b = math.ceil(2.0 * half / cell) + 2  # cells of the box's side, with a cell to spare
+        k = np.arange(b)
+        rr = r0[:, None, None] + k[None, :, None]  # (N, B, 1)
+        cc = c0[:, None, None] + k[None, None, :]  # (N, 1, B)
+        inside_map = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < wdt)
+        rc, ccc = np.clip(rr, 0, h - 1), np.clip(cc, 0, wdt - 1)
+        todo = inside_map & free.mask[rc, ccc] & ~self.seen[rc, ccc]
+        u, i, j = np.nonzero(todo)
+        if len(u) == 0:
+            return
+        rows, cols = r0[u] + i, c0[u] + j
+        pts = np.stack(
+            [free.origin[0] + (cols + 0.5) * cell, free.origin[1] + (rows + 0.5) * cell], axis=1
+        )
+        dx, dy = pts[:, 0] - cx[u], pts[:, 1] - cy[u]
+        c, s = cos[u], sin[u]
+        inside = (np.abs(dx * c + dy * s) <= self.w / 2) & (np.abs(-dx * s + dy * c) <= self.l / 2)
+        if not inside.any():
+            return
+        pts, rows, cols, u = pts[inside], rows[inside], cols[inside], u[inside]
+        visible = ~segments_cross(self.world.walls, p[u, :2], pts)
+        self.seen[rows[visible], cols[visible]] = True
 
 
 def rmse(errors_xy: FloatArray) -> float | None:

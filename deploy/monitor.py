@@ -561,7 +561,26 @@ class _Outputs:
                 self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": frac})
 
     def close(self, scorer: Scorer, summary: dict[str, Any]) -> None:
-        self.rec.close()
+        # the recording's last columns go out (much of it in rerun's own threads) while the
+        # report is drawn: 64 UAVs, 0.3 s and 1.2 s
+        failed: list[BaseException] = []
+
+        def close_recording() -> None:
+            try:
+                self.rec.close()
+            except Exception as exc:  # raised below, in the caller's thread
+                failed.append(exc)
+
+        closer = threading.Thread(target=close_recording, name="close-recording")
+        closer.start()
+        try:
+            self._report(scorer, summary)
+        finally:
+            closer.join(timeout=self.rec.close_timeout_s + 30.0)
+        if failed:
+            raise failed[0]
+
+    def _report(self, scorer: Scorer, summary: dict[str, Any]) -> None:
         self._warm.join(timeout=30.0)
         from deploy.report import write_report
 

@@ -112,6 +112,17 @@ def _title(world_name: str, seed: int, metrics: Mapping[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _polyline(segments: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``(M, 4)`` segments as one line's x and y, NaN between segments: one artist for all
+    walls (``warehouse`` has hundreds; one artist each cost a second of drawing)."""
+    seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
+    xs = np.full((len(seg), 3), np.nan)
+    ys = np.full((len(seg), 3), np.nan)
+    xs[:, 0], xs[:, 1] = seg[:, 0], seg[:, 2]
+    ys[:, 0], ys[:, 1] = seg[:, 1], seg[:, 3]
+    return xs.reshape(-1), ys.reshape(-1)
+
+
 def _rgb(i: int) -> tuple[float, float, float]:
     r, g, b = agent_colour(i)
     return r / 255.0, g / 255.0, b / 255.0
@@ -162,8 +173,7 @@ def write_report(
 
     # 1. The world: true walls and true paths.
     ax_w = fig.add_subplot(gs[0 : nrows // 2, 0])
-    for w in walls:
-        ax_w.plot([w[0], w[2]], [w[1], w[3]], color="black", lw=1.0)
+    ax_w.plot(*_polyline(walls), color="black", lw=1.0)
     for a in agents:
         i = int(a["id"])
         p = np.asarray(a.get("path_true", ()), dtype=np.float64).reshape(-1, 3)
@@ -230,8 +240,8 @@ def write_report(
             )
         p = np.asarray(a.get("path_map", ()), dtype=np.float64).reshape(-1, 3)
         for ax in (ax_m, ax_v):
-            for w in true_walls:
-                ax.plot([w[0], w[2]], [w[1], w[3]], color="tab:cyan", lw=0.6, alpha=0.5)
+            if len(true_walls):
+                ax.plot(*_polyline(true_walls), color="tab:cyan", lw=0.6, alpha=0.5)
             if len(p):
                 ax.plot(p[:, 0], p[:, 1], color=_rgb(i), lw=1.2)
                 ax.plot(p[0, 0], p[0, 1], "o", color="black", ms=5)
