@@ -174,15 +174,27 @@ def write_report(
     # 1. The world: true walls and true paths.
     ax_w = fig.add_subplot(gs[0 : nrows // 2, 0])
     ax_w.plot(*_polyline(walls), color="black", lw=1.0)
+    paths: list[FloatArray] = []
+    colours: list[tuple[float, float, float]] = []
     for a in agents:
         i = int(a["id"])
         p = np.asarray(a.get("path_true", ()), dtype=np.float64).reshape(-1, 3)
         if len(p) == 0 and i < len(starts):
             p = starts[i : i + 1]
         if len(p):
-            ax_w.plot(p[:, 0], p[:, 1], color=_rgb(i), lw=1.2, label=f"UAV {i}")
-            ax_w.plot(p[0, 0], p[0, 1], "o", color="black", ms=5)
-            ax_w.plot(p[-1, 0], p[-1, 1], "s", color="black", ms=5)
+            if n <= MAX_AGENT_PANELS:  # one line each, for the legend
+                ax_w.plot(p[:, 0], p[:, 1], color=_rgb(i), lw=1.2, label=f"UAV {i}")
+            paths.append(p[:, :2])
+            colours.append(_rgb(i))
+    if paths:
+        if n > MAX_AGENT_PANELS:  # one artist for the whole swarm
+            from matplotlib.collections import LineCollection
+
+            ax_w.add_collection(LineCollection(paths, colors=colours, linewidths=1.2))
+            ax_w.autoscale_view()
+        ends = np.array([[q[0], q[-1]] for q in paths])  # (K, 2 ends, 2)
+        ax_w.plot(ends[:, 0, 0], ends[:, 0, 1], "o", color="black", ms=5, ls="none")
+        ax_w.plot(ends[:, 1, 0], ends[:, 1, 1], "s", color="black", ms=5, ls="none")
     ax_w.set_aspect("equal")
     ax_w.set_title("truth (world frame)", fontsize=9)
     ax_w.tick_params(labelsize=7)
