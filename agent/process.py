@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import queue
 import sys
 import threading
@@ -96,6 +97,10 @@ def run_agent(
             sp = onboard.decide(frame)
             t1 = time.perf_counter()
             sp_pub.put(sp.encode())  # the world waits for this; the rest can follow
+            # ... after the agents still deciding: with more agents than cores, one waiting
+            # for a core decides before this one maps (paper mission, five interleaved pairs
+            # of runs: 10.97 -> 10.20 s; 64 UAVs unchanged within noise)
+            os.sched_yield()
             tel = onboard.finish(frame)
             if tel is not None:
                 try:
