@@ -191,8 +191,6 @@ def run_world(
             for i, link in enumerate(crtp):
                 link.feed(reading.ranges_mm[i], reading.est[i], float(sim.heights[i]))
         final = tick == n_ticks
-        truth_pub.put(truth_message(sim, tick, final, reading.est, ev.rejected).encode())
-        sent_final = final
         t_b = time.perf_counter()
         timing["sense_publish_s"] += t_b - t_a
         # collect the answers — the final tick's too, so that every agent has finished it
@@ -227,6 +225,10 @@ def run_world(
                 sim.command(i, vx, vy, yaw_rate, ())
         t_c = time.perf_counter()
         timing["wait_s"] += t_c - t_b
+        # the tick's truth once the agents have answered: published while they decide, it
+        # took a core from them (paper mission, five interleaved pairs: 10.29 -> 9.93 s)
+        truth_pub.put(truth_message(sim, tick, final, reading.est, ev.rejected).encode())
+        sent_final = final
         sim.alive[:] = alive
         if not final:
             sim.step()
