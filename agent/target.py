@@ -505,20 +505,32 @@ def visible_from(mask: BoolGrid, cell_m: float, p0: XY, points: FloatArray) -> N
         return np.zeros(0, dtype=bool)
     size = mask.shape[0]
     x0, y0 = float(p0[0]), float(p0[1])
-    dist = np.hypot(pts[:, 0] - x0, pts[:, 1] - y0)
+    dx, dy = pts[:, 0] - x0, pts[:, 1] - y0
+    dist = np.hypot(dx, dy)
     n = max(math.ceil(float(dist.max()) / (0.25 * cell_m)), 1) + 1
-    f = np.linspace(0.0, 1.0, n)
-    px = x0 + f[None, :] * (pts[:, 0] - x0)[:, None]
-    py = y0 + f[None, :] * (pts[:, 1] - y0)[:, None]
-    pc = np.floor(px / cell_m + size / 2).astype(np.intp)
-    pr = np.floor(py / cell_m + size / 2).astype(np.intp)
+    f = _fractions(n)
+    pc = np.floor((x0 + f * dx[:, None]) / cell_m + size / 2).astype(np.intp)
+    pr = np.floor((y0 + f * dy[:, None]) / cell_m + size / 2).astype(np.intp)
     inside = (pc >= 0) & (pc < size) & (pr >= 0) & (pr < size)
-    ok = np.zeros(pc.shape, dtype=bool)
-    ok[inside] = mask[pr[inside], pc[inside]]
+    ok = inside & mask[np.clip(pr, 0, size - 1), np.clip(pc, 0, size - 1)]
     r0, c0 = _cell_of((x0, y0), size, cell_m)
     ends = ((pr == r0) & (pc == c0)) | ((pr == pr[:, -1:]) & (pc == pc[:, -1:]))
     clear: NDArray[np.bool_] = (ok | ends).all(axis=1)
     return clear
+
+
+_FRACTIONS: dict[int, FloatArray] = {}
+
+
+def _fractions(n: int) -> FloatArray:
+    """``linspace(0, 1, n)`` as a ``(1, n)`` row, kept per ``n`` (the sampling of segments)."""
+    f = _FRACTIONS.get(n)
+    if f is None:
+        if len(_FRACTIONS) >= 512:
+            _FRACTIONS.clear()
+        f = _FRACTIONS[n] = np.linspace(0.0, 1.0, n)[None, :]
+        f.setflags(write=False)
+    return f
 
 
 def line_of_sight(mask: BoolGrid, cell_m: float, p0: XY, p1: XY) -> bool:
