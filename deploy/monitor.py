@@ -477,12 +477,16 @@ class Scorer:
         ticks = sorted(t for t in a.poses if t in self.truth_poses)
         if not ticks:
             return None, None
-        true = np.array(
-            [
-                to_frame(self.faults.origin_at(i, t), self.truth_poses[t][i : i + 1])[0]
-                for t in ticks
-            ]
-        )
+        world = np.array([self.truth_poses[t][i, :2] for t in ticks])
+        origins = [self.faults.origin_at(i, t) for t in ticks]
+        true = np.empty_like(world)
+        k = 0
+        while k < len(ticks):  # one transform per incarnation (its map origin), not per tick
+            j = k + 1
+            while j < len(ticks) and origins[j] is origins[k]:
+                j += 1
+            true[k:j] = to_frame(origins[k], world[k:j])
+            k = j
         est_slam = np.array([a.poses[t] for t in ticks])
         est_odo = np.array([self.truth_est[t][i] for t in ticks])
         r1 = rmse(est_slam[:, :2] - true[:, :2])
