@@ -82,6 +82,28 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
     return check
 
 
+def _rows(width: int, max_len: int) -> Validator:
+    """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats.
+
+    The common case (a list of lists of floats, as msgpack decodes them) is checked with a
+    few C-level passes (64 UAVs' beliefs: 87 -> ~20 us a message); anything else goes
+    through the item-by-item validator, which names the problem."""
+    slow = _list(_list(_float, width, exact=width), max_len)
+
+    def check(v: Any) -> tuple[tuple[float, ...], ...]:
+        rows_ok = type(v) is list and len(v) <= max_len and set(map(type, v)) <= {list}
+        if rows_ok and set(map(len, v)) <= {width}:
+            flat = [x for row in v for x in row]
+            # a NaN or an infinity makes the sum non-finite (so does an overflow of finite
+            # values: those take the slow path and pass)
+            if set(map(type, flat)) <= {float} and math.isfinite(sum(flat)):
+                return tuple(map(tuple, v))
+        out: tuple[tuple[float, ...], ...] = slow(v)
+        return out
+
+    return check
+
+
 def _optional(inner: Validator) -> Validator:
     def check(v: Any) -> Any:
         return None if v is None else inner(v)
@@ -186,13 +208,13 @@ class Telemetry(Message):
         _tick,
         _uav,
         _pose,
-        _list(_list(_float, 4, exact=4), MAX_UAVS),
+        _rows(4, MAX_UAVS),
         _optional(_bytes(MAX_MAP_BYTES)),
         _optional(_bytes(MAX_MAP_BYTES)),
         _int(0, MAX_MAP_SIDE),
         _float,
         _int(0, 2**31),
-        _list(_list(_float, 4, exact=4), MAX_UAVS),
+        _rows(4, MAX_UAVS),
         _int(0, 2**40),
         _int(0, 2**40),
         _int(0, 2**40),
@@ -224,8 +246,8 @@ class Truth(Message):
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _float,
-        _list(_pose, MAX_UAVS),
-        _list(_pose, MAX_UAVS),
+        _rows(3, MAX_UAVS),
+        _rows(3, MAX_UAVS),
         _list(_bool, MAX_UAVS),
         _int(0, 2**40),
         _int(0, 2**40),

@@ -158,3 +158,41 @@ def test_that_a_start_layout_survives_its_text_form_exactly_and_bad_text_is_name
         parse_layout("1,2,0;3,4")
     with pytest.raises(ValueError, match="start 0 'nan,1,0': not finite"):
         parse_layout("nan,1,0")
+
+
+_CELL = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(-(2**70), 2**70),
+    st.booleans(),
+    st.text(max_size=2),
+    st.none(),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.one_of(
+        st.lists(
+            st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=4, max_size=4)
+        ),
+        st.lists(st.lists(_CELL, min_size=3, max_size=5), max_size=6),
+        st.lists(st.one_of(st.lists(_CELL, max_size=4), _CELL), max_size=4),
+        _CELL,
+    )
+)
+def test_that_the_fast_row_check_accepts_and_rejects_exactly_what_the_item_check_does(
+    value: object,
+) -> None:
+    # beliefs and poses of a large swarm are validated by a few C-level passes; the answer
+    # (the rows, or a MessageError) must be the item-by-item validator's
+    from protocol import messages as m
+
+    fast, slow = m._rows(4, 5), m._list(m._list(m._float, 4, exact=4), 5)
+
+    def outcome(check: object) -> object:
+        try:
+            return check(value)  # type: ignore[operator]
+        except MessageError:
+            return "rejected"
+
+    assert outcome(fast) == outcome(slow)
