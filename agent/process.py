@@ -27,6 +27,7 @@ from protocol.messages import MessageError, SensorFrame, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client
 
 IDLE_TIMEOUT_S = 30.0
+_yield_cpu = getattr(os, "sched_yield", lambda: None)  # POSIX; elsewhere a no-op
 WORLD_GONE_GRACE_S = 2.0  # two leases: a process frozen past its lease reconnects within it
 
 
@@ -100,7 +101,7 @@ def run_agent(
             # ... after the agents still deciding: with more agents than cores, one waiting
             # for a core decides before this one maps (paper mission, five interleaved pairs
             # of runs: 10.97 -> 10.20 s; 64 UAVs unchanged within noise)
-            os.sched_yield()
+            _yield_cpu()
             tel = onboard.finish(frame)
             if tel is not None:
                 try:
