@@ -134,8 +134,7 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
     # horizontal dilations by 0 … max half-width, built up one shift at a time
     wide = [pad]
     for w in range(1, max(half.values(), default=0) + 1):
-        prev = wide[-1]
-        cur = prev.copy()
+        cur = wide[-1].copy()
         cur[:, w:] |= pad[:, :-w]
         cur[:, :-w] |= pad[:, w:]
         wide.append(cur)

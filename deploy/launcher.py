@@ -613,7 +613,7 @@ def _supervise(
     faults: _ProcessFaults | None,
     fault_report: list[dict[str, Any]] | None,
     clock: _Clock,
-    release: Callable[[], None] = lambda: None,
+    release: Callable[[], None],
 ) -> int:
     """Watch the run until the world finishes; apply the process faults on the way."""
     try:
@@ -651,7 +651,7 @@ def _watch(
     stream: IO[str],
     faults: _ProcessFaults | None,
     clock: _Clock,
-    release: Callable[[], None] = lambda: None,
+    release: Callable[[], None],
 ) -> int:
     """The supervision loop; once the world has finished and the monitor has written the
     summary (its liveliness token goes), ``release`` stops the agents and the router while

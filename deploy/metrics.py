@@ -64,7 +64,7 @@ class CoverageTruth:
 
         All UAVs at once: each one's cells not yet seen within its footprint's bounding box,
         gathered from one ``(N, B, B)`` window stack, tested for the footprint and for line of
-        sight in one expression each (64 UAVs: a Python loop over them cost 6 ms a tick).
+        sight in one expression each (64 UAVs: 0.36 ms a tick; a loop over them took 0.84).
         """
         free = self.world.free
         h, wdt = free.mask.shape

@@ -114,7 +114,8 @@ def _title(world_name: str, seed: int, metrics: Mapping[str, Any]) -> str:
 
 def _polyline(segments: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``(M, 4)`` segments as one line's x and y, NaN between segments: one artist for all
-    walls (``warehouse`` has hundreds; one artist each cost a second of drawing)."""
+    walls in a panel (``warehouse``'s 59 walls in 17 panels were ~1,000 artists: 0.3 s of a
+    64-UAV report's 1.5 s)."""
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
     xs = np.full((len(seg), 3), np.nan)
     ys = np.full((len(seg), 3), np.nan)

@@ -86,8 +86,8 @@ def _rows(width: int, max_len: int) -> Validator:
     """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats.
 
     The common case (a list of lists of floats, as msgpack decodes them) is checked with a
-    few C-level passes (64 UAVs' beliefs: 87 -> ~20 us a message); anything else goes
-    through the item-by-item validator, which names the problem."""
+    few C-level passes (a 64-UAV telemetry message decodes in 38 us, 87 item by item);
+    anything else goes through the item-by-item validator, which names the problem."""
     slow = _list(_list(_float, width, exact=width), max_len)
 
     def check(v: Any) -> tuple[tuple[float, ...], ...]:
