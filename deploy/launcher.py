@@ -492,15 +492,6 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             children.append(child)
             return child
 
-        if forks is not None:
-            forks.ready(ROUTER_READY_TIMEOUT_S)
-
-        agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
-        faults = (
-            _ProcessFaults(schedule, agents, spawn_agent, stream)
-            if schedule is not None and schedule.process
-            else None
-        )
         ports = _free_udp_ports(opts.agents) if opts.crtp else []
         crtp_args = ["--crtp-ports", ",".join(map(str, ports))] if opts.crtp else []
         world_p = _spawn(
@@ -528,6 +519,16 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             subprocess.PIPE if opts.crtp else subprocess.DEVNULL,
         )
         children.append(world_p)
+        # the world starts before the agents' code is imported (it waits for them): its
+        # imports overlap the fork server's
+        if forks is not None:
+            forks.ready(ROUTER_READY_TIMEOUT_S)
+        agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
+        faults = (
+            _ProcessFaults(schedule, agents, spawn_agent, stream)
+            if schedule is not None and schedule.process
+            else None
+        )
         if opts.crtp:
             _wait_line(world_p, "READY crtp", ROUTER_READY_TIMEOUT_S)
             # the cflib bridge stands between the agents and the Crazyflies the world serves

@@ -139,8 +139,6 @@ def map_scores(
     within 0.15 m of free space) that has an occupied cell within 0.15 m.
     ``samples``: `wall_samples` of ``world``, when the caller scores many maps of one world.
     """
-    from scipy.spatial import cKDTree  # scipy costs ~0.5 s to import: only when scoring maps
-
     occ = map_cells_world(grid, cell_m, start)
     if len(occ) == 0:
         return None, 0.0
@@ -149,8 +147,7 @@ def map_scores(
         samples = wall_samples(world)
     if len(samples) == 0:
         return precision, None
-    d, _ = cKDTree(occ).query(samples, k=1)
-    return precision, float(np.mean(d <= 0.15))
+    return precision, float(np.mean(near_any(occ, samples, 0.15)))
 
 
 def wall_samples(world: World, step_m: float = 0.05) -> FloatArray:
@@ -161,10 +158,51 @@ def wall_samples(world: World, step_m: float = 0.05) -> FloatArray:
         t = (np.arange(n) + 0.5) / n
         pts.append(np.stack([x1 + t * (x2 - x1), y1 + t * (y2 - y1)], axis=1))
     samples = np.concatenate(pts)
-    from scipy.spatial import cKDTree
+    out: FloatArray = samples[near_any(world.free.centres(), samples, 0.15)]
+    return out
 
-    d, _ = cKDTree(world.free.centres()).query(samples, k=1)
-    out: FloatArray = samples[d <= 0.15]
+
+def near_any(points: FloatArray, queries: FloatArray, radius: float) -> NDArray[np.bool_]:
+    """Whether each of ``queries`` ``(Q, 2)`` has one of ``points`` ``(P, 2)`` within
+    ``radius`` [m] (Euclidean, inclusive).
+
+    The points are binned in square buckets of side just over ``radius``, so a query's
+    neighbours lie in its own bucket or the eight around it: each query meets only those few
+    points (all pairs at once, as flat index arrays). This replaces a SciPy k-d tree, the
+    monitor's one use of SciPy, whose import cost the monitor 0.26 s of CPU while the agents
+    fly (the same answers on 300 random sets, ties at the radius included).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    qs = np.asarray(queries, dtype=np.float64).reshape(-1, 2)
+    out = np.zeros(len(qs), dtype=bool)
+    if len(pts) == 0 or len(qs) == 0 or not radius >= 0.0:
+        return out
+    side = float(radius) * (1.0 + 1e-6) + 1e-12  # a point at exactly ``radius`` one bucket away
+    lo = np.minimum(pts.min(axis=0), qs.min(axis=0))
+    pk = np.floor((pts - lo) / side).astype(np.int64) + 1  # one empty ring of buckets
+    qk = np.floor((qs - lo) / side).astype(np.int64) + 1
+    width = int(max(pk[:, 0].max(), qk[:, 0].max())) + 2
+    key = pk[:, 1] * width + pk[:, 0]
+    order = np.argsort(key, kind="stable")
+    skey, spts = key[order], pts[order]
+    qkey = qk[:, 1] * width + qk[:, 0]
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            todo = np.flatnonzero(~out)
+            if todo.size == 0:
+                return out
+            k = qkey[todo] + dr * width + dc
+            first = np.searchsorted(skey, k, side="left")
+            cnt = np.searchsorted(skey, k, side="right") - first
+            total = int(cnt.sum())
+            if total == 0:
+                continue
+            qi = np.repeat(todo, cnt)
+            # the pair's point: its bucket's first point plus its rank within the bucket
+            pi = np.repeat(first - np.cumsum(cnt) + cnt, cnt) + np.arange(total)
+            d = spts[pi] - qs[qi]
+            hit = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) <= radius
+            out[qi[hit]] = True
     return out
 
 

@@ -619,11 +619,10 @@ class _Outputs:
 
 
 def _import_report() -> None:
-    """Import, while the mission runs, what the summary and the report need at its end (the
-    shut-down is the run's critical path: scipy.spatial 0.19 s, matplotlib 0.28 s here)."""
+    """Import, while the mission runs, what the report needs at its end (the shut-down is the
+    run's critical path: matplotlib 0.28 s here)."""
     import matplotlib.backends.backend_agg
     import matplotlib.figure  # noqa: F401
-    import scipy.spatial  # noqa: F401
 
 
 def _key_metrics(summary: dict[str, Any]) -> dict[str, Any]:

@@ -1,0 +1,71 @@
+"""The monitor's map metrics: neighbour search and map scores against a known floor plan."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from deploy.metrics import map_scores, near_any, wall_samples
+from world.geometry import distance_to_walls
+from world.worldfile import load_world
+
+
+def _brute(points: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
+    d = queries[:, None, :] - points[None, :, :]
+    dist = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    out: np.ndarray = (dist <= radius).any(axis=1)
+    return out
+
+
+def test_that_near_any_finds_exactly_the_queries_with_a_point_within_the_radius() -> None:
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        n_p, n_q = int(rng.integers(1, 300)), int(rng.integers(1, 300))
+        if trial % 2:  # on a 5 cm lattice: many pairs exactly at the radius
+            pts = np.round(rng.uniform(-3, 3, (n_p, 2)) / 0.05) * 0.05
+            qs = np.round(rng.uniform(-3, 3, (n_q, 2)) / 0.05) * 0.05
+        else:
+            pts, qs = rng.uniform(-5, 5, (n_p, 2)), rng.uniform(-5, 5, (n_q, 2))
+        radius = (0.05, 0.15, 0.3, 1.0)[trial % 4]
+        assert np.array_equal(near_any(pts, qs, radius), _brute(pts, qs, radius)), trial
+
+
+def test_that_near_any_is_false_for_empty_inputs() -> None:
+    assert near_any(np.zeros((0, 2)), np.ones((3, 2)), 0.5).tolist() == [False] * 3
+    assert near_any(np.ones((3, 2)), np.zeros((0, 2)), 0.5).shape == (0,)
+
+
+def _true_map(world_name: str, shift_m: float) -> tuple[object, np.ndarray, np.ndarray]:
+    """Agent 0's map drawn from the true walls (cells within 7 cm occupied), moved by shift."""
+    world = load_world(world_name)
+    start = world.starts[0]
+    size, cell = 100, 0.1
+    idx = (np.arange(size) - size / 2 + 0.5) * cell
+    lx, ly = np.meshgrid(idx, idx)  # [row, col]: x along columns
+    c, s = np.cos(start[2]), np.sin(start[2])
+    wx = start[0] + c * lx - s * ly + shift_m
+    wy = start[1] + s * lx + c * ly
+    d = distance_to_walls(world.walls, np.stack([wx.ravel(), wy.ravel()], axis=1))
+    grid = np.where(d.reshape(size, size) <= 0.07, 0, 255).astype(np.uint8)
+    return world, grid, start
+
+
+def test_that_a_map_drawn_from_the_true_walls_scores_full_precision_and_coverage() -> None:
+    world, grid, start = _true_map("two_rooms", 0.0)
+    precision, coverage = map_scores(world, grid, 0.1, start)  # type: ignore[arg-type]
+    assert precision == 1.0
+    assert coverage is not None and coverage >= 0.95
+
+
+def test_that_a_map_half_a_metre_off_scores_low() -> None:
+    world, grid, start = _true_map("two_rooms", 0.5)
+    precision, coverage = map_scores(world, grid, 0.1, start)  # type: ignore[arg-type]
+    assert precision is not None and precision < 0.6
+    assert coverage is not None and coverage < 0.6
+
+
+def test_that_wall_samples_keep_only_walls_facing_free_space() -> None:
+    world = load_world("two_rooms")
+    samples = wall_samples(world)
+    assert len(samples) > 100
+    assert np.all(distance_to_walls(world.walls, samples) < 1e-9)  # on the walls
+    assert near_any(world.free.centres(), samples, 0.15).all()
