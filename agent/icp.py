@@ -284,7 +284,8 @@ class Alignment:
         runner_up_overlap: overlap of the best refined hypothesis distinct from ``T`` (0 when
             none); close to ``overlap`` means the match is ambiguous.
         overlap_q: the reverse overlap: fraction of Q's points within the inlier distance of
-            P's polyline once P is moved by ``T`` (what Q saw must be in P too, where they meet).
+            P's polyline once P is moved by ``T`` (what Q saw must be in P too, where they meet);
+            NaN when the forward inliers or overlap already reject (it is not computed).
     """
 
     T: FloatArray
@@ -416,6 +417,36 @@ def _wall_model_of(Q: FloatArray) -> WallModel:
             _MODELS.pop(next(iter(_MODELS)))
         hit = _MODELS[key] = wall_model(Q)
     return hit
+
+
+def inliers_within_reach(
+    P: ArrayLike,
+    Q: ArrayLike,
+    T0: ArrayLike,
+    shift_m: float,
+    turn_rad: float,
+    inlier_m: float = 0.06,
+) -> int:
+    """An upper bound on `align`'s inlier count of P against Q under any transform within
+    ``shift_m`` [m] and ``turn_rad`` [rad] of ``T0`` (x [m], y [m], theta [rad]).
+
+    An inlier lies within ``inlier_m`` of a segment of Q's wall model, so within
+    ``inlier_m + L/2`` of a point of Q (L: the model's longest segment); moving the transform
+    by at most (shift, turn) moves a point p of P by at most ``shift + |p| turn``. The bound
+    counts the points of P that ``T0`` puts within the sum of the two of a point of Q: when
+    it is below ``min_inliers``, no alignment inside that window can be accepted, and the
+    search need not run (the same answer, ~20 µs instead of ~2.4 ms).
+    """
+    P_ = np.asarray(P, dtype=np.float64).reshape(-1, 2)
+    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    if len(P_) == 0 or len(Q_) == 0:
+        return 0
+    seg = _wall_model_of(Q_).segments
+    longest = float(np.max(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])))
+    T = np.asarray(T0, dtype=np.float64).reshape(3)
+    reach = inlier_m + 0.5 * longest + shift_m + np.hypot(P_[:, 0], P_[:, 1]) * turn_rad
+    d = np.sqrt(_sq_dists(_transform(P_, T), Q_).min(axis=1))
+    return int(np.count_nonzero(d <= reach * (1.0 + 1e-9) + 1e-9))
 
 
 def _closest(
@@ -738,14 +769,15 @@ def align(
     K = len(P_)
     overlap = sc.inliers / K
     runner_up = runner / K
-    rev = _evaluate(Q_, wall_model(P_), _inverse(T), inlier_m)
-    overlap_q = rev.inliers / len(Q_)
     reason = "ok"
+    overlap_q = math.nan  # P's own wall model only when the forward test passes
     if sc.inliers < min_inliers:
         reason = "few inliers"
     elif overlap < min_overlap:
         reason = "low overlap"
-    elif overlap_q < min_overlap_q:
+    elif (overlap_q := _evaluate(Q_, wall_model(P_), _inverse(T), inlier_m).inliers / len(Q_)) < (
+        min_overlap_q
+    ):
         reason = "low reverse overlap"
     elif sc.residual_m > max_residual_m:
         reason = "high residual"

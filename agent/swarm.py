@@ -43,6 +43,7 @@ from agent.icp import (
     align,
     extract_points,
     indices_to_points,
+    inliers_within_reach,
     points_to_indices,
     refine_subcell,
 )
@@ -148,6 +149,7 @@ class Swarm:
         self.rejected = 0
         self.alignments = 0
         self.implausible = 0  # searched fits that put the neighbour where it cannot be
+        self.out_of_reach = 0  # searches skipped: too few points near the other's in the window
         self._own_pose: tuple[float, float, float] | None = None
         self._grid: NDArray[np.uint8] | None = None
         self.accepted = 0
@@ -321,6 +323,12 @@ class Swarm:
                 min_inliers=MIN_INLIERS,
             )
         else:  # around where the layout says: a small window
+            reach = inliers_within_reach(
+                P, self._q_points, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD
+            )
+            if reach < MIN_INLIERS:  # the two have not mapped the same walls near there yet
+                self.out_of_reach += 1
+                return
             a = align(
                 P,
                 self._q_points,

@@ -27,6 +27,7 @@ from agent.icp import (
     extract_points,
     icp_point_to_point,
     indices_to_points,
+    inliers_within_reach,
     points_to_cells,
     points_to_indices,
 )
@@ -344,3 +345,57 @@ def test_that_refining_starts_together_gives_the_numbers_of_refining_each_alone(
         assert np.array_equal(Ta, Tb)
     assert np.hypot(*(together[1][0][:2] - T_true[:2])) < 0.02  # and it converges
     assert together[3][1] == 1 and np.array_equal(together[3][0], starts[3])
+
+
+_ROOM = np.array(  # a 3 m x 2 m room with an inner wall stub: (ax, ay, bx, by) [m]
+    [[0, 0, 3, 0], [3, 0, 3, 2], [3, 2, 0, 2], [0, 2, 0, 0], [1.2, 1.2, 1.2, 2.0]], dtype=float
+)
+
+
+def _room_points(rng: np.random.Generator, n: int | None = None) -> FloatArray:
+    """Points along the room's walls (1 cm noise): every 0.3 m, or ``n`` at random places."""
+    segs = []
+    for ax, ay, bx, by in _ROOM:
+        length = float(np.hypot(bx - ax, by - ay))
+        k = max(int(length / 0.3), 1)
+        t = np.arange(k) / k if n is None else rng.random(max(n * k // 30, 1))
+        segs.append(np.stack([ax + t * (bx - ax), ay + t * (by - ay)], axis=1))
+    pts = np.vstack(segs)
+    return pts + rng.normal(0.0, 0.01, pts.shape)
+
+
+def test_that_the_reach_bound_is_never_below_the_inliers_of_a_transform_in_its_window() -> None:
+    from agent.icp import _evaluate, _wall_model_of
+
+    rng = np.random.default_rng(11)
+    windows = [(0.15, np.deg2rad(8.0)), (0.3, 0.0), (0.0, 0.0)]
+    for k in range(300):
+        shift, turn = windows[k % 3]
+        Q = _room_points(rng)
+        T_true = np.array([*rng.uniform(-4.0, 4.0, 2), rng.uniform(-np.pi, np.pi)])
+        # P: part of the room seen from the other frame, and some clutter
+        P = apply_points(invert(T_true), _room_points(rng, 20))  # between Q's points too
+        P = np.vstack([P, rng.uniform(-6.0, 6.0, (int(rng.integers(0, 10)), 2))])
+        T0 = T_true + np.array([*rng.uniform(-1.5, 1.5, 2), rng.uniform(-0.5, 0.5)])
+        bound = inliers_within_reach(P, Q, T0, shift, turn)
+        model = _wall_model_of(Q)
+        for _ in range(5):  # transforms anywhere in the window, its corners included
+            d = rng.uniform(-1.0, 1.0, 3)
+            d[:2] *= shift / max(1.0, float(np.hypot(*d[:2])))
+            d[2] *= turn
+            assert _evaluate(P, model, T0 + d, 0.06).inliers <= bound
+        assert _evaluate(P, model, T0, 0.06).inliers <= bound
+
+
+def test_that_the_reach_bound_keeps_a_true_match_and_rules_out_a_distant_one() -> None:
+    rng = np.random.default_rng(12)
+    Q = _room_points(rng)
+    T = np.array([1.0, -0.5, 0.4])
+    P = apply_points(invert(T), Q) + rng.normal(0.0, 0.01, Q.shape)
+    near = inliers_within_reach(P, Q, T + np.array([0.1, -0.05, 0.05]), 0.15, np.deg2rad(8.0))
+    assert near == len(P)
+    far = inliers_within_reach(P, Q, T + np.array([6.0, 0.0, 0.0]), 0.15, np.deg2rad(8.0))
+    assert far == 0
+    # and align finds nothing acceptable in such a window
+    a = align(P, Q, T + np.array([6.0, 0.0, 0.0]), search_xy_m=0.15, search_theta=np.deg2rad(8.0))
+    assert not a.accepted and a.reason == "few inliers"
