@@ -159,6 +159,7 @@ def write_report(
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
     starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
@@ -263,6 +264,10 @@ def write_report(
             ax.set_ylim(-half, half)
             ax.set_aspect("equal")
             ax.tick_params(labelsize=7)
+            # three ticks an axis: matplotlib builds every tick as four artists, and the map
+            # panels' ticks were a third of the drawing (0.43 -> 0.37 s for three UAVs)
+            ax.xaxis.set_major_locator(MaxNLocator(3))
+            ax.yaxis.set_major_locator(MaxNLocator(3))
         ax_m.set_title(f"UAV {i}: SLAM map (map frame)", fontsize=9, color=_rgb(i))
         ax_v.set_title(f"UAV {i}: coverage map", fontsize=9, color=_rgb(i))
 
