@@ -11,9 +11,9 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from importlib import metadata
+from collections.abc import Sequence
 from pathlib import Path
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from protocol.messages import MAX_MAP_SIDE
 from world.worldfile import WorldError
@@ -64,7 +64,7 @@ def _number(
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="nanoswarm", description="a swarm of nano-UAVs: tinySLAM, ICP, coverage")
-    p.add_argument("--version", action="version", version=f"nanoswarm {_version()}")
+    p.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     r = sub.add_parser("run", help="fly a mission: router, world, agents, monitor")
@@ -109,10 +109,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
+    from importlib import metadata  # 30-40 ms of every command's start: only when asked
+
     try:
         return metadata.version("nanoswarm")
     except metadata.PackageNotFoundError:
         return "0+unknown"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``, looked up only when given."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        print(f"nanoswarm {_version()}")
+        parser.exit()
 
 
 def main(argv: list[str] | None = None) -> int:

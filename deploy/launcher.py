@@ -22,7 +22,6 @@ import json
 import math
 import os
 import secrets
-import select
 import signal
 import socket
 import subprocess
@@ -36,6 +35,7 @@ from typing import IO, Any, TextIO, cast
 
 import zenoh
 
+from deploy.children import Child, ForkServer, LaunchError, spawn, wait_line
 from deploy.forkserver import become_subreaper
 from deploy.monitor import progress_key
 from protocol import keys
@@ -79,176 +79,6 @@ class RunOptions:
     crtp: bool = False
     map_size: int | None = None  # SLAM map side [cells]; None: 100, or what the world needs
     known_starts: bool = False  # tell every agent the start layout (agent.swarm.layout_prior)
-
-
-class LaunchError(RuntimeError):
-    """A child failed to start."""
-
-
-class _Child:
-    def __init__(self, name: str, proc: subprocess.Popen[bytes], log: IO[bytes]) -> None:
-        self.name = name
-        self.proc = proc
-        self.log = log
-        self.reported = False
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def signal(self, sig: int) -> None:
-        if self.alive():
-            with contextlib.suppress(ProcessLookupError):
-                self.proc.send_signal(sig)
-
-    def wait(self, timeout: float) -> int | None:
-        try:
-            return self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            return None
-
-
-class _Forked:
-    """The part of `subprocess.Popen` the launcher uses, for an agent that the fork server
-    (`deploy.forkserver`) started and that this process adopted as its subreaper."""
-
-    stdout = None
-
-    def __init__(self, pid: int) -> None:
-        self.pid = pid
-        self.returncode: int | None = None
-
-    def poll(self) -> int | None:
-        if self.returncode is None:
-            try:
-                pid, status = os.waitpid(self.pid, os.WNOHANG)
-            except ChildProcessError:  # not ours (any more): count it as gone
-                self.returncode = -1
-            else:
-                if pid:
-                    self.returncode = os.waitstatus_to_exitcode(status)
-        return self.returncode
-
-    def wait(self, timeout: float) -> int:
-        if self.poll() is None:
-            try:
-                fd = os.pidfd_open(self.pid)
-            except (ProcessLookupError, OSError):
-                fd = -1
-            if fd >= 0:
-                try:
-                    ready, _, _ = select.select([fd], [], [], timeout)
-                finally:
-                    os.close(fd)
-                if not ready:
-                    raise subprocess.TimeoutExpired(str(self.pid), timeout)
-            if self.poll() is None:
-                raise subprocess.TimeoutExpired(str(self.pid), timeout)
-        assert self.returncode is not None
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            os.kill(self.pid, sig)
-
-
-def _spawn(
-    name: str,
-    module: str,
-    args: list[str],
-    logs: Path,
-    pgid: int,
-    stdout: int = subprocess.DEVNULL,
-    stdin: int = subprocess.DEVNULL,
-    env_extra: dict[str, str] | None = None,
-) -> _Child:
-    log = (logs / f"{name}.log").open("wb")
-    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
-    proc = subprocess.Popen(
-        [sys.executable, "-m", module, *args],
-        stdin=stdin,
-        stdout=stdout,
-        stderr=log,
-        process_group=pgid,
-        env=env,
-    )
-    return _Child(name, proc, log)
-
-
-class _ForkServer:
-    """Starts agents through `deploy.forkserver` (one import for all of them)."""
-
-    def __init__(self, logs: Path, pgid: int, run: str) -> None:
-        self.logs = logs
-        self.child = _spawn(
-            "forkserver",
-            "deploy.forkserver",
-            ["--run", run, "agent.process"],
-            logs,
-            pgid,
-            stdout=subprocess.PIPE,
-            stdin=subprocess.PIPE,
-            env_extra={"OPENBLAS_NUM_THREADS": "1"},
-        )
-
-    def ready(self, timeout: float) -> None:
-        _wait_line(self.child, "READY forkserver", timeout)
-
-    def spawn(self, name: str, module_args: list[str], timeout: float) -> _Child:
-        """Ask for an agent with these `agent.process` arguments; its log is ``name``.log."""
-        proc = self.child.proc
-        assert proc.stdin is not None and proc.stdout is not None
-        log = (self.logs / f"{name}.log").open("wb")
-        req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
-        try:
-            proc.stdin.write((json.dumps(req) + "\n").encode())
-            proc.stdin.flush()
-        except (BrokenPipeError, OSError) as exc:
-            log.close()
-            raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
-        line = _read_line(self.child, timeout)
-        if not line.startswith("PID "):
-            log.close()
-            raise LaunchError(f"the fork server did not start {name}: {line or 'no answer'}")
-        return _Child(name, _Forked(int(line[4:])), log)  # type: ignore[arg-type]
-
-
-def _read_line(child: _Child, timeout: float) -> str:
-    """One line from the child's stdout within ``timeout`` [s] ('' if none)."""
-    assert child.proc.stdout is not None
-    fd = child.proc.stdout.fileno()
-    deadline = time.monotonic() + timeout
-    buf = b""
-    while b"\n" not in buf:
-        left = deadline - time.monotonic()
-        if left <= 0 or not child.alive():
-            return ""
-        ready, _, _ = select.select([fd], [], [], min(left, 0.1))
-        if ready:
-            chunk = os.read(fd, 1)  # byte by byte: never read past the line
-            if not chunk:
-                return ""
-            buf += chunk
-    return buf.decode(errors="replace").strip()
-
-
-def _wait_line(child: _Child, expected: str, timeout: float) -> None:
-    """Wait for the readiness line ``expected`` on the child's stdout."""
-    assert child.proc.stdout is not None
-    fd = child.proc.stdout.fileno()
-    deadline = time.monotonic() + timeout
-    buf = b""
-    while time.monotonic() < deadline:
-        if not child.alive():
-            break
-        ready, _, _ = select.select([fd], [], [], 0.1)
-        if ready:
-            chunk = os.read(fd, 4096)
-            if not chunk:
-                break
-            buf += chunk
-            if expected.encode() in buf:
-                return
-    raise LaunchError(f"{child.name} did not become ready (see its log)")
 
 
 class _Clock:
@@ -308,8 +138,8 @@ class _ProcessFaults:
     def __init__(
         self,
         schedule: FaultSchedule,
-        agents: list[_Child],
-        respawn: Callable[[int, str], _Child],
+        agents: list[Child],
+        respawn: Callable[[int, str], Child],
         stream: IO[str],
     ) -> None:
         self.todo = schedule.process
@@ -428,11 +258,11 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
     prev_term = signal.signal(signal.SIGTERM, lambda s, f: interrupted.set())
     t0 = time.monotonic()
     clock = _Clock()
-    children: list[_Child] = []
+    children: list[Child] = []
     status = 1
     stack = contextlib.ExitStack()
     try:
-        router = _spawn("router", "deploy.router", ["--listen", loc], logs, 0, subprocess.PIPE)
+        router = spawn("router", "deploy.router", ["--listen", loc], logs, 0, subprocess.PIPE)
         children.append(router)
         pgid = router.proc.pid
         # the others start while the router comes up: a client retries its connection for
@@ -442,7 +272,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         common = ["--connect", loc, "--run", run, "--peer-listen", "tcp/127.0.0.1:0"]
         agent_common = agent_link_args(common, opts.agents)
         # agents fork from one process that has imported their code (deploy.forkserver)
-        forks = _ForkServer(logs, pgid, run) if become_subreaper() else None
+        forks = ForkServer(logs, pgid, run) if become_subreaper() else None
         if forks is not None:
             children.append(forks.child)
         world_spec = opts.world
@@ -457,7 +287,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             else:
                 viewer_args = ["--viewer-url", viewer.grpc_url]
                 print(f"nanoswarm: live viewer ({viewer.mode}) at {viewer.url}", file=stream)
-        monitor = _spawn(
+        monitor = spawn(
             "monitor",
             "deploy.monitor",
             [
@@ -480,7 +310,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         )
         children.append(monitor)
 
-        def spawn_agent(i: int, name: str) -> _Child:
+        def spawn_agent(i: int, name: str) -> Child:
             args = [*agent_common, "--id", str(i), "--seed", str(opts.seed)]
             args += ["--map-size", str(map_size)]
             if opts.known_starts:
@@ -488,13 +318,13 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             if forks is not None:
                 child = forks.spawn(name, args, ROUTER_READY_TIMEOUT_S)
             else:
-                child = _spawn(name, "agent.process", args, logs, pgid)
+                child = spawn(name, "agent.process", args, logs, pgid)
             children.append(child)
             return child
 
         ports = _free_udp_ports(opts.agents) if opts.crtp else []
         crtp_args = ["--crtp-ports", ",".join(map(str, ports))] if opts.crtp else []
-        world_p = _spawn(
+        world_p = spawn(
             "world",
             "world.process",
             [
@@ -530,9 +360,9 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
             else None
         )
         if opts.crtp:
-            _wait_line(world_p, "READY crtp", ROUTER_READY_TIMEOUT_S)
+            wait_line(world_p, "READY crtp", ROUTER_READY_TIMEOUT_S)
             # the cflib bridge stands between the agents and the Crazyflies the world serves
-            bridge = _spawn(
+            bridge = spawn(
                 "bridge",
                 "deploy.bridge",
                 [
@@ -555,7 +385,7 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
                 pgid,
             )
             children.append(bridge)
-        _wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
+        wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
         status = _supervise(
             opts,
             loc,
@@ -605,10 +435,10 @@ def _supervise(
     opts: RunOptions,
     loc: str,
     run: str,
-    world_p: _Child,
-    monitor: _Child,
-    router: _Child,
-    agents: list[_Child],
+    world_p: Child,
+    monitor: Child,
+    router: Child,
+    agents: list[Child],
     interrupted: threading.Event,
     stream: IO[str],
     faults: _ProcessFaults | None,
@@ -644,10 +474,10 @@ def _watch(
     opts: RunOptions,
     loc: str,
     run: str,
-    world_p: _Child,
-    monitor: _Child,
-    router: _Child,
-    agents: list[_Child],
+    world_p: Child,
+    monitor: Child,
+    router: Child,
+    agents: list[Child],
     interrupted: threading.Event,
     stream: IO[str],
     faults: _ProcessFaults | None,
@@ -772,14 +602,14 @@ def _free_udp_ports(n: int) -> list[int]:
             s.close()
 
 
-def _release(children: list[_Child]) -> None:
+def _release(children: list[Child]) -> None:
     """Ask everyone but the world and the monitor to stop (`_teardown` waits for them)."""
     for c in children:
         if c.name not in ("world", "monitor"):
             c.signal(signal.SIGTERM)
 
 
-def _teardown(children: list[_Child]) -> None:
+def _teardown(children: list[Child]) -> None:
     """World first (the monitor then finishes on its own), then the monitor, agents, router."""
     for child in children:  # a frozen child cannot act on SIGTERM
         child.signal(signal.SIGCONT)

@@ -1,0 +1,184 @@
+"""The run's child processes: starting one, reading its readiness line, the fork server that
+starts agents, and the stand-in for `subprocess.Popen` of an agent it forked."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import IO
+
+
+class LaunchError(RuntimeError):
+    """A child failed to start."""
+
+
+class Child:
+    def __init__(self, name: str, proc: subprocess.Popen[bytes], log: IO[bytes]) -> None:
+        self.name = name
+        self.proc = proc
+        self.log = log
+        self.reported = False
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            with contextlib.suppress(ProcessLookupError):
+                self.proc.send_signal(sig)
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+
+
+class Forked:
+    """The part of `subprocess.Popen` the launcher uses, for an agent that the fork server
+    (`deploy.forkserver`) started and that this process adopted as its subreaper."""
+
+    stdout = None
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        if self.returncode is None:
+            try:
+                pid, status = os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:  # not ours (any more): count it as gone
+                self.returncode = -1
+            else:
+                if pid:
+                    self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+    def wait(self, timeout: float) -> int:
+        if self.poll() is None:
+            try:
+                fd = os.pidfd_open(self.pid)
+            except (ProcessLookupError, OSError):
+                fd = -1
+            if fd >= 0:
+                try:
+                    ready, _, _ = select.select([fd], [], [], timeout)
+                finally:
+                    os.close(fd)
+                if not ready:
+                    raise subprocess.TimeoutExpired(str(self.pid), timeout)
+            if self.poll() is None:
+                raise subprocess.TimeoutExpired(str(self.pid), timeout)
+        assert self.returncode is not None
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            os.kill(self.pid, sig)
+
+
+def spawn(
+    name: str,
+    module: str,
+    args: list[str],
+    logs: Path,
+    pgid: int,
+    stdout: int = subprocess.DEVNULL,
+    stdin: int = subprocess.DEVNULL,
+    env_extra: dict[str, str] | None = None,
+) -> Child:
+    log = (logs / f"{name}.log").open("wb")
+    env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", module, *args],
+        stdin=stdin,
+        stdout=stdout,
+        stderr=log,
+        process_group=pgid,
+        env=env,
+    )
+    return Child(name, proc, log)
+
+
+class ForkServer:
+    """Starts agents through `deploy.forkserver` (one import for all of them)."""
+
+    def __init__(self, logs: Path, pgid: int, run: str) -> None:
+        self.logs = logs
+        self.child = spawn(
+            "forkserver",
+            "deploy.forkserver",
+            ["--run", run, "agent.process"],
+            logs,
+            pgid,
+            stdout=subprocess.PIPE,
+            stdin=subprocess.PIPE,
+            env_extra={"OPENBLAS_NUM_THREADS": "1"},
+        )
+
+    def ready(self, timeout: float) -> None:
+        wait_line(self.child, "READY forkserver", timeout)
+
+    def spawn(self, name: str, module_args: list[str], timeout: float) -> Child:
+        """Ask for an agent with these `agent.process` arguments; its log is ``name``.log."""
+        proc = self.child.proc
+        assert proc.stdin is not None and proc.stdout is not None
+        log = (self.logs / f"{name}.log").open("wb")
+        req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
+        try:
+            proc.stdin.write((json.dumps(req) + "\n").encode())
+            proc.stdin.flush()
+        except (BrokenPipeError, OSError) as exc:
+            log.close()
+            raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
+        line = read_line(self.child, timeout)
+        if not line.startswith("PID "):
+            log.close()
+            raise LaunchError(f"the fork server did not start {name}: {line or 'no answer'}")
+        return Child(name, Forked(int(line[4:])), log)  # type: ignore[arg-type]
+
+
+def read_line(child: Child, timeout: float) -> str:
+    """One line from the child's stdout within ``timeout`` [s] ('' if none)."""
+    assert child.proc.stdout is not None
+    fd = child.proc.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while b"\n" not in buf:
+        left = deadline - time.monotonic()
+        if left <= 0 or not child.alive():
+            return ""
+        ready, _, _ = select.select([fd], [], [], min(left, 0.1))
+        if ready:
+            chunk = os.read(fd, 1)  # byte by byte: never read past the line
+            if not chunk:
+                return ""
+            buf += chunk
+    return buf.decode(errors="replace").strip()
+
+
+def wait_line(child: Child, expected: str, timeout: float) -> None:
+    """Wait for the readiness line ``expected`` on the child's stdout."""
+    assert child.proc.stdout is not None
+    fd = child.proc.stdout.fileno()
+    deadline = time.monotonic() + timeout
+    buf = b""
+    while time.monotonic() < deadline:
+        if not child.alive():
+            break
+        ready, _, _ = select.select([fd], [], [], 0.1)
+        if ready:
+            chunk = os.read(fd, 4096)
+            if not chunk:
+                break
+            buf += chunk
+            if expected.encode() in buf:
+                return
+    raise LaunchError(f"{child.name} did not become ready (see its log)")
