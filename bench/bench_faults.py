@@ -13,6 +13,7 @@ import json
 import os
 import re
 import select
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -31,8 +32,15 @@ SEED = 0
 DURATION_S = 180.0
 
 
-def _mission(args: list[str], faults: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Fly one mission with the CLI; return its summary (``{"error": ...}`` on failure)."""
+KEPT = Path(__file__).resolve().parent / "runs"  # each scenario's last run (gitignored)
+
+
+def _mission(
+    args: list[str], faults: dict[str, Any] | None = None, keep: str | None = None
+) -> dict[str, Any]:
+    """Fly one mission with the CLI; return its summary (``{"error": ...}`` on failure).
+    ``keep``: also copy the run's folder (summary, logs) to ``bench/runs/<keep>``, so that
+    a rare failure of a timing-sensitive scenario can be read afterwards."""
     with tempfile.TemporaryDirectory() as tmp:
         extra = []
         if faults is not None:
@@ -49,6 +57,10 @@ def _mission(args: list[str], faults: dict[str, Any] | None = None) -> dict[str,
             text=True,
             timeout=1800,
         )
+        if keep is not None and out.exists():
+            dest = KEPT / keep
+            shutil.rmtree(dest, ignore_errors=True)
+            shutil.copytree(out, dest, ignore=shutil.ignore_patterns("*.rrd"))
         if proc.returncode != 0:
             return {"error": proc.stderr.strip()[-300:]}
         summary: dict[str, Any] = json.loads((out / "summary.json").read_text())
@@ -87,6 +99,7 @@ def _kill(result: dict[str, float]) -> None:
                 {"kind": "burst", "p_enter": 0.05, "p_exit": 0.2},
             ]
         },
+        keep="kill",
     )
     result["kill_coverage_180s"] = _coverage(s)
     proc = {r["kind"]: r for r in s.get("faults", {}).get("process", [])}
@@ -107,6 +120,7 @@ def _restart(result: dict[str, float]) -> None:
                 {"kind": "partition", "groups": [[0, 1], [2]], "start_s": 90, "end_s": 110},
             ]
         },
+        keep="restart",
     )
     per = s.get("per_agent", [{}, {}, {}])
     result["restart_alive_at_end"] = float(bool(per[1].get("alive_at_end")))
