@@ -51,9 +51,13 @@ def run_agent(
             dropped[0] += 1
 
     def on_world(sample: zenoh.Sample) -> None:
+        # said in the log: a frozen agent that does not come back is otherwise silent
         if sample.kind == zenoh.SampleKind.DELETE:
             world_gone.set()
+            print(f"agent: the world's token went ({time.strftime('%H:%M:%S')})", file=sys.stderr)
         else:  # back: e.g. this process was frozen past its lease and has reconnected
+            if world_gone.is_set():
+                print("agent: the world's token is back", file=sys.stderr)
             world_gone.clear()
 
     block = zenoh.CongestionControl.BLOCK
@@ -80,6 +84,10 @@ def run_agent(
                 if world_gone.is_set():
                     gone_for += 0.05
                     if gone_for >= WORLD_GONE_GRACE_S:
+                        print(
+                            f"agent: stopping, the world has been gone {WORLD_GONE_GRACE_S} s",
+                            file=sys.stderr,
+                        )
                         break
                     continue
                 gone_for = 0.0
