@@ -61,6 +61,12 @@ def make_config(
         # fail fast when nothing listens instead of retrying forever
         cfg.insert_json5("connect/timeout_ms", "3000")
         cfg.insert_json5("connect/exit_on_failure", "true")
+        # a link lost (e.g. this process frozen past its lease) is tried again after 0.25 s,
+        # then at most every second: Zenoh's default backoff (1, 2, 4 s) outlasts the two
+        # leases an agent waits for the world to come back (agent.process)
+        cfg.insert_json5(
+            "connect/retry", "{period_init_ms: 250, period_max_ms: 1000, period_increase_factor: 2}"
+        )
     # no shared-memory pool: it maps 16 MB into every process for messages over 3 kB, and
     # ours (a map once a second) are few; they travel over the TCP link like the rest
     cfg.insert_json5("transport/shared_memory/enabled", "false")
