@@ -769,15 +769,15 @@ def align(
     K = len(P_)
     overlap = sc.inliers / K
     runner_up = runner / K
+    overlap_q = math.nan  # P's own wall model only for a fit the forward test keeps
+    if sc.inliers >= min_inliers and overlap >= min_overlap:
+        overlap_q = _evaluate(Q_, wall_model(P_), _inverse(T), inlier_m).inliers / len(Q_)
     reason = "ok"
-    overlap_q = math.nan  # P's own wall model only when the forward test passes
     if sc.inliers < min_inliers:
         reason = "few inliers"
     elif overlap < min_overlap:
         reason = "low overlap"
-    elif (overlap_q := _evaluate(Q_, wall_model(P_), _inverse(T), inlier_m).inliers / len(Q_)) < (
-        min_overlap_q
-    ):
+    elif overlap_q < min_overlap_q:
         reason = "low reverse overlap"
     elif sc.residual_m > max_residual_m:
         reason = "high residual"
