@@ -40,4 +40,4 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) runs bench/results.json .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) runs bench/results.json bench/runs .pytest_cache .mypy_cache .ruff_cache
