@@ -128,21 +128,37 @@ class ForkServer:
 
     def spawn(self, name: str, module_args: list[str], timeout: float) -> Child:
         """Ask for an agent with these `agent.process` arguments; its log is ``name``.log."""
+        return self.spawn_all([(name, module_args)], timeout)[0]
+
+    def spawn_all(self, agents: list[tuple[str, list[str]]], timeout: float) -> list[Child]:
+        """Ask for every agent of ``(name, arguments)`` at once, then read their pids: the
+        server forks them back to back, not one per round trip with this process (64 UAVs:
+        start-up 1.65 -> 1.50 s, four interleaved runs each)."""
         proc = self.child.proc
         assert proc.stdin is not None and proc.stdout is not None
-        log = (self.logs / f"{name}.log").open("wb")
-        req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
+        logs = [(self.logs / f"{name}.log").open("wb") for name, _ in agents]
+        out: list[Child] = []
         try:
-            proc.stdin.write((json.dumps(req) + "\n").encode())
+            for name, module_args in agents:
+                req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
+                proc.stdin.write((json.dumps(req) + "\n").encode())
             proc.stdin.flush()
+            for (name, _), log in zip(agents, logs, strict=True):
+                line = read_line(self.child, timeout)
+                if not line.startswith("PID "):
+                    raise LaunchError(
+                        f"the fork server did not start {name}: {line or 'no answer'}"
+                    )
+                out.append(Child(name, Forked(int(line[4:])), log))  # type: ignore[arg-type]
         except (BrokenPipeError, OSError) as exc:
-            log.close()
+            for log in logs[len(out) :]:
+                log.close()
             raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
-        line = read_line(self.child, timeout)
-        if not line.startswith("PID "):
-            log.close()
-            raise LaunchError(f"the fork server did not start {name}: {line or 'no answer'}")
-        return Child(name, Forked(int(line[4:])), log)  # type: ignore[arg-type]
+        except LaunchError:
+            for log in logs[len(out) :]:
+                log.close()
+            raise
+        return out
 
 
 def read_line(child: Child, timeout: float) -> str:

@@ -310,15 +310,18 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         )
         children.append(monitor)
 
-        def spawn_agent(i: int, name: str) -> Child:
+        def agent_args(i: int) -> list[str]:
             args = [*agent_common, "--id", str(i), "--seed", str(opts.seed)]
             args += ["--map-size", str(map_size)]
             if opts.known_starts:
                 args += ["--layout", format_layout(world.starts[: opts.agents])]
+            return args
+
+        def spawn_agent(i: int, name: str) -> Child:
             if forks is not None:
-                child = forks.spawn(name, args, ROUTER_READY_TIMEOUT_S)
+                child = forks.spawn(name, agent_args(i), ROUTER_READY_TIMEOUT_S)
             else:
-                child = spawn(name, "agent.process", args, logs, pgid)
+                child = spawn(name, "agent.process", agent_args(i), logs, pgid)
             children.append(child)
             return child
 
@@ -353,7 +356,13 @@ def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
         # imports overlap the fork server's
         if forks is not None:
             forks.ready(ROUTER_READY_TIMEOUT_S)
-        agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
+        if forks is not None:
+            agents = forks.spawn_all(
+                [(f"agent{i}", agent_args(i)) for i in range(opts.agents)], ROUTER_READY_TIMEOUT_S
+            )
+            children.extend(agents)
+        else:
+            agents = [spawn_agent(i, f"agent{i}") for i in range(opts.agents)]
         faults = (
             _ProcessFaults(schedule, agents, spawn_agent, stream)
             if schedule is not None and schedule.process
