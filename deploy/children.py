@@ -19,6 +19,8 @@ class LaunchError(RuntimeError):
 
 
 class Child:
+    """One process of the run: its role's name, its process (or `Forked`), its log file."""
+
     def __init__(self, name: str, proc: subprocess.Popen[bytes], log: IO[bytes]) -> None:
         self.name = name
         self.proc = proc
