@@ -152,13 +152,11 @@ class ForkServer:
                         f"the fork server did not start {name}: {line or 'no answer'}"
                     )
                 out.append(Child(name, Forked(int(line[4:])), log))  # type: ignore[arg-type]
-        except (BrokenPipeError, OSError) as exc:
-            for log in logs[len(out) :]:
+        except (OSError, LaunchError) as exc:
+            for log in logs[len(out) :]:  # the agents not started
                 log.close()
-            raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
-        except LaunchError:
-            for log in logs[len(out) :]:
-                log.close()
+            if isinstance(exc, OSError):
+                raise LaunchError(f"the fork server is gone ({exc}); see its log") from exc
             raise
         return out
 
