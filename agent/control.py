@@ -478,6 +478,8 @@ def exploration_setpoint(
     grid: NDArray[np.uint8] | None = None,
     cell_m: float = 0.1,
     occupied_threshold: int = 90,
+    walls_remembered: NDArray[np.uint8] | None = None,
+    wall_guard_m: float = 0.0,
 ) -> tuple[float, float, float]:
     """One tick of steering: law → yaw mode → avoidance → body-frame setpoint.
 
@@ -490,6 +492,10 @@ def exploration_setpoint(
         t_since_scan_s: time since the current scan turn began [s] (``inf``: none).
         grid: optional SLAM map; its nearest believed wall within the LRF threshold acts as a
             fifth, virtual beam (`map_obstacle`), covering corners between the real beams.
+        walls_remembered, wall_guard_m: optional grid (0 where the map once believed a wall)
+            read the same way when ``grid`` holds no wall within the LRF threshold, but only
+            within ``wall_guard_m``: the end of a thin door jamb, which beams grazing its
+            line erase from the map while the UAV flies along that line into it.
 
     Returns:
         (vx [m/s], vy [m/s], yaw_rate [rad/s, CCW]) in the body frame.
@@ -526,6 +532,8 @@ def exploration_setpoint(
         if grid is None
         else map_obstacle(grid, cell_m, pose[:2], lrf_threshold_m, occupied_threshold)
     )
+    if obst is None and walls_remembered is not None and wall_guard_m > 0.0:
+        obst = map_obstacle(walls_remembered, cell_m, pose[:2], wall_guard_m, occupied_threshold)
     return combine_commands(
         u2,
         ut2,

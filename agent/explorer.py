@@ -46,6 +46,8 @@ class Explorer:
         self._planned_at = -math.inf
         self._scan_at: float | None = None
         self._exclude = np.zeros((size, size), dtype=bool)
+        self._walls = np.zeros((size, size), dtype=bool)  # cells the map once held walls
+        self._walls_grid: NDArray[np.uint8] | None = None
         self._tick = 0
         self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
@@ -111,6 +113,9 @@ class Explorer:
             # transforms are then computed once per snapshot (agent.target memoises them);
             # places where the UAV got stuck stay obstacles
             self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
+            if p.wall_guard_m > 0.0:
+                self._walls |= grid <= p.wall_memory_threshold
+                self._walls_grid = np.where(self._walls, np.uint8(0), np.uint8(255))
         plan = self._plan_grid
         assert plan is not None
         win = self._window(refresh, (x, y))
@@ -205,6 +210,8 @@ class Explorer:
             grid=grid,
             cell_m=self.cell_m,
             occupied_threshold=p.occupied_threshold,
+            walls_remembered=self._walls_grid,
+            wall_guard_m=p.wall_guard_m,
         )
         self._last_cmd = cmd
         return cmd
@@ -318,8 +325,9 @@ class Explorer:
         self._planned_at = -math.inf
 
     def state_bytes(self) -> int:
-        """Bytes on the UAV: the coverage map, excluded and bumped cells (bits), target state."""
-        return int(self.coverage.nbytes + 2 * (self._exclude.size // 8) + 64)
+        """Bytes on the UAV: the coverage map, excluded, bumped and remembered-wall cells
+        (bits), target state."""
+        return int(self.coverage.nbytes + 3 * (self._exclude.size // 8) + 64)
 
 
 def _one_cell(size: int, row: int, col: int) -> NDArray[np.bool_]:

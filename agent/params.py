@@ -81,6 +81,15 @@ class ExplorationParams:
     # --- collision avoidance (paper, section "Collision avoidance") ---
     lrf_threshold_m: float = _p(0.35, "—", "m", "move away from an LRF return closer than this")
     lrf_gain: float = _p(1.5, "—", "1/s", "LRF push speed per metre of intrusion")
+    wall_memory_threshold: int = _p(
+        90, "—", "0…255", "a cell the SLAM map once held at or below this is remembered as a wall"
+    )
+    wall_guard_m: float = _p(
+        0.15,
+        "—",
+        "m",
+        "a remembered wall closer than this acts as a beam (0: off; see agent.control)",
+    )
     agent_radius_m: float = _p(0.8, "—", "m", "inter-agent potential field radius")
     agent_gain: float = _p(1.0, "—", "1/s", "inter-agent push speed per metre of intrusion")
     agent_swirl: float = _p(0.3, "—", "—", "tangential share of the push (breaks head-on deadlock)")

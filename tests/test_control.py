@@ -234,3 +234,29 @@ def test_that_the_one_uav_setpoint_path_matches_the_batched_law() -> None:
             repulsion_world=rep, s_x=0.3, s_theta=1.0,
         )  # fmt: skip
         np.testing.assert_allclose(got, want, rtol=0.0, atol=1e-12)
+
+
+def test_that_a_remembered_wall_end_stops_motion_toward_it_only_within_the_guard() -> None:
+    # A thin jamb's last cell, erased from the map by beams grazing its line: the map is all
+    # free, the remembered-walls grid still holds it 0.1 m ahead of the UAV, between beams.
+    free = np.full((100, 100), 255, dtype=np.uint8)
+    remembered = free.copy()
+    remembered[51, 51] = 0  # centre (0.15, 0.15) m
+    kw = {"r_c": 0.5, "k_c": 0.3, "k_s": 1.5, "k_t": 6.0, "k_theta": 0.7, "s_x": 0.3}
+    pose = np.array([0.08, 0.08, math.pi / 4])  # facing the jamb end, 0.1 m away
+    target = np.array([2.0, 2.0])
+    beams = [np.inf] * 4
+    none = np.zeros((0, 2))
+    guard = {"walls_remembered": remembered, "wall_guard_m": 0.15}
+    blind = exploration_setpoint(pose, target, beams, none, np.inf, s_theta=1.0, grid=free, **kw)
+    guarded = exploration_setpoint(
+        pose, target, beams, none, np.inf, s_theta=1.0, grid=free, **guard, **kw
+    )
+    assert blind[0] > 0.25  # the map alone lets it fly on into the jamb
+    assert guarded[0] < 0.0  # the remembered wall turns that into a retreat
+    far = np.array([-0.2, -0.2, math.pi / 4])  # 0.5 m away: the guard leaves it alone
+    got = exploration_setpoint(
+        far, target, beams, none, np.inf, s_theta=1.0, grid=free, **guard, **kw
+    )
+    want = exploration_setpoint(far, target, beams, none, np.inf, s_theta=1.0, grid=free, **kw)
+    assert got == want

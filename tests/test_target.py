@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -322,3 +323,22 @@ def test_that_the_window_holds_every_known_cell_and_round_trips_points() -> None
         p = np.array(_xy(*rc))
         assert win.cell_to_map(win.to_window(p)) == _xy(*rc)
         np.testing.assert_allclose(win.to_map(win.to_window(p)), p, atol=1e-12)
+
+
+def test_that_the_explorer_remembers_a_wall_the_map_later_erases() -> None:
+    from agent.explorer import Explorer
+
+    g = _box_room()
+    g[40:50, 60] = OCC  # a jamb whose end cell (49, 60) grazing beams will erase
+    ex = Explorer(SIZE, CELL)
+    pose = np.array([*_xy(45, 50), 0.0])
+    ex.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    erased = g.copy()
+    erased[49, 60] = 255
+    for k in range(2, 12):  # past a map snapshot refresh
+        ex.step(0.1 * k, pose, np.full(4, 2.0), erased, np.zeros((0, 2)))
+    assert ex._walls_grid is not None
+    assert ex._walls_grid[49, 60] == 0 and ex._walls_grid[45, 50] == 255
+    ex_off = Explorer(SIZE, CELL, dataclasses.replace(ex.p, wall_guard_m=0.0))
+    ex_off.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex_off._walls_grid is None
