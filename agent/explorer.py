@@ -7,7 +7,8 @@ up on — and calls the pure functions of :mod:`agent.coverage`, :mod:`agent.tar
 
 Per tick: stamp the footprints (own, and the others' through the transform chain); re-choose
 the camera point when it entered the footprint or became invalid (every ``CANDIDATE_EVERY``
-ticks, when the SLAM map may have changed); re-plan the path every second; steer.
+ticks, when the SLAM map may have changed) — among the frontier cells when every candidate
+has been seen (`Explorer._frontier`); re-plan the path every second; steer.
 """
 
 from __future__ import annotations
@@ -47,6 +48,9 @@ class Explorer:
         self._scan_at: float | None = None
         self._exclude = np.zeros((size, size), dtype=bool)
         self._walls = np.zeros((size, size), dtype=bool)  # cells the map once held walls
+        self._frontier_done = np.zeros((size, size), dtype=bool)
+        self._at_frontier = False  # the current target was chosen among frontier cells
+        self.frontier_targets = 0
         self._walls_grid: NDArray[np.uint8] | None = None
         self._tick = 0
         self._stamps = 0
@@ -288,14 +292,61 @@ class Explorer:
         self._win = None
         return self._escape_cmd
 
+    def _frontier(
+        self, win: Window, uav_xy: tuple[float, float], exclude: NDArray[np.bool_]
+    ) -> NDArray[np.bool_] | None:
+        """The candidates (window grid) bordering unexplored map, when every candidate has
+        been seen at least once and such a frontier exists; else ``None``.
+
+        The paper's staleness alone keeps a UAV re-covering the room it has mapped: beyond a
+        door its map stays unknown, so nothing there is a candidate, and the beams sweep
+        through the door too seldom to map it (two_rooms, seed 32: room one seen by 60 s,
+        the door found at 100 s). Facing a frontier, the front beam maps what lies beyond.
+        """
+        p = self.p
+        cand = tg.candidate_mask(
+            self._win_grid,
+            self.cell_m,
+            win.to_window(uav_xy),
+            free_threshold=p.free_threshold,
+            occupied_threshold=p.occupied_threshold,
+            inflate_m=p.inflate_m,
+            snap_m=p.snap_m,
+        )
+        cand &= ~exclude
+        if not cand.any() or (cand & (win.crop(self.coverage) == 0)).any():
+            return None
+        front = tg.frontier_mask(
+            self._win_grid,
+            cand,
+            free_threshold=p.free_threshold,
+            unexplored_lo=p.frontier_unexplored_lo,
+            unexplored_hi=p.frontier_unexplored_hi,
+            min_unexplored=p.frontier_min_unexplored,
+        )
+        front &= ~win.crop(self._frontier_done)
+        return front if front.any() else None
+
     def _retarget(self, t_s: float, pose: NDArray[np.float64], win: Window, elapsed: float) -> None:
         p = self.p
+        if self.target is not None and self._at_frontier:
+            # looked at from there (or given up): not a frontier target again
+            d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
+            self._frontier_done |= d <= p.frontier_done_m
         if self.target is not None and elapsed > p.retarget_timeout_s:
             d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
             self._exclude |= d <= p.exclude_radius_m
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         cam = win.to_window((x + p.r_c * math.cos(th), y + p.r_c * math.sin(th)))
         k = cov.time_step(t_s, p.dt_stamp_s)
+        exclude = win.crop(self._exclude)
+        self._at_frontier = False
+        if p.frontier_fallback:
+            front = self._frontier(win, (x, y), exclude)
+            if front is not None:
+                exclude = exclude | ~front
+                self._at_frontier = True
+                self.frontier_targets += 1
         found = tg.choose_target(
             win.crop(self.coverage),
             self._win_grid,
@@ -312,7 +363,7 @@ class Explorer:
             inflate_m=p.inflate_m,
             snap_m=p.snap_m,
             geodesic=p.geodesic,
-            exclude=win.crop(self._exclude),
+            exclude=exclude,
         )
         new = None if found is None else win.cell_to_map(found)  # a cell centre, exactly
         if new is not None and new != self.target:
@@ -325,9 +376,9 @@ class Explorer:
         self._planned_at = -math.inf
 
     def state_bytes(self) -> int:
-        """Bytes on the UAV: the coverage map, excluded, bumped and remembered-wall cells
-        (bits), target state."""
-        return int(self.coverage.nbytes + 3 * (self._exclude.size // 8) + 64)
+        """Bytes on the UAV: the coverage map, excluded, bumped, remembered-wall and
+        looked-at-frontier cells (bits), target state."""
+        return int(self.coverage.nbytes + 4 * (self._exclude.size // 8) + 64)
 
 
 def _one_cell(size: int, row: int, col: int) -> NDArray[np.bool_]:

@@ -49,6 +49,20 @@ class ExplorationParams:
     occupied_threshold: int = _p(
         90, "—", "0…255", "SLAM cell value ≤ this: the map believes a wall"
     )
+    frontier_fallback: bool = _p(
+        True,
+        "—",
+        "—",
+        "no never-seen candidate left: choose among those bordering unexplored map",
+    )
+    frontier_unexplored_lo: int = _p(110, "—", "0…255", "lowest value of an unexplored cell")
+    frontier_unexplored_hi: int = _p(150, "—", "0…255", "highest value of an unexplored cell")
+    frontier_min_unexplored: int = _p(
+        8, "—", "cells", "unexplored cells in a frontier cell's 5 × 5 square, at least"
+    )
+    frontier_done_m: float = _p(
+        0.5, "—", "m", "radius around a reached frontier point not chosen as frontier again"
+    )
     inflate_m: float = _p(0.25, "—", "m", "obstacle inflation (UAV radius + margin) for planning")
     snap_m: float = _p(0.5, "—", "m", "max distance to snap a start/goal onto traversable space")
     retarget_timeout_s: float = _p(

@@ -12,7 +12,9 @@ component of the traversable set that holds the UAV (``scipy.ndimage.label``). C
 the free cells of the UAV's 4-connected free component lying within ``inflate_m`` plus one
 cell of the reachable set, so cells along walls, which the camera sees from the reachable set,
 count too. Unknown space is never a candidate: the swarm moves into what it has mapped, and
-from there SLAM maps further.
+from there SLAM maps further. Where the mapped space has all been seen, `frontier_mask`
+says which candidates border unexplored map (a door, the end of the beams' reach): the
+explorer then looks there (see `agent.explorer`).
 
 Path planning is Dijkstra on the 8-connected traversable grid (``scipy.sparse.csgraph``, the
 graph built from shifted index arrays), followed by line-of-sight string pulling. Line of
@@ -260,6 +262,44 @@ def candidate_mask(
     out: BoolGrid = free & np.isin(labels, comps) & near
     if key is not None:
         _memo_put(key, out.copy())
+    return out
+
+
+def _box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
+    """For every cell, how many ``mask`` cells lie in the (2·radius + 1)² square around it
+    (outside the grid counts as not set): one summed-area table, four lookups a cell."""
+    n = 2 * radius + 1
+    table = np.zeros((mask.shape[0] + n, mask.shape[1] + n), dtype=np.int32)
+    table[1:, 1:] = np.pad(mask, radius).astype(np.int32).cumsum(0).cumsum(1)
+    out: NDArray[np.int32] = table[n:, n:] - table[:-n, n:] - table[n:, :-n] + table[:-n, :-n]
+    return out
+
+
+def frontier_mask(
+    grid: U8Grid,
+    candidates: BoolGrid,
+    *,
+    free_threshold: int = 180,
+    unexplored_lo: int = 110,
+    unexplored_hi: int = 150,
+    min_unexplored: int = 8,
+) -> BoolGrid:
+    """Candidate cells where the known free space meets unexplored map: where to look next.
+
+    A cell is *unexplored* when its value lies in ``unexplored_lo … unexplored_hi`` (127 ± one
+    free ray of the map update: the beams have hardly crossed it). An unexplored cell is on
+    the frontier when it touches a free cell (8-neighbourhood) and at least
+    ``min_unexplored`` cells of its 5 × 5 square are unexplored too, so a stray unswept cell
+    inside a mapped room is not a frontier; the result is the ``candidates`` cells
+    8-adjacent to a frontier cell. Walls separate a room from the unexplored space behind
+    them, so frontiers lie at doors and where the beams' reach ended.
+    """
+    unexplored = (grid >= unexplored_lo) & (grid <= unexplored_hi)
+    if not unexplored.any():
+        return np.zeros_like(candidates)
+    free = grid >= free_threshold
+    edge = unexplored & (_box_count(free, 1) > 0) & (_box_count(unexplored, 2) >= min_unexplored)
+    out: BoolGrid = candidates & (_box_count(edge, 1) > 0)
     return out
 
 

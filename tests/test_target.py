@@ -21,6 +21,7 @@ from agent.coverage import (
 from agent.target import (
     candidate_mask,
     choose_target,
+    frontier_mask,
     line_of_sight,
     needs_retarget,
     next_waypoint,
@@ -342,3 +343,51 @@ def test_that_the_explorer_remembers_a_wall_the_map_later_erases() -> None:
     ex_off = Explorer(SIZE, CELL, dataclasses.replace(ex.p, wall_guard_m=0.0))
     ex_off.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
     assert ex_off._walls_grid is None
+
+
+def _room_with_open_door() -> np.ndarray:
+    """The box room with a 1 m door in its east wall (rows 45-54) into unknown map."""
+    g = _box_room()
+    g[45:55, 70] = FREE
+    return g
+
+
+def test_that_frontier_cells_are_at_the_door_not_along_walls_or_at_stray_cells() -> None:
+    g = _room_with_open_door()
+    g[40, 40] = UNKNOWN  # a stray unswept cell inside the room
+    g[60, 69] = 140  # a wall cell half erased: one unexplored cell against the wall
+    uav = _xy(50, 50)
+    cand = candidate_mask(g, CELL, uav)
+    front = frontier_mask(g, cand)
+    rows, cols = np.nonzero(front)
+    assert front.any()
+    assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
+    assert not front[38:43, 38:43].any() and not front[57:63, 66:70].any()
+    closed = _box_room()
+    assert not frontier_mask(closed, candidate_mask(closed, CELL, uav)).any()
+
+
+def test_that_a_fully_seen_room_sends_the_explorer_to_its_door() -> None:
+    from agent.explorer import Explorer
+
+    g = _room_with_open_door()
+    ex = Explorer(SIZE, CELL)
+    ex.coverage[:] = 5  # every cell seen at step 5; now step 60: the paper's score alone
+    pose = np.array([*_xy(50, 40), math.pi])  # would pick whatever is near, facing west
+    ex.step(60.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex.target is not None and ex.frontier_targets == 1
+    row, col = _cell(*ex.target)
+    assert col >= 68 and 43 <= row <= 56
+    # once reached (in the footprint), the spot is not a frontier target again
+    first = ex.target
+    at_door = np.array([first[0] - 0.5, first[1], 0.0])
+    for k in range(1, 1 + 5):  # the target is checked with each map snapshot (5 ticks)
+        ex.step(60.0 + 0.1 * k, at_door, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex._frontier_done[_cell(*first)]
+    assert ex.target != first
+    # with a never-seen candidate left, the paper's rule chooses as before
+    ex2 = Explorer(SIZE, CELL)
+    ex2.coverage[:] = 5
+    ex2.coverage[35, 35] = 0
+    ex2.step(60.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex2.frontier_targets == 0
