@@ -47,11 +47,10 @@ class Explorer:
         self._planned_at = -math.inf
         self._scan_at: float | None = None
         self._exclude = np.zeros((size, size), dtype=bool)
-        self._walls = np.zeros((size, size), dtype=bool)  # cells the map once held walls
         self._frontier_done = np.zeros((size, size), dtype=bool)
         self._at_frontier = False  # the current target was chosen among frontier cells
         self.frontier_targets = 0
-        self._walls_grid: NDArray[np.uint8] | None = None
+        self._walls_grid: NDArray[np.uint8] | None = None  # 0 where the map once held a wall
         self._tick = 0
         self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
@@ -118,8 +117,9 @@ class Explorer:
             # places where the UAV got stuck stay obstacles
             self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
             if p.wall_guard_m > 0.0:
-                self._walls |= grid <= p.wall_memory_threshold
-                self._walls_grid = np.where(self._walls, np.uint8(0), np.uint8(255))
+                if self._walls_grid is None:
+                    self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
+                self._walls_grid[grid <= p.wall_memory_threshold] = 0
         plan = self._plan_grid
         assert plan is not None
         win = self._window(refresh, (x, y))
