@@ -154,6 +154,7 @@ def update_map(
     free_ends_body: FloatArray | None = None,
     free_origins_body: FloatArray | None = None,
     alpha_free: int | None = None,
+    free_floor: int = 0,
 ) -> None:
     """Integrate rays into ``grid`` in place (eq. (1) along Bresenham rays, hole function).
 
@@ -168,6 +169,7 @@ def update_map(
         free_ends_body, free_origins_body: optional ``(M, 2)`` no-return rays, body frame [m];
             their cells are all aimed at 255 (free), with ``alpha_free``.
         alpha_free: alpha for no-return rays; default ``alpha // 4`` (tinySLAM's quality/4).
+        free_floor: no-return rays leave cells darker than this as they are (0: none).
     """
     half = hole_width_m / 2.0
     if free_ends_body is not None and free_origins_body is not None and len(free_ends_body):
@@ -176,6 +178,8 @@ def update_map(
         en = transform_points(pose, free_ends_body)
         ix, iy, _frac, mask = _ray_cells(grid.shape, cell_m, st, en)
         flat = (iy * grid.shape[1] + ix)[mask]
+        if free_floor > 0:
+            flat = flat[grid.reshape(-1)[flat] >= free_floor]
         _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), a_f)
     if len(hits_body) == 0:
         return
@@ -527,7 +531,17 @@ class FourBeamSlam:
         k: ticks accumulated into one scan (20 = 2 s, up to 80 points).
         alpha: eq. (1) confidence for hit rays (40).
         hole_width_m: trough width [m] (0.3: one cell either side of the wall's cell).
-        clear_no_return: no-return beams clear free space to ``max_range_m`` (off).
+        max_range_m: ranges beyond this count as no return (4.0, the VL53L1x's reach).
+        clear_no_return, clear_range_m, clear_floor: a no-return beam says nothing lies
+            within reach along it, so it clears free space (with alpha / 4) up to
+            ``clear_range_m`` (3.5 m: short of the reach, where a wall's noisy return may
+            read as none), leaving cells darker than ``clear_floor`` as they are (a ray that
+            meets a wall the map holds is more likely off by the pose's error than right).
+            On, floor 127 (unknown; see below): a room wider than the reach has a middle
+            that no return ever maps, so the exploration, which flies into what the map
+            believes free, never enters it. The floor keeps clearing off what the beams have
+            darkened: without it, the paper mission's SLAM has a longer tail (seed 0's worst
+            agent 4 -> 17 cm; agents above 10 cm 2 -> 5 of 180).
         sigma_xy_m, sigma_theta_rad, n_steps, batch: the random walk (5 cm, 3 deg, 200 in
             4 rounds of 50 -- per tick the flow deck is off by millimetres only).
         interp: map read between cells, ``"bilinear"``.
@@ -560,7 +574,15 @@ class FourBeamSlam:
         * k (bilinear, hole 0.3): 15 0.038 / 0.066; 20 0.038 / 0.067; 30-40 worse and
           slower (the odometry's error inside the window grows); 10 worse (too few points).
         * alpha: 20 and 40 alike, 80 worse; gain 0.5 / accept margin 1.0: no better;
-          warm-up 60 ticks no better than 20; no-return clearing: worse (0.081 vs 0.074).
+          warm-up 60 ticks no better than 20.
+        * no-return clearing (here, 6 seeds, to 3.5 m): off 0.073 / 0.246, on 0.073 / 0.248,
+          on with floor 127 or 90: 0.060 / 0.17. In the missions (in-process, paper mission
+          seeds 0-59; four other plans, 4 agents, 240 s, seeds 0-5), off / floor 0 / 127 / 90:
+          other plans' coverage 81.0 / 88.8 / 86.7 / 90.7 %, their wall + UAV contacts 17 /
+          9 / 16 / 14; paper mission wall contacts 6 / 8 / 8 / 12, agents above 10 cm ATE 2 /
+          5 / 2 / 4 of 180, every seed >= 95 % coverage in all four. The reach cut to 3.5 m
+          instead (returns beyond it dropped too): other plans (seeds 0-2) 84.8 % against
+          90.3 %, paper mission one seed at 93.2 %.
         * Known floor: with walls exactly on cell boundaries (a start pose at round
           coordinates in a world of round coordinates) the estimate snaps half a cell in
           x and y early on: a constant ~7 cm offset (bilinear's minimum sits on a cell centre).
@@ -588,8 +610,10 @@ class FourBeamSlam:
         k: int = 20,
         alpha: int = 40,
         hole_width_m: float = 0.3,
-        clear_no_return: bool = False,
+        clear_no_return: bool = True,
         max_range_m: float = 4.0,
+        clear_range_m: float = 3.5,
+        clear_floor: int = 127,
         sigma_xy_m: float = 0.05,
         sigma_theta_rad: float = math.radians(3.0),
         n_steps: int = 200,
@@ -614,6 +638,8 @@ class FourBeamSlam:
         self.acc = ScanAccumulator(k)
         self.alpha, self.hole_width_m = alpha, hole_width_m
         self.clear_no_return, self.max_range_m = clear_no_return, max_range_m
+        self.clear_range_m = min(clear_range_m, max_range_m)
+        self.clear_floor = clear_floor
         self.sigma_xy_m, self.sigma_theta_rad = sigma_xy_m, sigma_theta_rad
         self.n_steps, self.batch, self.interp = n_steps, batch, interp
         self.warmup, self.match_every, self.min_points = warmup, match_every, min_points
@@ -746,10 +772,19 @@ class FourBeamSlam:
         zeros = np.zeros_like(hits_b)
         fe = fo = None
         if self.clear_no_return and (~ok).any():
-            fe = dirs[~ok] * self.max_range_m
+            fe = dirs[~ok] * self.clear_range_m
             fo = np.zeros_like(fe)
         update_map(
-            self.grid, self.cell_m, self.pose, zeros, hits_b, self.alpha, self.hole_width_m, fe, fo
+            self.grid,
+            self.cell_m,
+            self.pose,
+            zeros,
+            hits_b,
+            self.alpha,
+            self.hole_width_m,
+            fe,
+            fo,
+            free_floor=self.clear_floor,
         )
 
     def state_bytes(self) -> int:

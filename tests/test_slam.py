@@ -127,6 +127,30 @@ def test_that_a_short_range_is_drawn_not_dropped() -> None:
     assert g[10, 10] > 200  # the sensor's own cell stays free
 
 
+def test_that_a_no_return_beam_clears_free_space_up_to_the_clear_range_and_spares_walls() -> None:
+    nan = float("nan")
+    ranges = np.array([nan, 1.0, nan, nan])  # front: nothing within reach; back: 1 m
+    slam = FourBeamSlam(seed=0, clear_no_return=True, clear_range_m=3.5, clear_floor=90)
+    slam.grid[50, 70] = 40  # a wall the map holds 2 m ahead (x = 2.05 m)
+    slam.step(ranges, (0.05, 0.05, 0.0))  # at the centre of cell (50, 50), facing +x
+    row = slam.grid[50]
+    assert (row[51:70] > 127).all() and (row[71:84] > 127).all()  # x = 0.15 ... 3.35 m
+    assert (row[86:] == 127).all()  # beyond 3.5 m: unknown still
+    assert row[70] == 40  # the held wall is left as it is
+    assert row[40] < 127  # the back beam's hit at x = -0.95 m
+    assert (slam.grid[60:84, 50] > 127).all()  # the left beam's no return, along +y
+    assert (slam.grid[60, 55:] == 127).all()  # off the beams: untouched
+
+    off = FourBeamSlam(seed=0, clear_no_return=False)
+    off.step(ranges, (0.05, 0.05, 0.0))
+    assert (off.grid[50, 51:] == 127).all()  # without clearing, nothing ahead is mapped
+
+    nofloor = FourBeamSlam(seed=0, clear_no_return=True, clear_floor=0)
+    nofloor.grid[50, 70] = 40
+    nofloor.step(ranges, (0.05, 0.05, 0.0))
+    assert nofloor.grid[50, 70] > 40
+
+
 def _room_scan(pose: tuple[float, float, float], n: int = 360) -> np.ndarray:
     walls = np.array([[-2, -1.5, 3, -1.5], [3, -1.5, 3, 2], [3, 2, -2, 2], [-2, 2, -2, -1.5],
                       [0.5, 0.3, 1.0, 0.3], [1.0, 0.3, 1.0, 0.9]])  # fmt: skip
