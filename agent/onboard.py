@@ -27,6 +27,7 @@ from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 TELEMETRY_EVERY = 2  # ticks between pose telemetry messages
 TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz) between maps in the telemetry
 SYNC_MAX_S = 20.0  # the initial SLAM and ICP phase lasts at most this long
+SYNC_STAGGER_S = 4.0  # then each agent waits this long per unplaced neighbour of lower id
 ALONE_AFTER_S = 3.0  # heard no other agent by then: explore alone
 SYNC_YAW_RATE = 0.5  # rad/s: turning in place lets four beams map all round
 LAYOUT_LATE_TICKS = 10  # an agent whose first frame is later than this was not at its start
@@ -165,13 +166,18 @@ class Onboard:
         )
 
     def _syncing(self, t_s: float, tick: int) -> bool:
-        """Whether the initial phase goes on: until every agent heard is placed in this map."""
+        """Whether the initial phase goes on: until every agent heard is placed in this map, at
+        most ``SYNC_MAX_S`` plus ``SYNC_STAGGER_S`` for each heard agent of lower id not placed."""
         if not self.synced:
             heard = set(self.swarm.neighbours)
             placed = set(self.swarm.transforms(tick))
+            unplaced = heard - placed
+            # leave one by one when placing fails (a corridor start: ICP cannot fix the shift
+            # along it, and UAVs blind to each other must not all set off at once)
+            ahead = sum(1 for j in unplaced if j < self.uav)
             self.synced = (
-                (bool(heard) and heard <= placed)
-                or t_s >= SYNC_MAX_S
+                (bool(heard) and not unplaced)
+                or t_s >= SYNC_MAX_S + ahead * SYNC_STAGGER_S
                 or (t_s >= ALONE_AFTER_S and not heard)
             )
         return not self.synced

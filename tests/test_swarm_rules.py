@@ -207,3 +207,26 @@ def test_that_a_known_start_layout_aligns_a_neighbour_one_aisle_away(
         assert held is not None
         assert np.hypot(*(held.T[:2] - T_true[:2])) < 0.05
         assert abs(held.T[2]) < np.deg2rad(1.0)
+
+
+def test_that_agents_that_placed_nobody_leave_the_start_one_by_one() -> None:
+    from agent.onboard import SYNC_MAX_S, SYNC_STAGGER_S, Onboard
+    from agent.swarm import _Neighbour
+
+    def leaves_at(uav: int, placed: set[int]) -> float:
+        ob = Onboard(uav, seed=0)
+        ob.swarm.neighbours = {j: _Neighbour() for j in range(4) if j != uav}
+        ob.swarm.transforms = lambda tick: {j: np.eye(3) for j in placed}  # type: ignore[method-assign]
+        for tick in range(400):
+            if not ob._syncing(tick * 0.1, tick):
+                return round(tick * 0.1, 1)
+        raise AssertionError("still in the start phase at 40 s")
+
+    # a corridor start: nobody placed anybody; the lowest id leaves first, 4 s apart
+    times = [leaves_at(i, set()) for i in range(4)]
+    assert times == [SYNC_MAX_S + k * SYNC_STAGGER_S for k in range(4)]
+    assert times == sorted(set(times))  # never two at once
+    # agent 3 placed 0 and 1: only agent 2, unplaced and of lower id, holds it back
+    assert leaves_at(3, {0, 1}) == SYNC_MAX_S + SYNC_STAGGER_S
+    # everyone placed: the phase ends at once
+    assert leaves_at(2, {0, 1, 3}) == 0.0
