@@ -1,9 +1,10 @@
 """The agent process: one UAV's onboard software as its own OS process.
 
 It subscribes only to its own sensor frames (it cannot reach truth), answers each with a
-setpoint, and publishes telemetry for the monitor. It stops when the world's liveliness
-token has been gone for ``WORLD_GONE_GRACE_S``, on SIGTERM/SIGINT, or after
-``IDLE_TIMEOUT_S`` without a frame.
+setpoint, and publishes telemetry for the monitor; a frame repeated (the world's lockstep
+resends one it has no answer to) gets the same setpoint again, without a second decision.
+It stops when the world's liveliness token has been gone for ``WORLD_GONE_GRACE_S``, on
+SIGTERM/SIGINT, or after ``IDLE_TIMEOUT_S`` without a frame.
 Malformed frames are counted and dropped.
 """
 
@@ -72,6 +73,9 @@ def run_agent(
     token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
     onboard = Onboard(uav, seed, AgentParams(map_size=map_size, layout=layout))
     idle = 0.0
+    last_tick = -1  # the last tick answered, and its answer (for a repeated frame)
+    last_sp: bytes | None = None
+    repeats = 0
     timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
     try:
         gone_for = 0.0
@@ -102,10 +106,16 @@ def run_agent(
             if frame.uav != uav:
                 onboard.rejected += 1
                 continue
+            if frame.tick == last_tick and last_sp is not None:
+                sp_pub.put(last_sp)  # the world sent it again (lockstep): the same answer
+                repeats += 1
+                continue
+            last_tick = frame.tick
             t0 = time.perf_counter()
             sp = onboard.decide(frame)
             t1 = time.perf_counter()
-            sp_pub.put(sp.encode())  # the world waits for this; the rest can follow
+            last_sp = sp.encode()
+            sp_pub.put(last_sp)  # the world waits for this; the rest can follow
             # ... after the agents still deciding: with more agents than cores, one waiting
             # for a core decides before this one maps (paper mission, five interleaved pairs
             # of runs: 10.97 -> 10.20 s; 64 UAVs unchanged within noise)
@@ -124,7 +134,7 @@ def run_agent(
         print(
             "agent: "
             + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
-            + f", frames dropped (queue full) {dropped[0]}",
+            + f", frames dropped (queue full) {dropped[0]}, repeated frames answered {repeats}",
             file=sys.stderr,
         )
         token.undeclare()

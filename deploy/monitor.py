@@ -51,7 +51,7 @@ from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
 from world.worldfile import World, WorldError, load_world
 
-FINAL_TELEMETRY_WAIT_S = 3.0
+FINAL_TELEMETRY_WAIT_S = 10.0  # only waited when an agent alive at the end is behind
 NO_TRUTH_TIMEOUT_S = 120.0
 COVERAGE_EVERY_TICKS = 10
 TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording
@@ -391,6 +391,12 @@ class Scorer:
                     "state_bytes": last.state_bytes if last else 0,
                     "rejected_messages": (last.rejected_messages if last else 0)
                     + int(self.faults.earlier_rejected[i]),
+                    # lockstep: ticks the world stepped without this agent's answer while it
+                    # was alive (non-zero: the run is no longer the seed's alone)
+                    "missed_setpoints": int(lt.missed_setpoints[i])
+                    if lt is not None and len(lt.missed_setpoints) == self.n
+                    else 0,
+                    "pose_samples": sum(1 for t in a.poses if t in self.truth_poses),
                 }
             )
             if last is not None:

@@ -230,6 +230,8 @@ class Truth(Message):
     ``poses``: true (x, y, yaw) of each UAV, world frame. ``est``: the flow-deck estimate of
     each UAV in its start frame. ``alive``: whether each agent answers. ``radio``: the
     medium's counters ``[sent, delivered, dropped, oversize_dropped]``. ``final``: last tick.
+    ``missed_setpoints``: per UAV, the ticks so far at which it was alive but the world
+    stepped without its answer (lockstep: a run no longer the seed's).
     """
 
     KIND: ClassVar[int] = 4
@@ -243,6 +245,7 @@ class Truth(Message):
     radio: tuple[int, ...] = (0, 0, 0, 0)
     final: bool = False
     radio_bytes_by_uav: tuple[int, ...] = field(default=())
+    missed_setpoints: tuple[int, ...] = field(default=())
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _float,
@@ -254,6 +257,7 @@ class Truth(Message):
         _list(_int(0, 2**62), 16),
         _bool,
         _list(_int(0, 2**62), MAX_UAVS),
+        _list(_int(0, 2**40), MAX_UAVS),
     )
 
 

@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from agent.onboard import TELEMETRY_EVERY, TELEMETRY_MAP_EVERY
 from tests.conftest import child_env, nanoswarm_cmd, processes_with, read_until, run_cli
 
 TOP_KEYS = {
@@ -110,6 +111,14 @@ def test_that_coverage_grows_and_is_a_share_of_free_space(mission_60s: Any) -> N
     assert series[-1][0] == pytest.approx(60.0)
 
 
+def _log_tails(out: Path) -> str:
+    return "\n".join(
+        f"{f.name}: {f.read_text().strip().splitlines()[-1:]}"
+        for f in sorted((out / "logs").glob("*.log"))
+        if f.read_text().strip()
+    )
+
+
 def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
     summaries = []
     for k in range(2):
@@ -117,10 +126,28 @@ def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
         proc = run_cli(["--duration", "20", "--seed", "4", "--out", str(out)])
         assert proc.returncode == 0, proc.stderr
         s = json.loads((out / "summary.json").read_text())
+        # lockstep: every answer arrived and every pose reached the monitor (ticks 0..200:
+        # a pose every other tick, and one with the maps each second, staggered by id), else
+        # the comparison below is of two different runs
+        got = [(a["missed_setpoints"], a["pose_samples"]) for a in s["per_agent"]]
+        due = [
+            sum(t % TELEMETRY_EVERY == 0 or (t + i) % TELEMETRY_MAP_EVERY == 0 for t in range(201))
+            for i in range(3)
+        ]
+        assert got == [(0, d) for d in due], _log_tails(out)
         for key in ("wall_seconds", "realtime_factor", "wall_phases"):
             s.pop(key)
         summaries.append(s)
-    assert summaries[0] == summaries[1]
+    differ = {k for k in summaries[0] if summaries[0][k] != summaries[1][k]}
+    assert not differ, (
+        {k: (summaries[0][k], summaries[1][k]) for k in differ if k != "per_agent"},
+        [
+            {k: (a[k], b[k]) for k in a if a[k] != b[k]}
+            for a, b in zip(summaries[0]["per_agent"], summaries[1]["per_agent"], strict=True)
+        ],
+        _log_tails(tmp_path / "s0"),
+        _log_tails(tmp_path / "s1"),
+    )
 
 
 def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> None:

@@ -7,6 +7,9 @@ same seed gives the same run); at ``speed > 0`` it paces ticks at ``speed`` time
 and applies whatever answers arrived. An agent is live while its liveliness token exists;
 a dead or frozen one is noticed within the link lease (about 1 s) and no longer waited for;
 one whose token comes back (a frozen process resumed, a restarted one) is waited for again.
+In lockstep a frame not answered within half a second is sent again (an agent answers a
+repeated tick from its cache), and a live agent is waited for up to 30 s: a loaded machine
+slows the run but does not change it.
 
 ``--faults FILE`` applies the schedule's radio faults and sensor dropouts (the launcher applies
 the process faults). When an agent's token comes back after a scheduled restart, the world
@@ -39,7 +42,13 @@ from world.sim import SimParams, Simulation
 from world.worldfile import World, WorldError, load_world
 
 READY_TIMEOUT_S = 60.0
-LOCKSTEP_ANSWER_TIMEOUT_S = 2.0
+#: lockstep: how long the world waits for a live agent's answer before stepping without it.
+#: A dead or frozen agent's token goes within the lease (~1 s) and ends the wait sooner; an
+#: agent that is alive but slow (a loaded machine) is waited for, so the run stays the seed's.
+LOCKSTEP_ANSWER_TIMEOUT_S = 30.0
+#: lockstep: a frame not answered within this is sent again (a frame published before the
+#: router knew the agent's subscriber is lost; the agent answers a repeat from its cache)
+LOCKSTEP_RESEND_S = 0.5
 FINAL_ACK_TIMEOUT_S = 5.0
 
 
@@ -177,6 +186,7 @@ def run_world(
         t_a = time.perf_counter()
         reading = sim.sense()
         live_ids = [i for i in range(n_agents) if alive[i]]
+        sent: dict[int, bytes] = {}
         for i in live_ids if crtp is None else ():
             frame = SensorFrame(
                 tick=tick,
@@ -186,7 +196,8 @@ def run_world(
                 est=(float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2])),
                 radio=tuple(reading.inbox[i]),
             )
-            sensor_pubs[i].put(frame.encode())
+            sent[i] = frame.encode()
+            sensor_pubs[i].put(sent[i])
         if crtp is not None:
             for i, link in enumerate(crtp):
                 link.feed(reading.ranges_mm[i], reading.est[i], float(sim.heights[i]))
@@ -195,18 +206,31 @@ def run_world(
         timing["sense_publish_s"] += t_b - t_a
         # collect the answers — the final tick's too, so that every agent has finished it
         pending = set(live_ids) if crtp is None else set()
-        if speed > 0 and not final:
-            tick_deadline = t_start + (tick + 1) * params.dt / speed
-        else:
+        lockstep = speed <= 0 or final
+        if lockstep:
             tick_deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
+        else:
+            tick_deadline = t_start + (tick + 1) * params.dt / speed
+        resend_at = time.monotonic() + LOCKSTEP_RESEND_S
         while pending and not stop.is_set():
-            remaining = tick_deadline - time.monotonic()
-            if remaining <= 0:
+            now = time.monotonic()
+            if now >= tick_deadline:
+                if lockstep:
+                    print(
+                        f"world: tick {tick}: no answer from {sorted(pending)} in "
+                        f"{LOCKSTEP_ANSWER_TIMEOUT_S:.0f} s, stepping without",
+                        file=sys.stderr,
+                    )
                 break
+            if lockstep and now >= resend_at:
+                for i in pending & sent.keys():
+                    sensor_pubs[i].put(sent[i])
+                resend_at = now + LOCKSTEP_RESEND_S
             try:
-                kind, item = ev.q.get(timeout=remaining)
+                wait = min(tick_deadline, resend_at) - now if lockstep else tick_deadline - now
+                kind, item = ev.q.get(timeout=max(wait, 0.0))
             except queue.Empty:
-                break
+                continue
             if kind == "alive":
                 handle_alive(*item)  # type: ignore[misc]
                 pending &= {i for i in range(n_agents) if alive[i]}
@@ -327,6 +351,7 @@ def truth_message(
         radio=(*sim.medium.counters(), int(rejected)),
         final=final,
         radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
+        missed_setpoints=tuple(int(m) for m in sim.missed_setpoints),
     )
 
 
