@@ -107,11 +107,14 @@ def _traversable(
     occ = grid <= occupied_threshold
     if not occ.any():
         return free
+    ends, ahead = _wall_ends_and_directions(occ)
+    if END_EXTEND_CELLS > 0 and len(ends[0]):
+        occ = occ | extend_wall_ends(grid, ends, ahead, free_threshold, END_EXTEND_CELLS)
     trav: BoolGrid = free & ~within(occ, inflate_m + 1e-9, cell_m)
-    if END_EXTRA_M > 0.0:
-        ends = wall_ends(occ)
-        if ends.any():
-            trav &= ~within(ends, inflate_m + END_EXTRA_M + 1e-9, cell_m)
+    if END_EXTRA_M > 0.0 and len(ends[0]):
+        end_mask = np.zeros_like(occ)
+        end_mask[ends] = True
+        trav &= ~within(end_mask, inflate_m + END_EXTRA_M + 1e-9, cell_m)
     return trav
 
 
@@ -153,6 +156,15 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
 END_EXTRA_M = 0.05
 
 
+#: cells [10 cm] a mapped wall is continued beyond its end through cells the map does not
+#: believe free, for planning (see `extend_wall_ends`); 0: off. Measured in-process, paper
+#: mission seeds 0-59, off / 3 / 5: wall contacts 8 / 4 / 4 (all at door-jamb ends), every
+#: seed >= 95 % (worst 97.6 / 98.1 / 95.8 %), t90 median 121.5 / 119 / 123.5 s, agents above
+#: 10 cm ATE 2 / 1 / 1 of 180; four other plans (4 UAVs, 240 s, seeds 0-5), off / 3: mean
+#: coverage 88.6 / 87.9 %, wall contacts 6 / 6, UAV contacts 7 / 3.
+END_EXTEND_CELLS = 3
+
+
 def wall_ends(occ: BoolGrid, radius: int = 3) -> BoolGrid:
     """Occupied cells at the end of a mapped wall: the occupied cells within ``radius``
     cells lie mostly to one side (their centroid is more than a cell away).
@@ -161,6 +173,17 @@ def wall_ends(occ: BoolGrid, radius: int = 3) -> BoolGrid:
     decimetres often map free, and the door looks wider than it is. Planning keeps an
     extra ``END_EXTRA_M`` from wall ends.
     """
+    (rows, cols), _ = _wall_ends_and_directions(occ, radius)
+    out: BoolGrid = np.zeros_like(occ)
+    out[rows, cols] = True
+    return out
+
+
+def _wall_ends_and_directions(
+    occ: BoolGrid, radius: int = 3
+) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
+    """The `wall_ends` cells as ``(rows, cols)`` and, per end, the unit ``(drow, dcol)``
+    pointing away from the wall's body (from the centroid of its neighbours, through it)."""
     # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
     r = np.arange(-radius, radius + 1)
     dr, dc = np.meshgrid(r, r, indexing="ij")
@@ -170,9 +193,38 @@ def wall_ends(occ: BoolGrid, radius: int = 3) -> BoolGrid:
     padded = np.pad(occ, radius)
     win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
     cnt = win.sum(axis=1)
-    off = np.hypot(win @ dc, win @ dr) / cnt  # the centroid's offset [cells]; cnt >= 1
-    out: BoolGrid = np.zeros_like(occ)
-    out[rows, cols] = (cnt >= 3) & (off > 1.0)
+    vec = np.stack([win @ dr, win @ dc], axis=1) / cnt[:, None]  # the centroid; cnt >= 1
+    off = np.hypot(vec[:, 0], vec[:, 1])
+    end = (cnt >= 3) & (off > 1.0)
+    ahead: FloatArray = -vec[end] / off[end, None]
+    return (rows[end], cols[end]), ahead
+
+
+def extend_wall_ends(
+    grid: U8Grid,
+    ends: tuple[NDArray[np.intp], NDArray[np.intp]],
+    ahead: FloatArray,
+    free_threshold: int,
+    max_cells: int,
+) -> BoolGrid:
+    """Cells continuing each wall end straight ahead, up to ``max_cells``, while the map does
+    not believe them free (below ``free_threshold``): a wall seen edge-on (a door jamb) maps
+    short, its last decimetres grey, and the path through the door otherwise grazes its
+    true end. A continuation stops at the first free cell (the door itself) or the map's
+    edge. ``ends`` and ``ahead`` as `_wall_ends_and_directions` gives them.
+    """
+    out: BoolGrid = np.zeros(grid.shape, dtype=bool)
+    rows, cols = ends
+    going = np.ones(len(rows), dtype=bool)
+    for k in range(1, max_cells + 1):
+        r = np.rint(rows + k * ahead[:, 0]).astype(np.intp)
+        c = np.rint(cols + k * ahead[:, 1]).astype(np.intp)
+        inside = (r >= 0) & (r < grid.shape[0]) & (c >= 0) & (c < grid.shape[1])
+        going &= inside
+        going[going] &= grid[r[going], c[going]] < free_threshold
+        if not going.any():
+            break
+        out[r[going], c[going]] = True
     return out
 
 

@@ -19,8 +19,10 @@ from agent.coverage import (
     time_step,
 )
 from agent.target import (
+    _wall_ends_and_directions,
     candidate_mask,
     choose_target,
+    extend_wall_ends,
     frontier_mask,
     line_of_sight,
     needs_retarget,
@@ -264,6 +266,31 @@ def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> No
     assert ends[20, 5] and ends[20, 29]
     assert not ends[20, 10:25].any()
     assert not ends[~occ].any()
+
+
+def test_that_a_jamb_mapped_short_is_continued_through_grey_cells_up_to_the_door() -> None:
+    # a jamb along row 20 from column 5; its true end at column 29, but the map holds its last
+    # three cells grey (beams seldom meet a jamb edge-on); beyond, the door maps free
+    g = np.full((40, 40), 255, dtype=np.uint8)
+    g[20, 5:27] = 0
+    g[20, 27:30] = 140
+    occ = g <= 90
+    ends = tuple(np.nonzero(wall_ends(occ)))
+    assert sorted(zip(*ends, strict=True)) == [(20, 5), (20, 26)]
+    cells, ahead = _wall_ends_and_directions(occ)
+    ext = extend_wall_ends(g, cells, ahead, free_threshold=180, max_cells=5)
+    # continued exactly over the grey cells, not into the free door, not off the other end
+    assert sorted(zip(*np.nonzero(ext), strict=True)) == [(20, 27), (20, 28), (20, 29)]
+    # planning keeps its clearance from the true end: a free cell 0.1 m past it and 0.1 m to
+    # the side is no longer traversable
+    trav = traversable_mask(g, 0.1, inflate_m=0.2)
+    assert not trav[21, 29] and not trav[19, 30]
+    assert trav[21, 33]  # 0.4 m past the true end: open
+    # a wall ending in free space is not continued
+    g2 = np.full((40, 40), 255, dtype=np.uint8)
+    g2[20, 5:27] = 0
+    cells2, ahead2 = _wall_ends_and_directions(g2 <= 90)
+    assert not extend_wall_ends(g2, cells2, ahead2, 180, 5).any()
 
 
 def test_that_within_is_the_distance_transform_thresholded() -> None:
