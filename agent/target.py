@@ -8,7 +8,7 @@ Coupling to SLAM: a cell is a *candidate* camera point only when the SLAM map be
 free (value ≥ ``free_threshold``) and the UAV can reach it through known free space. The UAV
 flies in the *traversable* set: free cells farther than ``inflate_m`` from any cell the map
 believes occupied (value ≤ ``occupied_threshold``). Its *reachable* set is the 8-connected
-component of the traversable set that holds the UAV (``scipy.ndimage.label``). Candidates are
+component of the traversable set that holds the UAV (`agent.grid.label`). Candidates are
 the free cells of the UAV's 4-connected free component lying within ``inflate_m`` plus one
 cell of the reachable set, so cells along walls, which the camera sees from the reachable set,
 count too. Unknown space is never a candidate: the swarm moves into what it has mapped, and
@@ -16,9 +16,9 @@ from there SLAM maps further. Where the mapped space has all been seen, `frontie
 says which candidates border unexplored map (a door, the end of the beams' reach): the
 explorer then looks there (see `agent.explorer`).
 
-Path planning is Dijkstra on the 8-connected traversable grid (``scipy.sparse.csgraph``, the
-graph built from shifted index arrays), followed by line-of-sight string pulling. Line of
-sight samples a segment at a quarter-cell spacing against a bool mask.
+Path planning is Dijkstra on the 8-connected traversable grid (`agent.grid.path_lengths`, a
+wavefront at a time), followed by line-of-sight string pulling. Line of sight samples a
+segment at a quarter-cell spacing against a bool mask.
 """
 
 from __future__ import annotations
@@ -28,17 +28,13 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+
+from agent.grid import descend, label, path_lengths
 
 BoolGrid = NDArray[np.bool_]
 U8Grid = NDArray[np.uint8]
 FloatArray = NDArray[np.float64]
 XY = Sequence[float] | FloatArray
-
-_EIGHT = np.ones((3, 3), dtype=bool)
-_FOUR = ndimage.generate_binary_structure(2, 1)
 
 
 # --------------------------------------------------------------------------- masks
@@ -263,7 +259,7 @@ def reachable_mask(
     seed = snap_to_mask(trav, uav_xy, cell_m, snap_m)
     if seed is None:
         return np.zeros_like(trav)
-    labels, _ = ndimage.label(trav, structure=_EIGHT)
+    labels, _ = label(trav, 8)
     out: BoolGrid = labels == labels[seed]
     return out
 
@@ -294,7 +290,7 @@ def candidate_mask(
         gk = (_grid_key(grid), cell_m, free_threshold, occupied_threshold, inflate_m)
         labels8 = _memo_get(("label8", *gk))
         if labels8 is None:
-            labels8, _ = ndimage.label(trav, structure=_EIGHT)
+            labels8, _ = label(trav, 8)
             _memo_put(("label8", *gk), labels8)
         assert isinstance(labels8, np.ndarray)
         comp = int(labels8[seed])
@@ -307,7 +303,7 @@ def candidate_mask(
     if not reachable.any():
         return np.zeros_like(reachable)
     free = grid >= free_threshold
-    labels, _ = ndimage.label(free, structure=_FOUR)
+    labels, _ = label(free, 4)
     comps = np.unique(labels[reachable])
     comps = comps[comps > 0]
     near = within(reachable, inflate_m + cell_m + 1e-9, cell_m)
@@ -358,62 +354,43 @@ def frontier_mask(
 # --------------------------------------------------------------------------- graph
 
 
-def _grid_graph(trav: BoolGrid, cell_m: float) -> tuple[csr_matrix, NDArray[np.intp]]:
-    """Sparse symmetric 8-neighbour graph on the traversable cells.
-
-    Node k is the k-th traversable cell in row-major order; the returned ``(rows, cols)``
-    array maps cells to node ids (−1 off the graph). Edge weights are centre distances [m];
-    the edges come from four shifted copies of the mask (E, S, SE, SW), no loop over cells,
-    and a diagonal edge needs both cells it cuts past traversable (no corner squeeze).
-    """
-    size_r, size_c = trav.shape
-    ids = np.full(trav.shape, -1, dtype=np.intp)
-    n = int(trav.sum())
-    ids[trav] = np.arange(n)
-    src: list[NDArray[np.intp]] = []
-    dst: list[NDArray[np.intp]] = []
-    wts: list[FloatArray] = []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r0, r1 = 0, size_r - dr
-        c0, c1 = max(0, -dc), size_c - max(0, dc)
-        ok = trav[r0:r1, c0:c1] & trav[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
-        if dr and dc:
-            ok &= trav[r0:r1, c0 + dc : c1 + dc] & trav[r0 + dr : r1 + dr, c0:c1]
-        s = ids[r0:r1, c0:c1][ok]
-        t = ids[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok]
-        src.append(s)
-        dst.append(t)
-        wts.append(np.full(s.size, math.hypot(dr, dc) * cell_m))
-    g = csr_matrix((np.concatenate(wts), (np.concatenate(src), np.concatenate(dst))), shape=(n, n))
-    return g, ids
-
-
-def distance_field(
-    trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]
-) -> tuple[FloatArray, NDArray[np.intp]]:
-    """Shortest 8-connected path length [m] from traversable cell ``start_rc`` to every cell.
-
-    Returns the ``(rows, cols)`` distances (``inf`` where unreachable) and the predecessor
-    of every cell as a flat cell index ``row·cols + col`` (−1 for none / the start).
-    """
+def distance_field(trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]) -> FloatArray:
+    """Shortest 8-connected path length [m] from traversable cell ``start_rc`` to every cell
+    (``inf`` where unreachable); see `agent.grid.path_lengths`. Memoised: choose_target and
+    plan_path search from the same cell in one tick."""
     key = ("dist", _grid_key(trav), cell_m, int(start_rc[0]), int(start_rc[1]))
     hit = _memo_get(key)
-    if hit is not None:  # choose_target and plan_path search from the same cell in one tick
-        assert isinstance(hit, tuple)
-        return hit[0].copy(), hit[1].copy()
-    g, ids = _grid_graph(trav, cell_m)
-    node_cells = np.flatnonzero(trav)
-    dist_n, pred_n = dijkstra(
-        g, directed=False, indices=int(ids[start_rc]), return_predecessors=True
-    )
-    dist = np.full(trav.size, np.inf)
-    dist[node_cells] = dist_n
-    pred = np.full(trav.size, -1, dtype=np.intp)
-    has = pred_n >= 0
-    pred[node_cells[has]] = node_cells[pred_n[has]]
-    dist2d = dist.reshape(trav.shape)
-    _memo_put(key, (dist2d.copy(), pred.copy()))
-    return dist2d, pred
+    if isinstance(hit, np.ndarray):
+        return hit.copy()
+    dist: FloatArray = path_lengths(trav, (int(start_rc[0]), int(start_rc[1]))) * cell_m
+    _memo_put(key, dist.copy())
+    return dist
+
+
+def _spill(dist: FloatArray, radius_m: float, cell_m: float) -> FloatArray:
+    """``dist`` [m] carried off its finite cells: a cell within ``radius_m`` of finite cells
+    gets the least, over them, of their value plus the straight offset to them (finite cells
+    keep theirs; cells farther away stay ``inf``). Gathered for the cells that need it only,
+    all offsets of the disk at once."""
+    reach = int(radius_m / cell_m)
+    offs = [
+        (dr, dc, math.hypot(dr, dc) * cell_m)
+        for dr in range(-reach, reach + 1)
+        for dc in range(-reach, reach + 1)
+        if (dr or dc) and math.hypot(dr, dc) * cell_m <= radius_m
+    ]
+    out = dist.copy()
+    finite = np.isfinite(dist)
+    if not offs or not finite.any():
+        return out
+    rows, cols = dist.shape
+    pad = np.full((rows + 2 * reach, cols + 2 * reach), np.inf)
+    pad[reach : reach + rows, reach : reach + cols] = dist
+    r, c = np.nonzero(~finite & within(finite, radius_m, cell_m))
+    dr, dc, dd = (np.asarray(v) for v in zip(*offs, strict=True))
+    via = pad[r[:, None] + reach + dr, c[:, None] + reach + dc] + dd
+    out[r, c] = via.min(axis=1)
+    return out
 
 
 def geodesic_distance(
@@ -428,18 +405,16 @@ def geodesic_distance(
 ) -> FloatArray:
     """Distance [m] through traversable space from ``from_xy`` to every cell.
 
-    Cells outside the traversable set (e.g. along walls) get the distance of their nearest
-    reachable cell plus the straight offset to it; ``inf`` when nothing is reachable.
+    Cells outside the traversable set within ``inflate_m`` plus one cell of it (the cells
+    along walls that may be camera points, see `candidate_mask`) get the least, over the
+    reachable cells that near, of their distance plus the straight offset; farther cells and
+    everything when nothing is reachable: ``inf``.
     """
     trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
     seed = snap_to_mask(trav, from_xy, cell_m, snap_m)
     if seed is None:
         return np.full(grid.shape, np.inf)
-    dist, _ = distance_field(trav, cell_m, seed)
-    reach = np.isfinite(dist)
-    edt, idx = ndimage.distance_transform_edt(~reach, return_indices=True)
-    out: FloatArray = dist[idx[0], idx[1]] + edt * cell_m
-    return out
+    return _spill(distance_field(trav, cell_m, seed), inflate_m + cell_m + 1e-9, cell_m)
 
 
 # --------------------------------------------------------------------------- target
@@ -670,14 +645,11 @@ def plan_path(
     if s is None or g is None:
         return None
     size_c = trav.shape[1]
-    dist, pred = distance_field(trav, cell_m, s)
-    if not np.isfinite(dist[g]):
+    dist = distance_field(trav, cell_m, s)
+    back = descend(trav, dist, g, cell_m)
+    if not back:
         return None
-    chain = [g[0] * size_c + g[1]]
-    start_id = s[0] * size_c + s[1]
-    while chain[-1] != start_id:
-        chain.append(int(pred[chain[-1]]))  # finite distance: the chain reaches the start
-    ids = np.asarray(chain[::-1])
+    ids = np.asarray([r * size_c + c for r, c in back[::-1]])
     size = trav.shape[0]
     cells = np.stack(
         [(ids % size_c - size / 2 + 0.5) * cell_m, (ids // size_c - size / 2 + 0.5) * cell_m],

@@ -24,6 +24,7 @@ from agent.target import (
     choose_target,
     extend_wall_ends,
     frontier_mask,
+    geodesic_distance,
     line_of_sight,
     needs_retarget,
     next_waypoint,
@@ -171,6 +172,23 @@ def test_that_geodesic_distance_prefers_the_room_you_are_in() -> None:
     geo = choose_target(m, g, CELL, 110, cam, None, uav, 0.0, 1.0, 0.0, geodesic=True)
     assert straight == pytest.approx(_xy(40, 53))  # the paper's straight distance
     assert geo == pytest.approx(_xy(40, 38))  # through free space the door is far
+
+
+def test_that_cells_along_a_wall_get_the_geodesic_distance_of_the_free_cells_beside_them() -> None:
+    g = _box_room(30, 70, 30, 70)
+    uav = _xy(50, 50)
+    d = geodesic_distance(g, CELL, uav)
+    trav = traversable_mask(g, CELL)
+    # inside the traversable set: the path length; beside it (the wall's margin, where the
+    # camera may look): the least of a reachable cell's length plus the straight offset
+    assert d[50, 50] == 0.0
+    assert np.isfinite(d[trav]).all()
+    margin = ~trav & (g == FREE)
+    assert np.isfinite(d[margin]).all()
+    r, c = 50, 30  # beside the left wall, two cells from the first traversable one
+    assert not trav[r, c] and not trav[r, 31] and trav[r, 32]
+    assert d[r, c] == pytest.approx(d[r, 32] + 2 * CELL, abs=1e-9)
+    assert np.isinf(d[10, 10])  # far outside the room
 
 
 def test_that_retarget_when_point_enters_footprint_or_becomes_invalid() -> None:

@@ -1,0 +1,193 @@
+"""Connected components and shortest path lengths on a bool grid, in numpy.
+
+The planner's two graph algorithms (`agent.target`), on ``[row, col]`` masks:
+
+- `label`: the 4- or 8-connected components of a mask, numbered 1, 2, … in the raster order
+  of their first cell (the numbering of ``scipy.ndimage.label``). It works on row runs, not
+  cells: the runs of every row at once (one comparison of the flattened grid with itself
+  shifted), the runs of consecutive rows that touch (two ``searchsorted``), then the
+  components of that small run graph by union-find.
+- `path_lengths`: the shortest 8-connected path length [cells] from one cell to every cell
+  of the mask. A straight step is 1, a diagonal one √2, and a diagonal step needs both cells
+  it cuts past in the mask (no squeezing between two cells that touch at a corner). It is
+  Dijkstra settling a whole wavefront at a time: every open cell whose tentative length is
+  below the least open length plus 1 (the shortest step) is already final, so a batch of
+  them is settled and relaxes its eight neighbours in one vectorised step (one batch per
+  cell of path length, a few dozen per plan). `descend` walks back from a goal along the
+  neighbours its length came through.
+
+The agent used SciPy's ``ndimage.label`` and ``csgraph.dijkstra`` for these; the results
+are the same (the tests compare them), and an agent process no longer imports SciPy, which
+was 36 MB of its ~65 MB resident memory. No I/O; all functions are pure.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+BoolGrid = NDArray[np.bool_]
+FloatArray = NDArray[np.float64]
+
+#: the eight steps as (drow, dcol): straight first, then diagonal
+STEPS = ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
+_LENGTHS = np.array([math.hypot(dr, dc) for dr, dc in STEPS])
+_OPPOSITE = np.array([STEPS.index((-dr, -dc)) for dr, dc in STEPS])
+
+
+def label(mask: BoolGrid, connectivity: int = 8) -> tuple[NDArray[np.int32], int]:
+    """The connected components of ``mask``: ``(labels, count)``.
+
+    ``connectivity`` 4 joins cells sharing a side, 8 also cells sharing a corner.
+    ``labels`` is 0 off the mask and 1 … ``count`` on it, numbered in the raster order of
+    each component's first cell.
+    """
+    if connectivity not in (4, 8):
+        raise ValueError(f"connectivity must be 4 or 8, not {connectivity}")
+    m = np.asarray(mask, dtype=bool)
+    rows, cols = m.shape
+    # each row with a False cell after it, flattened behind one False cell: along that line
+    # run starts and ends alternate, each row's runs in order
+    width = cols + 1
+    line = np.zeros(rows * width + 1, dtype=bool)
+    line[1:].reshape(rows, width)[:, :cols] = m
+    change = np.flatnonzero(line[1:] != line[:-1])
+    start_key, end_key = change[0::2], change[1::2]  # flat index in the (rows, width) grid
+    n = start_key.size
+    if n == 0:
+        return np.zeros((rows, cols), dtype=np.int32), 0
+    run_row = start_key // width
+    start = start_key - run_row * width
+    end = end_key - run_row * width
+    # runs i (row r − 1) and j (row r) touch when start_i < end_j + g and start_j < end_i + g,
+    # g = 1 for 8-connectivity; the keys are sorted over all runs
+    g = 1 if connectivity == 8 else 0
+    lo = np.searchsorted(end_key, start_key - width - g, side="right")
+    hi = np.searchsorted(start_key, end_key - width + g, side="left")
+    count = np.maximum(hi - lo, 0)
+    first = np.cumsum(count) - count
+    j = np.repeat(np.arange(n), count)
+    i = np.arange(int(count.sum())) - np.repeat(first - lo, count)
+    # union-find over the touching pairs (a few hundred runs: plain Python is quickest);
+    # every root is the least run id of its component
+    parent = list(range(n))
+    for a, b in zip(i.tolist(), j.tolist(), strict=True):
+        while parent[a] != a:
+            parent[a] = a = parent[parent[a]]
+        while parent[b] != b:
+            parent[b] = b = parent[parent[b]]
+        if a < b:
+            parent[b] = a
+        elif b < a:
+            parent[a] = b
+    for k in range(n):
+        parent[k] = parent[parent[k]]  # roots come first: one pass flattens every chain
+    lab = np.asarray(parent)
+    is_root = lab == np.arange(n)
+    number = np.cumsum(is_root, dtype=np.int32)[lab]  # 1, 2, … in order of least run id
+    # paint: the flat grid is alternately gaps (0) and runs (their number)
+    bounds = np.empty(2 * n + 2, dtype=np.intp)
+    bounds[0], bounds[-1] = 0, rows * cols
+    bounds[1:-1:2] = run_row * cols + start
+    bounds[2:-1:2] = run_row * cols + end
+    values = np.zeros(2 * n + 1, dtype=np.int32)
+    values[1::2] = number
+    out = np.repeat(values, np.diff(bounds)).reshape(rows, cols)
+    return out, int(is_root.sum())
+
+
+def _neighbours(pad: BoolGrid) -> NDArray[np.intp]:
+    """``(8, cells)``: the flat index the step `STEPS`[k] leads to from each cell of the
+    padded mask, or 0 (a border cell, never in the mask) where the step leaves the mask or
+    is a diagonal cutting past a cell off it."""
+    rows, cols = pad.shape[0] - 2, pad.shape[1] - 2
+    inner = pad[1:-1, 1:-1]
+    index = np.arange(pad.size).reshape(pad.shape)
+    out = np.zeros((len(STEPS), pad.size), dtype=np.intp)
+    for k, (dr, dc) in enumerate(STEPS):
+        ok = inner & pad[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+        if dr and dc:
+            ok &= pad[1 + dr : 1 + dr + rows, 1 : 1 + cols]
+            ok &= pad[1 : 1 + rows, 1 + dc : 1 + dc + cols]
+        target = index[1 + dr : 1 + dr + rows, 1 + dc : 1 + dc + cols]
+        out[k].reshape(pad.shape)[1:-1, 1:-1] = np.where(ok, target, 0)
+    return out
+
+
+def path_lengths(mask: BoolGrid, start: tuple[int, int]) -> FloatArray:
+    """Shortest path length [cells] from cell ``start`` to every cell through ``mask``.
+
+    8-connected: straight steps 1, diagonal √2, a diagonal only with both cells it cuts
+    past in the mask. ``inf`` where unreachable (and everywhere when ``start`` is off the
+    mask). Exact: the same lengths as Dijkstra (see the module docstring for how).
+    """
+    m = np.asarray(mask, dtype=bool)
+    rows, cols = m.shape
+    r0, c0 = start
+    if not (0 <= r0 < rows and 0 <= c0 < cols and m[r0, c0]):
+        return np.full((rows, cols), np.inf)
+    pad = np.zeros((rows + 2, cols + 2), dtype=bool)
+    pad[1:-1, 1:-1] = m
+    nbr = _neighbours(pad)
+    dist = np.full(pad.size, np.inf)
+    dist[0] = -np.inf  # where a blocked step leads: never improved
+    is_open = np.zeros(pad.size, dtype=bool)
+    slot = np.zeros(pad.size, dtype=np.intp)
+    s = (r0 + 1) * (cols + 2) + c0 + 1
+    dist[s] = 0.0
+    is_open[s] = True
+    frontier = np.array([s])
+    step = _LENGTHS[:, None]
+    while frontier.size:
+        d = dist[frontier]
+        final = d < d.min() + (1.0 - 1e-9)  # below the least open length + the shortest step
+        batch = frontier[final]
+        frontier = frontier[~final]
+        is_open[batch] = False
+        nb = nbr[:, batch]
+        nd = dist[batch] + step
+        better = nd < dist[nb]
+        nb, nd = nb[better], nd[better]
+        np.minimum.at(dist, nb, nd)
+        fresh = nb[~is_open[nb]]
+        slot[fresh] = np.arange(fresh.size)  # a cell reached from two of the batch: once
+        fresh = fresh[slot[fresh] == np.arange(fresh.size)]
+        is_open[fresh] = True
+        frontier = np.concatenate([frontier, fresh])
+    out: FloatArray = dist.reshape(rows + 2, cols + 2)[1:-1, 1:-1].copy()
+    return out
+
+
+def descend(
+    mask: BoolGrid, lengths: FloatArray, goal: tuple[int, int], cell: float = 1.0
+) -> list[tuple[int, int]]:
+    """The shortest path's cells from ``goal`` back to the start of ``lengths``
+    (`path_lengths` on the same ``mask``, scaled by ``cell``: pass the cell side when the
+    lengths are in metres), goal first: from each cell, the neighbour its length comes
+    through (of equally short ones the first in `STEPS` order). Empty when ``goal`` is
+    unreached."""
+    rows, cols = lengths.shape
+    r, c = goal
+    if not math.isfinite(float(lengths[r, c])):
+        return []
+    cells = [(r, c)]
+    here = float(lengths[r, c])
+    while here > 0.0:
+        best: tuple[float, int, int] | None = None
+        for (dr, dc), w in zip(STEPS, (_LENGTHS * cell).tolist(), strict=True):
+            pr, pc = r - dr, c - dc
+            if not (0 <= pr < rows and 0 <= pc < cols and mask[pr, pc]):
+                continue
+            if dr and dc and not (mask[r - dr, c] and mask[r, c - dc]):
+                continue
+            via = float(lengths[pr, pc]) + w
+            if best is None or via < best[0]:
+                best = (via, pr, pc)
+        # a finite length came from a neighbour
+        assert best is not None and best[0] <= here + 1e-9 * cell
+        _, r, c = best
+        cells.append((r, c))
+        here = float(lengths[r, c])
+    return cells
