@@ -369,16 +369,17 @@ def distance_field(trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]) -> 
 
 def _spill(dist: FloatArray, radius_m: float, cell_m: float) -> FloatArray:
     """``dist`` [m] carried off its finite cells: a cell within ``radius_m`` of finite cells
-    gets the least, over them, of their value plus the straight offset to them (finite cells
-    keep theirs; cells farther away stay ``inf``). Gathered for the cells that need it only,
-    all offsets of the disk at once."""
+    gets the value of the nearest one (straight distance; of equally near ones the first by
+    row, then column offset) plus the straight offset to it, as a Euclidean feature
+    transform would give; finite cells keep theirs, cells farther away stay ``inf``.
+    Gathered for the cells that need it only, all offsets of the disk at once."""
     reach = int(radius_m / cell_m)
-    offs = [
-        (dr, dc, math.hypot(dr, dc) * cell_m)
+    offs = sorted(
+        (math.hypot(dr, dc) * cell_m, dr, dc)
         for dr in range(-reach, reach + 1)
         for dc in range(-reach, reach + 1)
         if (dr or dc) and math.hypot(dr, dc) * cell_m <= radius_m
-    ]
+    )
     out = dist.copy()
     finite = np.isfinite(dist)
     if not offs or not finite.any():
@@ -387,9 +388,10 @@ def _spill(dist: FloatArray, radius_m: float, cell_m: float) -> FloatArray:
     pad = np.full((rows + 2 * reach, cols + 2 * reach), np.inf)
     pad[reach : reach + rows, reach : reach + cols] = dist
     r, c = np.nonzero(~finite & within(finite, radius_m, cell_m))
-    dr, dc, dd = (np.asarray(v) for v in zip(*offs, strict=True))
-    via = pad[r[:, None] + reach + dr, c[:, None] + reach + dc] + dd
-    out[r, c] = via.min(axis=1)
+    dd, dr, dc = (np.asarray(v) for v in zip(*offs, strict=True))
+    via = pad[r[:, None] + reach + dr, c[:, None] + reach + dc]
+    k = np.argmax(np.isfinite(via), axis=1)  # the nearest finite cell (offsets sorted)
+    out[r, c] = via[np.arange(r.size), k] + dd[k]
     return out
 
 
@@ -406,9 +408,11 @@ def geodesic_distance(
     """Distance [m] through traversable space from ``from_xy`` to every cell.
 
     Cells outside the traversable set within ``inflate_m`` plus one cell of it (the cells
-    along walls that may be camera points, see `candidate_mask`) get the least, over the
-    reachable cells that near, of their distance plus the straight offset; farther cells and
-    everything when nothing is reachable: ``inf``.
+    along walls that may be camera points, see `candidate_mask`) get the distance of their
+    nearest reachable cell plus the straight offset to it; farther cells, and everything
+    when nothing is reachable: ``inf``. (The least reachable distance plus offset instead
+    made cells along walls nearer: in-process, paper mission seeds 60-119, wall contacts
+    4 -> 7 and agents above 10 cm ATE 1 -> 5.)
     """
     trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
     seed = snap_to_mask(trav, from_xy, cell_m, snap_m)
