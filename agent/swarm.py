@@ -160,10 +160,26 @@ class Swarm:
     def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
         """Take in this tick's radio packets; malformed ones are counted and dropped."""
         poses = decode_poses(packets)  # most of the traffic, decoded at once
+        neighbours = self.neighbours
         for data, pose in zip(packets, poses, strict=True):
             if pose is not None:
-                if pose[0] != self.uav:
-                    self._take_pose(pose[0], (pose[1], pose[2], pose[3]), tick)
+                j = pose[0]
+                if j == self.uav:
+                    continue
+                xyt = (pose[1], pose[2], pose[3])
+                # the usual case inline (63 a tick for each of 64 UAVs): a fresh pose that
+                # moved no farther than a UAV can fly, which `_restarted` would pass
+                nb = neighbours.get(j)
+                if nb is not None and nb.pose is not None:
+                    ticks, last = tick - nb.pose_tick, nb.pose
+                    if (
+                        0 < ticks <= POSE_FRESH_TICKS
+                        and math.hypot(xyt[0] - last[0], xyt[1] - last[1])
+                        <= JUMP_M + MAX_STEP_M * ticks
+                    ):
+                        nb.pose, nb.pose_tick = xyt, tick
+                        continue
+                self._take_pose(j, xyt, tick)
                 continue
             try:
                 pkt = decode_radio(data)
