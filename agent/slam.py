@@ -35,6 +35,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numpy.random import Generator, default_rng  # at import: agents fork after it
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
@@ -353,7 +354,7 @@ def match_scan(
     cell_m: float,
     points_body: FloatArray,
     start_pose: tuple[float, ...],
-    rng: np.random.Generator,
+    rng: Generator,
     sigma_xy_m: float = 0.1,
     sigma_theta_rad: float = math.radians(20.0),
     n_steps: int = 1000,
@@ -644,7 +645,7 @@ class FourBeamSlam:
         self.n_steps, self.batch, self.interp = n_steps, batch, interp
         self.warmup, self.match_every, self.min_points = warmup, match_every, min_points
         self.gain, self.accept_margin = gain, accept_margin
-        self.rng = np.random.default_rng(seed)
+        self.rng = default_rng(seed)
         self.correction: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.ticks = 0
