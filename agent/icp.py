@@ -388,7 +388,7 @@ def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> Wall
     d2 = _sq_dists(Q_, Q_)
     j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
     d = np.sqrt(np.take_along_axis(d2, j, axis=1))
-    spacing = _median(d[:, 1])
+    spacing = float(np.median(d[:, 1]))
     src = np.repeat(np.arange(n), kk - 1)
     dst = j[:, 1:].reshape(-1)
     ok = d[:, 1:].reshape(-1) <= max_link * spacing
@@ -402,14 +402,6 @@ def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> Wall
     normals = np.stack([-dv[:, 1] / safe, dv[:, 0] / safe], axis=1)
     normals[ln == 0] = (0.0, 1.0)
     return WallModel(Q_, seg, normals, spacing)
-
-
-def _median(x: FloatArray) -> float:
-    """``np.median`` of a 1-D array, the same float, without its first call importing
-    ``numpy.ma`` (~10 ms in each forked agent, and private pages)."""
-    n = len(x)
-    part = np.partition(x, [(n - 1) // 2, n // 2])
-    return float((part[(n - 1) // 2] + part[n // 2]) / 2.0) if n % 2 == 0 else float(part[n // 2])
 
 
 _MODELS: dict[tuple[int, int], WallModel] = {}

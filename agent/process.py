@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 
+import numpy.ma  # noqa: F401 -- np.unique's first call imports it: load it before agents fork
 import zenoh
 
 from agent.onboard import AgentParams, Onboard
