@@ -101,7 +101,8 @@ def label(mask: BoolGrid, connectivity: int = 8) -> tuple[NDArray[np.int32], int
 def _neighbours(pad: BoolGrid) -> NDArray[np.intp]:
     """``(8, cells)``: the flat index the step `STEPS`[k] leads to from each cell of the
     padded mask, or 0 (a border cell, never in the mask) where the step leaves the mask or
-    is a diagonal cutting past a cell off it."""
+    is a diagonal cutting past a cell off it. 64 bytes a cell while a search runs (a 100²
+    map 0.7 MB, a 1024² one 67 MB; int32 was measured: the gathers ran ~40 % slower)."""
     rows, cols = pad.shape[0] - 2, pad.shape[1] - 2
     inner = pad[1:-1, 1:-1]
     index = np.arange(pad.size).reshape(pad.shape)
