@@ -175,9 +175,10 @@ def descend(
         return []
     cells = [(r, c)]
     here = float(lengths[r, c])
+    steps = list(zip(STEPS, (_LENGTHS * cell).tolist(), strict=True))
     while here > 0.0:
         best: tuple[float, int, int] | None = None
-        for (dr, dc), w in zip(STEPS, (_LENGTHS * cell).tolist(), strict=True):
+        for (dr, dc), w in steps:
             pr, pc = r - dr, c - dc
             if not (0 <= pr < rows and 0 <= pc < cols and mask[pr, pc]):
                 continue
