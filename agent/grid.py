@@ -34,7 +34,6 @@ FloatArray = NDArray[np.float64]
 #: the eight steps as (drow, dcol): straight first, then diagonal
 STEPS = ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
 _LENGTHS = np.array([math.hypot(dr, dc) for dr, dc in STEPS])
-_OPPOSITE = np.array([STEPS.index((-dr, -dc)) for dr, dc in STEPS])
 
 
 def label(mask: BoolGrid, connectivity: int = 8) -> tuple[NDArray[np.int32], int]:
