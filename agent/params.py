@@ -47,7 +47,7 @@ class ExplorationParams:
     )
     free_threshold: int = _p(180, "—", "0…255", "SLAM cell value ≥ this: the map believes free")
     occupied_threshold: int = _p(
-        90, "—", "0…255", "SLAM cell value ≤ this: the map believes a wall"
+        115, "—", "0…255", "SLAM cell value ≤ this: the map believes a wall (127: unknown)"
     )
     frontier_fallback: bool = _p(
         True,
@@ -97,6 +97,12 @@ class ExplorationParams:
     lrf_gain: float = _p(1.5, "—", "1/s", "LRF push speed per metre of intrusion")
     wall_memory_threshold: int = _p(
         90, "—", "0…255", "a cell the SLAM map once held at or below this is remembered as a wall"
+    )
+    wall_release: int = _p(
+        200,
+        "—",
+        "0…255",
+        "a remembered wall is planned around while the map holds it below this (0: off)",
     )
     wall_guard_m: float = _p(
         0.15,

@@ -385,9 +385,53 @@ def test_that_the_explorer_remembers_a_wall_the_map_later_erases() -> None:
         ex.step(0.1 * k, pose, np.full(4, 2.0), erased, np.zeros((0, 2)))
     assert ex._walls_grid is not None
     assert ex._walls_grid[49, 60] == 0 and ex._walls_grid[45, 50] == 255
-    ex_off = Explorer(SIZE, CELL, dataclasses.replace(ex.p, wall_guard_m=0.0))
+    ex_off = Explorer(SIZE, CELL, dataclasses.replace(ex.p, wall_guard_m=0.0, wall_release=0))
     ex_off.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
     assert ex_off._walls_grid is None
+
+
+def test_that_a_remembered_jamb_end_greyed_out_of_the_map_is_still_planned_around() -> None:
+    from agent.explorer import Explorer
+
+    g = _box_room()
+    g[40:50, 60] = OCC  # a jamb; beams grazing its line grey its last 0.5 m out of the map
+    ex = Explorer(SIZE, CELL)
+    pose = np.array([*_xy(56, 57), 0.0])
+    ex.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    greyed = g.copy()
+    greyed[45:50, 60] = 190  # above free_threshold: the map now believes them free
+    for k in range(2, 12):  # past a map snapshot refresh
+        ex.step(0.1 * k, pose, np.full(4, 2.0), greyed, np.zeros((0, 2)))
+    end = np.array(_xy(49, 60))
+    p = ex.p
+
+    def clearance(grid: np.ndarray) -> float:
+        path = plan_path(
+            grid,
+            _xy(56, 57),
+            _xy(43, 63),
+            CELL,
+            free_threshold=p.free_threshold,
+            occupied_threshold=p.occupied_threshold,
+            inflate_m=p.inflate_m,
+            simplify=False,
+        )
+        assert path is not None
+        return float(np.hypot(*(path - end).T).min())
+
+    assert clearance(greyed) < 0.15  # planned on the map alone, the path grazes the true end
+    assert ex._plan_grid is not None
+    assert clearance(ex._plan_grid) >= p.inflate_m - CELL
+    # a remembered wall the map has since seen clearly free is planned through again
+    cleared = g.copy()
+    cleared[45:50, 60] = 249
+    for k in range(12, 22):
+        ex.step(0.1 * k, pose, np.full(4, 2.0), cleared, np.zeros((0, 2)))
+    assert ex._plan_grid is not None and ex._plan_grid[49, 60] == 249
+    off = Explorer(SIZE, CELL, dataclasses.replace(p, wall_release=0))
+    for k in range(1, 12):
+        off.step(0.1 * k, pose, np.full(4, 2.0), g if k == 1 else greyed, np.zeros((0, 2)))
+    assert off._plan_grid is not None and clearance(off._plan_grid) < 0.15
 
 
 def _room_with_open_door() -> np.ndarray:
