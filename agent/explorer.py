@@ -120,11 +120,11 @@ class Explorer:
                 if self._walls_grid is None:
                     self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
                 self._walls_grid[grid <= p.wall_memory_threshold] = 0
-            if p.wall_release > 0 and self._walls_grid is not None:
-                # a remembered wall the map has not since believed clearly free is planned
-                # around: beams grazing a thin jamb's line grey its last cells out of the map
-                held = (self._walls_grid == 0) & (grid < p.wall_release)
-                self._plan_grid[held] = np.minimum(self._plan_grid[held], np.uint8(ot))
+                if p.wall_release > 0:
+                    # a remembered wall the map has not since believed clearly free is planned
+                    # around: beams grazing a thin jamb's line grey its last cells out of it
+                    held = (self._walls_grid == 0) & (grid < p.wall_release)
+                    self._plan_grid[held] = np.minimum(self._plan_grid[held], np.uint8(ot))
         plan = self._plan_grid
         assert plan is not None
         win = self._window(refresh, (x, y))
