@@ -7,6 +7,7 @@ at a time, and prints what the exploration and SLAM targets ask about::
     python -m bench.sweep --preset paper --seeds 0-119 --jobs 2 --out /tmp/paper.jsonl
     python -m bench.sweep --preset others --seeds 0-11 --slam min_points=24
     python -m bench.sweep --world office --agents 4 --duration 240 --explore wall_release=0
+    python -m bench.sweep --preset paper --seeds 0-19 --flow-drift 2
 
 ``--slam K=V`` overrides a :class:`agent.slam.FourBeamSlam` argument and ``--explore K=V`` an
 :class:`agent.params.ExplorationParams` field, for every agent. ``--out`` writes one JSON line
@@ -70,6 +71,7 @@ def fly(
     seed: int,
     slam: dict[str, Any],
     explore: dict[str, Any],
+    flow_drift: float = 1.0,
 ) -> dict[str, Any]:
     """One mission in this process; the figures the targets are stated in."""
     import agent.onboard as onboard
@@ -77,6 +79,8 @@ def fly(
     from agent.slam import FourBeamSlam
     from deploy.launcher import MAX_MAP_SIDE
     from deploy.local import fly_local
+    from world.estimator import EstimatorParams
+    from world.sim import SimParams
     from world.worldfile import load_world
 
     # the agents build their SLAM through this name; every job sets it afresh
@@ -87,10 +91,12 @@ def fly(
         exploration=dataclasses.replace(ExplorationParams(), **explore),
     )
     t0 = time.process_time()
-    s = fly_local(w, agents, seed, duration, agent_params=params).summary
+    sim = SimParams(estimator=EstimatorParams().scaled(flow_drift))
+    s = fly_local(w, agents, seed, duration, sim_params=sim, agent_params=params).summary
     return {
         "world": Path(world).stem,
         "seed": seed,
+        "flow_drift": flow_drift,
         "cpu_s": round(time.process_time() - t0, 2),
         "coverage": s["coverage"]["final"],
         "t90_s": s["coverage"]["t90_s"],
@@ -166,6 +172,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="missions at once (one per core)")
     ap.add_argument("--slam", action="append", default=[], metavar="K=V")
     ap.add_argument("--explore", action="append", default=[], metavar="K=V")
+    ap.add_argument(
+        "--flow-drift", type=float, default=1.0, help="the flow deck's errors times this"
+    )
     ap.add_argument("--out", type=Path, help="write one JSON line per mission")
     ap.add_argument(
         "--summarise",
@@ -186,7 +195,8 @@ def main(argv: list[str] | None = None) -> int:
     if not worlds:
         ap.error("give --preset or --world")
     slam, explore = _overrides(a.slam), _overrides(a.explore)
-    jobs = [(w, agents, duration, s, slam, explore) for w in worlds for s in _seeds(a.seeds)]
+    drift = a.flow_drift
+    jobs = [(w, agents, duration, s, slam, explore, drift) for w in worlds for s in _seeds(a.seeds)]
     runs = []
     out = a.out.open("w") if a.out else None
     t0 = time.monotonic()
