@@ -87,8 +87,11 @@ def new_map(size: int = 100) -> MapArray:
     return np.full((size, size), UNKNOWN, dtype=np.uint8)
 
 
-def eq1(n: NDArray[np.integer], y: NDArray[np.integer], alpha: int) -> NDArray[np.uint8]:
-    """The paper's eq. (1) exactly: ``((255 - alpha) n + alpha y) // 255`` in integers."""
+def eq1(
+    n: NDArray[np.integer], y: NDArray[np.integer], alpha: int | NDArray[np.integer]
+) -> NDArray[np.uint8]:
+    """The paper's eq. (1) exactly: ``((255 - alpha) n + alpha y) // 255`` in integers
+    (``alpha`` one for all cells, or one per cell)."""
     n32 = n.astype(np.int32)
     out = ((255 - alpha) * n32 + alpha * y.astype(np.int32)) // 255
     return out.astype(np.uint8)
@@ -126,11 +129,19 @@ def _ray_cells(
     return ix, iy, t, mask
 
 
-def _apply(grid: MapArray, flat: NDArray[np.int64], y: NDArray[np.int64], alpha: int) -> None:
+def _apply(
+    grid: MapArray,
+    flat: NDArray[np.int64],
+    y: NDArray[np.int64],
+    alpha: int,
+    contra: tuple[int, int, int] | None = None,
+) -> None:
     """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it.
 
     The darkest ``y`` per cell comes from one sort of the keys ``cell * 512 + y`` (``y`` in
-    0..255): the first key of each cell's run holds its minimum.
+    0..255): the first key of each cell's run holds its minimum. ``contra = (alpha_low,
+    occupied_at, free_at)``: a cell at most ``occupied_at`` aimed brighter, or at least
+    ``free_at`` aimed darker, gets ``alpha_low`` instead (one reading against a settled cell).
     """
     if len(flat) == 0 or alpha <= 0:
         return
@@ -141,7 +152,13 @@ def _apply(grid: MapArray, flat: NDArray[np.int64], y: NDArray[np.int64], alpha:
     np.not_equal(cells[1:], cells[:-1], out=first[1:])
     cells, ymin = cells[first], keys[first] & 511
     g = grid.reshape(-1)
-    g[cells] = eq1(g[cells], ymin, alpha)
+    n = g[cells]
+    if contra is None:
+        g[cells] = eq1(n, ymin, alpha)
+        return
+    lo, occ, free = contra
+    against = ((n <= occ) & (ymin > n)) | ((n >= free) & (ymin < n))
+    g[cells] = eq1(n, ymin, np.where(against, lo, alpha))
 
 
 def update_map(
@@ -156,6 +173,7 @@ def update_map(
     free_origins_body: FloatArray | None = None,
     alpha_free: int | None = None,
     free_floor: int = 0,
+    contra: tuple[int, int, int] | None = None,
 ) -> None:
     """Integrate rays into ``grid`` in place (eq. (1) along Bresenham rays, hole function).
 
@@ -204,7 +222,7 @@ def update_map(
     dt = t - r[:, None]
     prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
     y = np.rint(np.minimum(np.maximum(prof, 0.0), 1.0) * FREE).astype(np.int64)
-    _apply(grid, cells[mask], y[mask], alpha)
+    _apply(grid, cells[mask], y[mask], alpha, contra)
 
 
 # --------------------------------------------------------------------------------------------
@@ -630,7 +648,28 @@ class FourBeamSlam:
             [m] or turned this much [rad] since the last one (1 cm, 0.5°): a hovering UAV
             against a wall otherwise drifts along it (measured: 0.28 m in 10 s, two_rooms seed 1).
         max_drift_mps, max_yaw_drift_rps: the fastest the correction may change, a few times
-            the estimator's drift (2 cm/s, 0.2°/s); ``dt_s``: the tick [s].
+            the estimator's drift (4 cm/s, 0.4°/s); ``dt_s``: the tick [s]. At 2 cm/s and
+            0.2°/s (the defaults until session 19) a flow deck twice as poor as the model
+            (``--flow-drift 2``: a velocity bias of 1-2.5 cm/s plus a 2 % scale error, i.e.
+            about 3 cm/s flying straight) outran the correction: the pose fell out of the
+            matcher's reach (about half the hole width) and the map was then redrawn from it.
+            In-process, ``--flow-drift 2``, seeds 0-19: median agent 11.0 -> 6.6 cm, agents
+            above 10 cm 32 -> 17 of 60, wall / UAV contacts 1 / 3 -> 0 / 0; tripled (6 cm/s,
+            seeds 0-9) no better than doubled.
+        contra_alpha, contra_occupied, contra_free: a hit ray's reading against a settled
+            cell -- a wall at most ``contra_occupied`` (40, about seven hits) aimed brighter,
+            or a cell at least ``contra_free`` aimed darker (256: never) -- updates it with
+            ``contra_alpha`` (10) instead of ``alpha`` (0: off). Four beams that come back to
+            the same wall tick after tick otherwise redraw it, within a few ticks at alpha 40,
+            from wherever the pose has drifted; with its walls kept, the map holds the pose
+            where they are. Eq. (1) is unchanged, and new walls get the full alpha. In-process
+            (``python -m bench.sweep``), the paper mission with the flow deck's errors
+            doubled (``--flow-drift 2``), seeds 0-19, the rate limit at 4 cm/s: median agent
+            6.6 -> 4.95 cm, agents above 10 cm 17 -> 14 of 60, 0 contacts both; keeping
+            settled free cells too (``contra_free`` 215) 4.35 cm and 12 of 60, but a thin
+            jamb that grazing beams have cleared is then mapped too slowly when met head-on
+            (``office`` seed 0: 4 wall contacts against 0). With the default flow deck: see
+            docs/results.md, session 19.
         seed: the matcher's random generator.
         phase_ticks: the map frame is the start frame shifted by under half a cell so that
             the walls of the first ``phase_ticks`` readings (5: half a second) lie on cell
@@ -740,8 +779,8 @@ class FourBeamSlam:
         seed: int = 0,
         still_m: float = 0.01,
         still_rad: float = math.radians(0.5),
-        max_drift_mps: float = 0.02,
-        max_yaw_drift_rps: float = math.radians(0.2),
+        max_drift_mps: float = 0.04,
+        max_yaw_drift_rps: float = 0.007,  # 0.4°/s
         dt_s: float = 0.1,
         degenerate_ratio: float = 0.2,
         phase_ticks: int = 5,
@@ -749,6 +788,9 @@ class FourBeamSlam:
         bias_max_mps: float = 0.03,
         gyro_bias_tau_s: float = 0.0,
         gyro_bias_max_rps: float = math.radians(0.2),
+        contra_alpha: int = 10,
+        contra_occupied: int = 40,
+        contra_free: int = 256,
     ) -> None:
         self.size, self.cell_m = size, cell_m
         self.phase_ticks = min(phase_ticks, k, max(warmup, 0))
@@ -781,6 +823,7 @@ class FourBeamSlam:
         #: the estimator's drift as this SLAM has learnt it: body-frame velocity bias
         #: (vx, vy) [m/s] and yaw-rate bias [rad/s], taken off each tick's prediction
         self.bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.contra = (contra_alpha, contra_occupied, contra_free) if contra_alpha > 0 else None
 
     def _learn_bias(self, predicted: tuple[float, ...], corrected: tuple[float, ...]) -> None:
         """Integrate a match's correction into the drift estimate (see ``bias_tau_s``)."""
@@ -952,6 +995,7 @@ class FourBeamSlam:
             fe,
             fo,
             free_floor=self.clear_floor,
+            contra=self.contra,
         )
 
     def state_bytes(self) -> int:
