@@ -668,8 +668,10 @@ class FourBeamSlam:
             6.6 -> 4.95 cm, agents above 10 cm 17 -> 14 of 60, 0 contacts both; keeping
             settled free cells too (``contra_free`` 215) 4.35 cm and 12 of 60, but a thin
             jamb that grazing beams have cleared is then mapped too slowly when met head-on
-            (``office`` seed 0: 4 wall contacts against 0). With the default flow deck: see
-            docs/results.md, session 19.
+            (``office`` seed 0: 4 wall contacts against 0). With the default flow deck, both
+            changes together: the paper mission, seeds 0-59, median agent 1.77 cm, worst 7.3
+            cm (session 18, seeds 0-119: 2.0 / 13.2 cm); the other plans, seeds 0-11, coverage
+            86.9 -> 88.7 %, run-median 7.0 -> 7.8 cm (docs/results.md, session 19).
         seed: the matcher's random generator.
         phase_ticks: the map frame is the start frame shifted by under half a cell so that
             the walls of the first ``phase_ticks`` readings (5: half a second) lie on cell
