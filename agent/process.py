@@ -24,7 +24,7 @@ import zenoh
 from agent.onboard import AgentParams, Onboard
 from protocol import keys
 from protocol.layout import parse_layout
-from protocol.lifecycle import batch_scheduling, die_with_parent, stop_on_signals
+from protocol.lifecycle import batch_scheduling, die_with_parent, profiled, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 
@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     die_with_parent()
     batch_scheduling()
     stop = stop_on_signals()
-    with open_client(args.connect, args.peer_listen) as session:
+    with profiled("agent"), open_client(args.connect, args.peer_listen) as session:
         return run_agent(session, args.run, args.id, args.seed, stop, args.map_size, args.layout)
 
 

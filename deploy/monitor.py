@@ -45,7 +45,7 @@ from deploy.metrics import (
     wall_samples,
 )
 from protocol import keys
-from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.lifecycle import die_with_parent, profiled, stop_on_signals
 from protocol.messages import MessageError, Telemetry, Truth, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
@@ -832,7 +832,7 @@ def main(argv: list[str] | None = None) -> int:
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    with open_client(args.connect, args.peer_listen) as session:
+    with profiled("monitor"), open_client(args.connect, args.peer_listen) as session:
         return run_monitor(
             session,
             args.run,

@@ -13,6 +13,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from types import FrameType
 
 _PR_SET_PDEATHSIG = 1
@@ -58,3 +59,30 @@ def announce_ready(role: str) -> None:
     """Print the readiness line a parent process waits for."""
     sys.stdout.write(f"READY {role}\n")
     sys.stdout.flush()
+
+
+PROFILE_ENV = "NANOSWARM_PROFILE"
+
+
+@contextlib.contextmanager
+def profiled(role: str) -> Iterator[None]:
+    """Profile this process's main thread with cProfile when ``$NANOSWARM_PROFILE`` names a
+    directory: the statistics go to ``DIR/ROLE-PID.prof`` on the way out (read them with
+    ``python -m pstats``). Unset, this does nothing. The clock is the thread's CPU time, so a
+    process waiting for a core (or for a message) is not charged for it; Zenoh's and rerun's
+    own threads are not in the profile."""
+    out = os.environ.get(PROFILE_ENV)
+    if not out:
+        yield
+        return
+    import cProfile
+    import time
+
+    prof = cProfile.Profile(time.thread_time)
+    prof.enable()
+    try:
+        yield
+    finally:
+        prof.disable()
+        os.makedirs(out, exist_ok=True)
+        prof.dump_stats(os.path.join(out, f"{role}-{os.getpid()}.prof"))

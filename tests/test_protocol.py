@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from pathlib import Path
 
 import msgpack
 import pytest
@@ -220,3 +221,24 @@ def test_that_wait_matching_returns_once_a_subscriber_elsewhere_is_known_and_not
         assert got.wait(5.0)
         sub.undeclare()
         pub.undeclare()
+
+
+def test_that_a_role_writes_its_profile_where_nanoswarm_profile_says(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import pstats
+
+    from protocol.lifecycle import PROFILE_ENV, profiled
+
+    def busy() -> int:
+        return sum(i * i for i in range(20000))
+
+    with profiled("agent"):  # unset: nothing written
+        busy()
+    monkeypatch.setenv(PROFILE_ENV, str(tmp_path / "prof"))
+    with profiled("agent"):
+        busy()
+    files = list((tmp_path / "prof").glob("agent-*.prof"))
+    assert len(files) == 1
+    names = {fn for (_file, _line, fn) in pstats.Stats(str(files[0])).stats}
+    assert "busy" in names

@@ -34,7 +34,7 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.lifecycle import announce_ready, die_with_parent, stop_on_signals
+from protocol.lifecycle import announce_ready, die_with_parent, profiled, stop_on_signals
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 from world.estimator import EstimatorParams
@@ -410,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    with open_client(args.connect, args.peer_listen) as session:
+    with profiled("world"), open_client(args.connect, args.peer_listen) as session:
         return run_world(
             session,
             args.run,
