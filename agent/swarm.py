@@ -55,11 +55,11 @@ from protocol.radio import (
     PosePacket,
     RadioDecodeError,
     TransformPacket,
-    decode_poses,
     decode_radio,
     encode_points,
     encode_pose,
     encode_transform,
+    pose_columns,
 )
 
 POINT_SPACING_M = 0.35  # sparse points sent over the radio: spacing [m] and count
@@ -72,6 +72,7 @@ ALIGN_EVERY = 10  # ticks between alignment attempts with one neighbour before i
 SEARCH_EVERY = 10  # the search budget refills by one search every this many ticks (1 s)
 SEARCH_BURST = 20  # and holds at most this many searches
 REALIGN_EVERY = 50  # ticks between refinements of a held transform
+_DUE_MIN = min(ALIGN_EVERY, REALIGN_EVERY)
 CONFIRM_M = 0.15
 CONFIRM_RAD = math.radians(3.0)
 REFINE_JUMP_M = 0.3
@@ -167,27 +168,29 @@ class Swarm:
 
     def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
         """Take in this tick's radio packets; malformed ones are counted and dropped."""
-        poses = decode_poses(packets)  # most of the traffic, decoded at once
+        # most of the traffic: poses, decoded at once
+        valid, senders, xs, ys, ths = pose_columns(packets)
         neighbours = self.neighbours
-        for data, pose in zip(packets, poses, strict=True):
-            if pose is not None:
-                j = pose[0]
-                if j == self.uav:
+        me = self.uav
+        hypot = math.hypot
+        for data, good, j, px, py, pt in zip(packets, valid, senders, xs, ys, ths, strict=True):
+            if good:
+                if j == me:
                     continue
-                xyt = (pose[1], pose[2], pose[3])
                 # the usual case inline (63 a tick for each of 64 UAVs): a fresh pose that
                 # moved no farther than a UAV can fly, which `_restarted` would pass
                 nb = neighbours.get(j)
-                if nb is not None and nb.pose is not None:
-                    ticks, last = tick - nb.pose_tick, nb.pose
-                    if (
-                        0 < ticks <= POSE_FRESH_TICKS
-                        and math.hypot(xyt[0] - last[0], xyt[1] - last[1])
-                        <= JUMP_M + MAX_STEP_M * ticks
-                    ):
-                        nb.pose, nb.pose_tick = xyt, tick
-                        continue
-                self._take_pose(j, xyt, tick)
+                if nb is not None:
+                    last = nb.pose
+                    if last is not None:
+                        ticks = tick - nb.pose_tick
+                        if (
+                            0 < ticks <= POSE_FRESH_TICKS
+                            and hypot(px - last[0], py - last[1]) <= JUMP_M + MAX_STEP_M * ticks
+                        ):
+                            nb.pose, nb.pose_tick = (px, py, pt), tick
+                            continue
+                self._take_pose(j, (px, py, pt), tick)
                 continue
             try:
                 pkt = decode_radio(data)
@@ -196,7 +199,7 @@ class Swarm:
                 continue
             if pkt.sender == self.uav:
                 continue
-            if isinstance(pkt, PosePacket):  # (decode_poses took every valid one)
+            if isinstance(pkt, PosePacket):  # (pose_columns took every valid one)
                 self._take_pose(pkt.sender, (pkt.x_m, pkt.y_m, pkt.theta_rad), tick)
             elif isinstance(pkt, PointsChunk):
                 self.neighbours.setdefault(pkt.sender, _Neighbour())
@@ -269,13 +272,21 @@ class Swarm:
         if not senders or len(self._q_points) < MIN_OWN_POINTS:
             return
         self._refill(tick)
+        assembler, neighbours = self.assembler, self.neighbours
         for k in range(len(senders)):
             j = senders[(self._rr + k) % len(senders)]
-            nb = self.neighbours.setdefault(j, _Neighbour())
+            nb = neighbours.get(j)
+            if nb is None:
+                nb = neighbours[j] = _Neighbour()
+            # the cheap tests first (most senders, most ticks: not due)
+            since = tick - nb.tried_at
+            if since < _DUE_MIN:
+                continue
+            set_id = assembler.set_id(j)
+            if set_id == nb.aligned_set:
+                continue
             held = self.chain.direct(self.uav, j)
-            due = REALIGN_EVERY if held is not None else ALIGN_EVERY
-            set_id = self.assembler.set_id(j)
-            if tick - nb.tried_at < due or set_id == nb.aligned_set:
+            if since < (REALIGN_EVERY if held is not None else ALIGN_EVERY):
                 continue
             if held is None and self._tokens < 1.0:
                 self.budget_waits += 1  # its turn needs a search: the next tick's turn
@@ -520,7 +531,7 @@ class Swarm:
 
     def state_bytes(self) -> int:
         """Bytes on the UAV: point sets (2 B a cell), neighbours' poses, the chain's edges."""
-        held = sum(len(self.assembler.cells(s)) for s in self.assembler.senders())
+        held = sum(self.assembler.n_cells(s) for s in self.assembler.senders())
         return int(
             2 * (len(self.own_points) + held)
             + 16 * len(self.neighbours)

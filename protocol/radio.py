@@ -343,39 +343,57 @@ def _crc_by_position(n: int) -> NDArray[np.uint8]:
     )
 
 
-def decode_poses(packets: Sequence[bytes]) -> list[tuple[int, float, float, float] | None]:
-    """The pose packets among ``packets``, decoded at once: for each packet, ``(sender, x [m],
-    y [m], heading [rad])`` — the values `decode_radio` gives, the same floats — when it is a
-    valid pose packet, else None (another kind, or malformed: `decode_radio` says which).
+def pose_columns(
+    packets: Sequence[bytes],
+) -> tuple[list[bool], list[int], list[float], list[float], list[float]]:
+    """The pose packets among ``packets``, decoded at once, as columns aligned with
+    ``packets``: ``(valid, sender, x [m], y [m], heading [rad])``. Where ``valid`` is False
+    (another kind, or a malformed pose: `decode_radio` says which) the other columns hold 0.
 
-    A swarm's radio is mostly poses (every UAV, every tick: 63 a tick for each of 64 UAVs);
-    one CRC and field check over all of them replaces a loop over their bytes.
+    A swarm's radio is mostly poses (every UAV, every tick: 63 a tick for each of 64 UAVs):
+    one CRC and field check over all of them replaces a loop over their bytes, and the
+    values (the same floats as `decode_radio`'s) are computed as arrays, not one by one.
     """
-    out: list[tuple[int, float, float, float] | None] = [None] * len(packets)
+    n_all = len(packets)
     idx = [
         k
         for k, d in enumerate(packets)
         if isinstance(d, bytes) and len(d) == POSE_BYTES and d[0] == _POSE_HEAD
     ]
     if not idx:
-        return out
+        zeros_f = [0.0] * n_all
+        return [False] * n_all, [0] * n_all, zeros_f, zeros_f, zeros_f
     raw = np.frombuffer(b"".join(packets[k] for k in idx), dtype=np.uint8).reshape(-1, POSE_BYTES)
     n = POSE_BYTES - 1
     crc = np.bitwise_xor.reduce(_crc_by_position(n)[np.arange(n - 1, -1, -1), raw[:, :n]], axis=1)
     rec = raw.view(_POSE_DTYPE)[:, 0]
     ok = (crc == raw[:, n]) & (rec["th"] > -18000) & (rec["th"] <= 18000)
-    for k, good, sender, x, y, th in zip(
-        idx,
-        ok.tolist(),
-        rec["sender"].tolist(),
-        rec["x"].tolist(),
-        rec["y"].tolist(),
-        rec["th"].tolist(),
-        strict=True,
-    ):
-        if good:
-            out[k] = (sender, x / 1000.0, y / 1000.0, math.radians(th / 100.0))
-    return out
+    # x / 1000.0 and math.radians(th / 100.0), elementwise: the same IEEE operations
+    cols = np.zeros((4, n_all), dtype=np.float64)
+    cols[0, idx] = rec["sender"]
+    cols[1, idx] = rec["x"] / 1000.0
+    cols[2, idx] = rec["y"] / 1000.0
+    cols[3, idx] = (rec["th"] / 100.0) * (math.pi / 180.0)
+    valid = np.zeros(n_all, dtype=bool)
+    valid[idx] = ok
+    return (
+        valid.tolist(),
+        cols[0].astype(np.int64).tolist(),
+        cols[1].tolist(),
+        cols[2].tolist(),
+        cols[3].tolist(),
+    )
+
+
+def decode_poses(packets: Sequence[bytes]) -> list[tuple[int, float, float, float] | None]:
+    """For each of ``packets``: ``(sender, x [m], y [m], heading [rad])`` — the values
+    `decode_radio` gives, the same floats — when it is a valid pose packet, else None
+    (`pose_columns`, as one tuple a packet)."""
+    valid, sender, x, y, th = pose_columns(packets)
+    return [
+        (j, px, py, pt) if good else None
+        for good, j, px, py, pt in zip(valid, sender, x, y, th, strict=True)
+    ]
 
 
 class PointSetAssembler:
@@ -389,14 +407,19 @@ class PointSetAssembler:
 
     def __init__(self) -> None:
         self._sets: dict[int, tuple[int, int, dict[int, tuple[int, ...]]]] = {}
+        self._n_cells: dict[int, int] = {}  # per sender: the cells its held chunks carry
 
     def add(self, chunk: PointsChunk) -> None:
         """Record one chunk."""
-        held = self._sets.get(chunk.sender)
+        s = chunk.sender
+        held = self._sets.get(s)
         if held is None or held[0] != chunk.set_id or held[1] != chunk.count:
             held = (chunk.set_id, chunk.count, {})
-            self._sets[chunk.sender] = held
+            self._sets[s] = held
+            self._n_cells[s] = 0
+        old = held[2].get(chunk.index)
         held[2][chunk.index] = chunk.cells
+        self._n_cells[s] += len(chunk.cells) - (0 if old is None else len(old))
 
     def cells(self, sender: int) -> list[int]:
         """The sender's received cells, in chunk order."""
@@ -404,6 +427,10 @@ class PointSetAssembler:
         if held is None:
             return []
         return [c for k in sorted(held[2]) for c in held[2][k]]
+
+    def n_cells(self, sender: int) -> int:
+        """How many cells :meth:`cells` would return, without building the list."""
+        return self._n_cells.get(sender, 0)
 
     def complete(self, sender: int) -> bool:
         """Whether all chunks of the sender's current set arrived."""
