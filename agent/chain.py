@@ -169,6 +169,9 @@ class TransformChain:
         self.residual_scale_m = residual_scale_m
         self.age_scale_ticks = age_scale_ticks
         self._edges: dict[tuple[int, int], Edge] = {}
+        #: changes whenever the set of held (to, frm, tick) does: a cheap key for callers
+        #: that cache what they derive from the edges
+        self.version = 0
 
     def add(self, to: int, frm: int, T: ArrayLike, tick: int, residual_m: float = 0.0) -> bool:
         """Record ``T_to<-frm``; returns whether it was kept (not older/worse than the held one)."""
@@ -183,16 +186,20 @@ class TransformChain:
         ):
             return False
         self._edges[(to, frm)] = new
+        if old is None or old.tick != new.tick:
+            self.version += 1
         return True
 
     def remove(self, to: int, frm: int) -> None:
         """Forget ``T_to<-frm`` (not its reverse)."""
-        self._edges.pop((to, frm), None)
+        if self._edges.pop((to, frm), None) is not None:
+            self.version += 1
 
     def forget_agent(self, agent: int) -> None:
         """Forget every edge touching ``agent`` (e.g. it died)."""
         for key in [k for k in self._edges if agent in k]:
             del self._edges[key]
+            self.version += 1
 
     def expire(self, now: int) -> int:
         """Drop edges older than ``max_age_ticks`` at tick ``now``; returns how many."""
@@ -201,6 +208,7 @@ class TransformChain:
         old = [k for k, e in self._edges.items() if now - e.tick > self.max_age_ticks]
         for k in old:
             del self._edges[k]
+        self.version += len(old)
         return len(old)
 
     def edges(self) -> list[Edge]:

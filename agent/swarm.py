@@ -502,7 +502,7 @@ class Swarm:
     def _resolve_all(self, tick: int) -> dict[int, NDArray[np.float64]]:
         """The chain's answers, computed once per set of edges and ``RESOLVE_EVERY`` ticks
         (only the ages of the edges change in between, and they weigh a path's cost slowly)."""
-        key = (tick // RESOLVE_EVERY, tuple((e.to, e.frm, e.tick) for e in self.chain.edges()))
+        key = (tick // RESOLVE_EVERY, self.chain.version)
         if key != self._resolved_key:
             self._resolved_key = key
             self._resolved = self.chain.resolve_all(self.uav, tick)
