@@ -367,22 +367,25 @@ def pose_columns(
     n = POSE_BYTES - 1
     crc = np.bitwise_xor.reduce(_crc_by_position(n)[np.arange(n - 1, -1, -1), raw[:, :n]], axis=1)
     rec = raw.view(_POSE_DTYPE)[:, 0]
-    ok = (crc == raw[:, n]) & (rec["th"] > -18000) & (rec["th"] <= 18000)
+    th = rec["th"]
+    valid: list[bool] = ((crc == raw[:, n]) & (th > -18000) & (th <= 18000)).tolist()
+    sender: list[int] = rec["sender"].tolist()
     # x / 1000.0 and math.radians(th / 100.0), elementwise: the same IEEE operations
-    cols = np.zeros((4, n_all), dtype=np.float64)
-    cols[0, idx] = rec["sender"]
-    cols[1, idx] = rec["x"] / 1000.0
-    cols[2, idx] = rec["y"] / 1000.0
-    cols[3, idx] = (rec["th"] / 100.0) * (math.pi / 180.0)
-    valid = np.zeros(n_all, dtype=bool)
-    valid[idx] = ok
-    return (
-        valid.tolist(),
-        cols[0].astype(np.int64).tolist(),
-        cols[1].tolist(),
-        cols[2].tolist(),
-        cols[3].tolist(),
+    xs: list[float] = (rec["x"] / 1000.0).tolist()
+    ys: list[float] = (rec["y"] / 1000.0).tolist()
+    ths: list[float] = ((th / 100.0) * (math.pi / 180.0)).tolist()
+    if len(idx) == n_all:  # every packet pose-shaped: the usual tick
+        return valid, sender, xs, ys, ths
+    out_v, out_s, out_x, out_y, out_t = (
+        [False] * n_all,
+        [0] * n_all,
+        [0.0] * n_all,
+        [0.0] * n_all,
+        [0.0] * n_all,
     )
+    for i, k in enumerate(idx):
+        out_v[k], out_s[k], out_x[k], out_y[k], out_t[k] = valid[i], sender[i], xs[i], ys[i], ths[i]
+    return out_v, out_s, out_x, out_y, out_t
 
 
 def decode_poses(packets: Sequence[bytes]) -> list[tuple[int, float, float, float] | None]:
