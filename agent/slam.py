@@ -601,6 +601,31 @@ class ScanAccumulator:
         hits = origins + dirs * r[ok][:, None]
         return origins, hits, free_o, free_d
 
+    def hits(self) -> FloatArray:
+        """The ``hits`` of :meth:`scan` alone (the same values), for matching."""
+        n = len(self)
+        if n == 0:
+            return np.zeros((0, 2))
+        last = (self.count - 1) % self.k
+        idx = (last - np.arange(n)) % self.k  # newest first
+        poses = self.poses[idx].astype(np.float64)
+        r = self.ranges[idx].astype(np.float64)
+        ref = poses[0]
+        c0, s0 = math.cos(ref[2]), math.sin(ref[2])
+        ok = np.isfinite(r)
+        tick, beam = np.nonzero(ok)
+        p = poses[tick]
+        dx, dy = p[:, 0] - ref[0], p[:, 1] - ref[1]
+        ang = (p[:, 2] - ref[2]) + self.beam_angles[beam]
+        o = np.empty((len(tick), 2))
+        o[:, 0] = c0 * dx + s0 * dy
+        o[:, 1] = -s0 * dx + c0 * dy
+        d = np.empty((len(tick), 2))
+        d[:, 0] = np.cos(ang)
+        d[:, 1] = np.sin(ang)
+        out: FloatArray = o + d * r[ok][:, None]
+        return out
+
     def nbytes(self) -> int:
         """Bytes of state held."""
         return int(self.ranges.nbytes + self.poses.nbytes)
@@ -927,7 +952,7 @@ class FourBeamSlam:
         # 3. localise
         moved = self._moved_since_match(odom)
         if self.ticks > self.warmup and self.ticks % self.match_every == 0 and moved:
-            _o, hits, _fo, _fd = self.acc.scan()
+            hits = self.acc.hits()
             if len(hits) >= self.min_points:
                 self._match_odom = odom
                 matched, self.last_score = match_scan(
