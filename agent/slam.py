@@ -504,6 +504,27 @@ def constrained_direction(
     wall, its side beam the only return): the hit's own gradient called 18 of 20 such scans
     constrained both ways, and the agent slid 15 cm along the wall in 8 s.
     """
+    J = _structure(grid, cell_m, points)
+    if J is None:
+        return None
+    w, v = np.linalg.eigh(J)  # ascending
+    if w[1] <= 0.0 or w[0] >= ratio * w[1]:
+        return None
+    out: FloatArray = v[:, 1]
+    return out
+
+
+def constrained_both_ways(grid: MapArray, cell_m: float, points: FloatArray, ratio: float) -> bool:
+    """Whether a scan pins translation down in both directions: enough hits on walls, and
+    no single direction free (:func:`constrained_direction` finds none, *and* knows enough:
+    at least 3 hits where the map has a wall)."""
+    return _structure(grid, cell_m, points) is not None and (
+        constrained_direction(grid, cell_m, points, ratio) is None
+    )
+
+
+def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:
+    """``J`` of :func:`constrained_direction` (``None`` when fewer than 3 hits lie on walls)."""
     size = grid.shape[0]
     ix = np.minimum(
         np.maximum(np.floor(points[:, 0] / cell_m + size / 2).astype(np.int64), 2), size - 3
@@ -512,26 +533,21 @@ def constrained_direction(
         np.maximum(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 2), size - 3
     )
     off = np.arange(-1, 2)
-    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)  # (N, 3, 3)
+    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)
     cy = (iy[:, None, None] + off[None, :, None]).repeat(3, axis=2)
     gx = grid[cy, cx + 1].astype(np.float64) - grid[cy, cx - 1]
     gy = grid[cy + 1, cx].astype(np.float64) - grid[cy - 1, cx]
     txx, txy, tyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
     tr = txx + tyy
-    ok = tr > 9.0 * 4.0  # on average a gradient of more than 2 levels per cell
+    ok = tr > 9.0 * 4.0
     if ok.sum() < 3:
         return None
-    J = np.array(
+    return np.array(
         [
             [(txx[ok] / tr[ok]).sum(), (txy[ok] / tr[ok]).sum()],
             [(txy[ok] / tr[ok]).sum(), (tyy[ok] / tr[ok]).sum()],
         ]
     )
-    w, v = np.linalg.eigh(J)  # ascending
-    if w[1] <= 0.0 or w[0] >= ratio * w[1]:
-        return None
-    out: FloatArray = v[:, 1]
-    return out
 
 
 class ScanAccumulator:
@@ -719,8 +735,18 @@ class FourBeamSlam:
             run-median ATE 7.0 -> 6.7 cm and coverage 86.9 -> 86.5 %, but a longer tail (the
             worst agent 29 -> 64 cm: office seed 11, a bias learnt from wrong matches
             carrying the pose away from an odometry 23 cm off) and UAV contacts 9 -> 13 (all
-            in ``4debe413``). Hence off; a learner that trusts only well-constrained matches
-            and forgets is the next step.
+            in ``4debe413``). Hence off.
+        bias_both_ways, bias_forget_s: the learner above, trusting only matches whose hits
+            pin translation down both ways (:func:`constrained_both_ways`), and forgetting
+            what it learnt over ``bias_forget_s`` (a bias learnt wrong fades; 0: never).
+            Both off by default. Measured in-process with the defaults above and the
+            learner at 10 s / 10 s (session 20): the paper mission with the flow deck's
+            errors doubled, seeds 0-19, median agent 4.95 -> 3.72 cm, above 10 cm 14 -> 8
+            of 60, worst 49.9 -> 35.7 cm, 0 contacts (forgetting over 60 s: 3.69 cm, 9 of
+            60, worst 44.6 cm); but ``office``, seeds 0-11, wall contacts 4 -> 8 and a worst
+            agent of 65.5 cm (seed 3, agent 1, whose learnt bias stayed under 1.2 cm/s: the
+            trajectory changed and its SLAM lost the map where the defaults' did not, 11.8
+            cm). Hence off: a poor flow deck in small rooms is where it helps.
         degenerate_ratio: when the accumulated scan's wall normals all point one way (J's
             eigenvalue ratio below this; see :func:`constrained_direction`), the match may
             move the pose only across those walls (0: off). Measured (4 agents, 240 s, seed
@@ -815,6 +841,8 @@ class FourBeamSlam:
         bias_max_mps: float = 0.03,
         gyro_bias_tau_s: float = 0.0,
         gyro_bias_max_rps: float = math.radians(0.2),
+        bias_both_ways: bool = False,
+        bias_forget_s: float = 0.0,
         contra_alpha: int = 10,
         contra_occupied: int = 40,
         contra_free: int = 256,
@@ -847,6 +875,7 @@ class FourBeamSlam:
         self._pending: FloatArray | None = None
         self.bias_tau_s, self.bias_max_mps = bias_tau_s, bias_max_mps
         self.gyro_bias_tau_s, self.gyro_bias_max_rps = gyro_bias_tau_s, gyro_bias_max_rps
+        self.bias_both_ways, self.bias_forget_s = bias_both_ways, bias_forget_s
         #: the estimator's drift as this SLAM has learnt it: body-frame velocity bias
         #: (vx, vy) [m/s] and yaw-rate bias [rad/s], taken off each tick's prediction
         self.bias: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -939,6 +968,10 @@ class FourBeamSlam:
         # 2. predict
         pose = compose(self.correction, odom)
         bx, by, bg = self.bias
+        if self.bias_forget_s > 0.0 and (bx or by or bg):  # a bias learnt wrong fades
+            f = math.exp(-self.dt_s / self.bias_forget_s)
+            bx, by, bg = bx * f, by * f, bg * f
+            self.bias = (bx, by, bg)
         if bx or by or bg:  # take the learnt drift of this tick off, and keep it off
             c, s = math.cos(pose[2]), math.sin(pose[2])
             dt = self.dt_s
@@ -990,7 +1023,19 @@ class FourBeamSlam:
                 )
                 pose = self._rate_limited(pose, odom)
                 self.correction = compose(pose, invert(odom))  # type: ignore[assignment]
-                self._learn_bias(predicted, pose)
+                if (self.bias_tau_s > 0.0 or self.gyro_bias_tau_s > 0.0) and (
+                    not self.bias_both_ways
+                    or (
+                        g > 0.0
+                        and constrained_both_ways(
+                            self.grid,
+                            self.cell_m,
+                            transform_points(matched, hits),
+                            self.degenerate_ratio,
+                        )
+                    )
+                ):
+                    self._learn_bias(predicted, pose)
         self.pose = (pose[0], pose[1], pose[2])
         self._pending = r
         return self.pose

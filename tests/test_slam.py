@@ -11,6 +11,7 @@ from agent.slam import (
     BEAM_ANGLES,
     FourBeamSlam,
     ScanAccumulator,
+    constrained_both_ways,
     constrained_direction,
     eq1,
     grid_phase,
@@ -367,3 +368,37 @@ def test_that_the_slam_learns_a_constant_flow_deck_bias_and_takes_it_off() -> No
         assert errs[10.0] < 0.09 and errs[10.0] < 0.95 * errs[0.0]
         miss = math.hypot(slam.bias[0] - fixed[0], slam.bias[1] - fixed[1])
         assert miss < 0.4 * math.hypot(fixed[0], fixed[1])
+
+
+def test_that_a_learnt_bias_fades_over_the_forgetting_time() -> None:
+    """``bias_forget_s``: a bias learnt wrong (from wrong matches) does not stay; with nothing
+    to match (no returns), 10 s of a 10 s forgetting time leave a third of it (e^-1)."""
+    slam = FourBeamSlam(bias_tau_s=10.0, gyro_bias_tau_s=10.0, bias_forget_s=10.0)
+    slam.bias = (0.02, -0.01, 0.001)
+    nan4 = np.full(4, np.nan)
+    for _ in range(100):
+        slam.step(nan4, (0.0, 0.0, 0.0))
+    for got, was in zip(slam.bias, (0.02, -0.01, 0.001), strict=True):
+        assert got == pytest.approx(was * math.exp(-1.0), rel=1e-9)
+    kept = FourBeamSlam(bias_tau_s=10.0, gyro_bias_tau_s=10.0)  # 0: never forgets
+    kept.bias = (0.02, -0.01, 0.001)
+    for _ in range(100):
+        kept.step(nan4, (0.0, 0.0, 0.0))
+    assert kept.bias == (0.02, -0.01, 0.001)
+
+
+def test_that_only_hits_on_walls_of_two_directions_constrain_both_ways() -> None:
+    """The bias learner's test (``bias_both_ways``): hits on one straight wall leave the
+    direction along it free; hits on two perpendicular walls pin both; hits in free space
+    know nothing."""
+    grid = np.full((100, 100), 255, dtype=np.uint8)
+    grid[:, 70] = 0  # a wall along y at x = 2.05 m
+    grid[80, :] = 0  # a wall along x at y = 3.05 m
+    cell = 0.1
+    along_x_wall = np.array([[2.05, y] for y in np.linspace(-2.0, 2.0, 12)])
+    along_y_wall = np.array([[x, 3.05] for x in np.linspace(-3.0, 1.0, 12)])
+    assert not constrained_both_ways(grid, cell, along_x_wall, 0.2)
+    assert constrained_both_ways(grid, cell, np.vstack([along_x_wall, along_y_wall]), 0.2)
+    free = np.array([[x, -2.0] for x in np.linspace(-3.0, 1.0, 12)])
+    assert not constrained_both_ways(grid, cell, free, 0.2)
+    assert constrained_direction(grid, cell, free, 0.2) is None  # (it cannot tell)
