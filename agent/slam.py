@@ -587,14 +587,10 @@ class ScanAccumulator:
             points of the beams with a return, and ``(M, 2)`` sensor positions and unit
             directions of the beams without one.
         """
-        n = len(self)
-        if n == 0:
+        if len(self) == 0:
             z = np.zeros((0, 2))
             return z, z, z, z
-        last = (self.count - 1) % self.k
-        idx = (last - np.arange(n)) % self.k  # newest first
-        poses = self.poses[idx].astype(np.float64)
-        r = self.ranges[idx].astype(np.float64)
+        poses, r = self._newest_first()
         ref = poses[0]
         c0, s0 = math.cos(ref[2]), math.sin(ref[2])
         dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
@@ -617,15 +613,17 @@ class ScanAccumulator:
         hits = origins + dirs * r[ok][:, None]
         return origins, hits, free_o, free_d
 
+    def _newest_first(self) -> tuple[FloatArray, FloatArray]:
+        """The stored odometry poses ``(n, 3)`` and ranges ``(n, beams)``, newest first."""
+        last = (self.count - 1) % self.k
+        idx = (last - np.arange(len(self))) % self.k
+        return self.poses[idx].astype(np.float64), self.ranges[idx].astype(np.float64)
+
     def hits(self) -> FloatArray:
         """The ``hits`` of :meth:`scan` alone (the same values), for matching."""
-        n = len(self)
-        if n == 0:
+        if len(self) == 0:
             return np.zeros((0, 2))
-        last = (self.count - 1) % self.k
-        idx = (last - np.arange(n)) % self.k  # newest first
-        poses = self.poses[idx].astype(np.float64)
-        r = self.ranges[idx].astype(np.float64)
+        poses, r = self._newest_first()
         ref = poses[0]
         c0, s0 = math.cos(ref[2]), math.sin(ref[2])
         ok = np.isfinite(r)
