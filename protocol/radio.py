@@ -348,7 +348,8 @@ def pose_columns(
 ) -> tuple[list[bool], list[int], list[float], list[float], list[float]]:
     """The pose packets among ``packets``, decoded at once, as columns aligned with
     ``packets``: ``(valid, sender, x [m], y [m], heading [rad])``. Where ``valid`` is False
-    (another kind, or a malformed pose: `decode_radio` says which) the other columns hold 0.
+    (another kind, or a malformed pose: `decode_radio` says which) the other columns mean
+    nothing.
 
     A swarm's radio is mostly poses (every UAV, every tick: 63 a tick for each of 64 UAVs):
     one CRC and field check over all of them replaces a loop over their bytes, and the
@@ -386,17 +387,6 @@ def pose_columns(
     for i, k in enumerate(idx):
         out_v[k], out_s[k], out_x[k], out_y[k], out_t[k] = valid[i], sender[i], xs[i], ys[i], ths[i]
     return out_v, out_s, out_x, out_y, out_t
-
-
-def decode_poses(packets: Sequence[bytes]) -> list[tuple[int, float, float, float] | None]:
-    """For each of ``packets``: ``(sender, x [m], y [m], heading [rad])`` — the values
-    `decode_radio` gives, the same floats — when it is a valid pose packet, else None
-    (`pose_columns`, as one tuple a packet)."""
-    valid, sender, x, y, th = pose_columns(packets)
-    return [
-        (j, px, py, pt) if good else None
-        for good, j, px, py, pt in zip(valid, sender, x, y, th, strict=True)
-    ]
 
 
 class PointSetAssembler:

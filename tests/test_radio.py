@@ -215,10 +215,10 @@ def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives()
         PosePacket,
         RadioDecodeError,
         TransformPacket,
-        decode_poses,
         decode_radio,
         encode_pose,
         encode_transform,
+        pose_columns,
     )
 
     rng = np.random.default_rng(7)
@@ -246,6 +246,10 @@ def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives()
         expected.append(
             (p.sender, p.x_m, p.y_m, p.theta_rad) if isinstance(p, PosePacket) else None
         )
-    got = decode_poses(packets)
+    valid, sender, x, y, th = pose_columns(packets)
+    got = [
+        (j, px, py, pt) if ok else None
+        for ok, j, px, py, pt in zip(valid, sender, x, y, th, strict=True)
+    ]
     assert got == expected
     assert 1800 < sum(g is not None for g in got) < 2500
