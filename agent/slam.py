@@ -518,9 +518,11 @@ def constrained_both_ways(grid: MapArray, cell_m: float, points: FloatArray, rat
     """Whether a scan pins translation down in both directions: enough hits on walls, and
     no single direction free (:func:`constrained_direction` finds none, *and* knows enough:
     at least 3 hits where the map has a wall)."""
-    return _structure(grid, cell_m, points) is not None and (
-        constrained_direction(grid, cell_m, points, ratio) is None
-    )
+    J = _structure(grid, cell_m, points)
+    if J is None:
+        return False
+    w = np.linalg.eigvalsh(J)  # ascending; the test of constrained_direction, passed
+    return bool(w[1] > 0.0 and w[0] >= ratio * w[1])
 
 
 def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:
