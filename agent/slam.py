@@ -535,13 +535,13 @@ def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray 
         np.maximum(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 2), size - 3
     )
     off = np.arange(-1, 2)
-    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)
+    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)  # (N, 3, 3)
     cy = (iy[:, None, None] + off[None, :, None]).repeat(3, axis=2)
     gx = grid[cy, cx + 1].astype(np.float64) - grid[cy, cx - 1]
     gy = grid[cy + 1, cx].astype(np.float64) - grid[cy - 1, cx]
     txx, txy, tyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
     tr = txx + tyy
-    ok = tr > 9.0 * 4.0
+    ok = tr > 9.0 * 4.0  # on average a gradient of more than 2 levels per cell
     if ok.sum() < 3:
         return None
     return np.array(
@@ -589,10 +589,14 @@ class ScanAccumulator:
             points of the beams with a return, and ``(M, 2)`` sensor positions and unit
             directions of the beams without one.
         """
-        if len(self) == 0:
+        n = len(self)
+        if n == 0:
             z = np.zeros((0, 2))
             return z, z, z, z
-        poses, r = self._newest_first()
+        last = (self.count - 1) % self.k
+        idx = (last - np.arange(n)) % self.k  # newest first
+        poses = self.poses[idx].astype(np.float64)
+        r = self.ranges[idx].astype(np.float64)
         ref = poses[0]
         c0, s0 = math.cos(ref[2]), math.sin(ref[2])
         dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
@@ -614,33 +618,6 @@ class ScanAccumulator:
         origins, dirs, free_o, free_d = out
         hits = origins + dirs * r[ok][:, None]
         return origins, hits, free_o, free_d
-
-    def _newest_first(self) -> tuple[FloatArray, FloatArray]:
-        """The stored odometry poses ``(n, 3)`` and ranges ``(n, beams)``, newest first."""
-        last = (self.count - 1) % self.k
-        idx = (last - np.arange(len(self))) % self.k
-        return self.poses[idx].astype(np.float64), self.ranges[idx].astype(np.float64)
-
-    def hits(self) -> FloatArray:
-        """The ``hits`` of :meth:`scan` alone (the same values), for matching."""
-        if len(self) == 0:
-            return np.zeros((0, 2))
-        poses, r = self._newest_first()
-        ref = poses[0]
-        c0, s0 = math.cos(ref[2]), math.sin(ref[2])
-        ok = np.isfinite(r)
-        tick, beam = np.nonzero(ok)
-        p = poses[tick]
-        dx, dy = p[:, 0] - ref[0], p[:, 1] - ref[1]
-        ang = (p[:, 2] - ref[2]) + self.beam_angles[beam]
-        o = np.empty((len(tick), 2))
-        o[:, 0] = c0 * dx + s0 * dy
-        o[:, 1] = -s0 * dx + c0 * dy
-        d = np.empty((len(tick), 2))
-        d[:, 0] = np.cos(ang)
-        d[:, 1] = np.sin(ang)
-        out: FloatArray = o + d * r[ok][:, None]
-        return out
 
     def nbytes(self) -> int:
         """Bytes of state held."""
@@ -985,7 +962,7 @@ class FourBeamSlam:
         # 3. localise
         moved = self._moved_since_match(odom)
         if self.ticks > self.warmup and self.ticks % self.match_every == 0 and moved:
-            hits = self.acc.hits()
+            _o, hits, _fo, _fd = self.acc.scan()
             if len(hits) >= self.min_points:
                 self._match_odom = odom
                 matched, self.last_score = match_scan(

@@ -115,34 +115,9 @@ def _optional(inner: Validator) -> Validator:
 _pose = _list(_float, 3, exact=3)
 _tick = _int(0, 2**40)
 _uav = _int(0, MAX_UAVS - 1)
-
-
-def _packets(max_len: int, max_items: int) -> Validator:
-    """A list of at most ``max_items`` byte strings of at most ``max_len`` bytes each, as a
-    tuple. The common case (a list of bytes, as msgpack decodes them) is checked with two
-    C-level passes (a frame of 63 radio packets: 3 us, 17 item by item); anything else goes
-    through the item-by-item validator, which names the problem."""
-    slow = _list(_bytes(max_len), max_items)
-
-    def check(v: Any) -> tuple[bytes, ...]:
-        if (
-            type(v) is list
-            and len(v) <= max_items
-            and set(map(type, v)) <= {bytes}
-            and (not v or max(map(len, v)) <= max_len)
-        ):
-            return tuple(v)
-        out: tuple[bytes, ...] = slow(v)
-        return out
-
-    return check
-
-
-_radio = _packets(MAX_RADIO_ITEM_BYTES, MAX_RADIO_ITEMS)
+_radio = _list(_bytes(MAX_RADIO_ITEM_BYTES), MAX_RADIO_ITEMS)
 
 M = TypeVar("M", bound="Message")
-
-
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}  # per message class, in wire order
 
 
