@@ -112,39 +112,53 @@ def _greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> li
     """Raster-order greedy selection: first occupied cell not within ``radius`` of a kept one.
 
     Equivalent to the paper's sequential walk; instead of testing every cell against every
-    kept point it keeps a "covered" mask and stamps a disk into it per kept point, so the cost
-    is one ``argmax`` over the map per kept point.
+    kept point it walks the occupied cells once and marks the later rows of each kept
+    point's disk in a "covered" byte per cell (a slice assignment per row), so the cost is
+    a step per occupied cell and a few per kept point. Returns flat indices ``row * cols +
+    col``, at most ``limit``.
     """
     size_r, size_c = occ.shape
-    k = int(np.ceil(radius_cells))
-    notdisk = _NOT_DISKS.get(radius_cells)
-    if notdisk is None:
-        dr, dc = np.mgrid[-k : k + 1, -k : k + 1]
-        disk = (dr * dr + dc * dc) < radius_cells * radius_cells  # strictly within: too close
-        if len(_NOT_DISKS) >= 64:
-            _NOT_DISKS.clear()
-        notdisk = _NOT_DISKS[radius_cells] = ~disk
-        notdisk.setflags(write=False)  # shared by every call
-    avail = occ.copy()
-    flat = avail.reshape(-1)
+    half = _half_widths(radius_cells)
+    covered = bytearray(size_r * size_c)
     kept: list[int] = []
-    start = 0
-    while len(kept) < limit:
-        rest = flat[start:]
-        nxt = int(np.argmax(rest))
-        if not rest[nxt]:
-            break
-        idx = start + nxt
+    if limit < 1:
+        return kept
+    ones = memoryview(b"\x01" * size_c)
+    for idx in np.flatnonzero(occ).tolist():
+        if covered[idx]:
+            continue
         kept.append(idx)
-        start = idx  # every earlier cell is covered or free already
+        if len(kept) >= limit:
+            break
         r, c = divmod(idx, size_c)
-        r0, r1 = max(r - k, 0), min(r + k + 1, size_r)
-        c0, c1 = max(c - k, 0), min(c + k + 1, size_c)
-        avail[r0:r1, c0:c1] &= notdisk[r0 - r + k : r1 - r + k, c0 - c + k : c1 - c + k]
+        base = idx - c
+        for w in half[: size_r - r]:  # the rows r, r + 1, …: earlier rows are behind the walk
+            lo = base + max(c - w, 0)
+            hi = base + min(c + w + 1, size_c)
+            covered[lo:hi] = ones[: hi - lo]
+            base += size_c
     return kept
 
 
-_NOT_DISKS: dict[float, NDArray[np.bool_]] = {}  # per radius: the cells outside the disk
+def _half_widths(radius_cells: float) -> tuple[int, ...]:
+    """Per row offset dr = 0, 1, …: the largest dc with dr² + dc² < radius² (strictly
+    within: too close to a kept point), while there is one."""
+    half = _HALF_WIDTHS.get(radius_cells)
+    if half is None:
+        r2 = radius_cells * radius_cells
+        k = math.ceil(radius_cells)
+        out = [
+            max(dc for dc in range(k + 1) if dr * dr + dc * dc < r2)
+            for dr in range(k + 1)
+            if dr * dr < r2
+        ]
+        if len(_HALF_WIDTHS) >= 64:
+            _HALF_WIDTHS.clear()
+        half = _HALF_WIDTHS[radius_cells] = tuple(out)
+    return half
+
+
+_HALF_WIDTHS: dict[float, tuple[int, ...]] = {}  # per radius [cells]: the disk's half-widths
 
 
 def extract_points(
@@ -187,6 +201,15 @@ def extract_points(
     idx = np.asarray(kept, dtype=np.int64)
     size = g.shape[0]
     return cells_to_points(idx // size, idx % size, size, cell_m)
+
+
+def count_points(
+    grid: NDArray[np.uint8], cell_m: float, spacing_m: float, occupied_below: int, limit: int
+) -> int:
+    """How many points `extract_points` keeps at ``spacing_m`` before widening it, counted
+    up to ``limit`` (the walk stops there)."""
+    occ = np.asarray(grid) < occupied_below
+    return len(_greedy_cover(occ, float(spacing_m) / cell_m, limit))
 
 
 # --------------------------------------------------------------------------------------------

@@ -43,6 +43,7 @@ from numpy.typing import NDArray
 from agent import chain
 from agent.icp import (
     align,
+    count_points,
     extract_points,
     indices_to_points,
     inliers_within_reach,
@@ -140,7 +141,9 @@ class Swarm:
         self.assembler = PointSetAssembler()
         self.neighbours: dict[int, _Neighbour] = {}
         self.own_points = np.zeros((0, 2))
-        self._q_points = np.zeros((0, 2))
+        self._q_points: NDArray[np.float64] | None = np.zeros((0, 2))
+        self._q_grid: NDArray[np.uint8] | None = None
+        self._q_enough = False
         self._set_id = 0
         self._rr = 0
         self._resolved_key: tuple[object, ...] | None = None
@@ -251,25 +254,51 @@ class Swarm:
     # -- align -----------------------------------------------------------------------------
 
     def update_own_points(self, grid: NDArray[np.uint8]) -> None:
-        """Re-extract this agent's sparse points (sent) and its denser ones (ICP target)."""
+        """Re-extract this agent's sparse points (sent); its denser ones (the ICP target)
+        are extracted from a copy of this map when an alignment first needs them
+        (`_targets`): most map updates see none."""
         sparse = extract_points(
             grid, self.cell_m, POINT_SPACING_M, occupied_below=OCCUPIED_BELOW, max_points=MAX_POINTS
         )
-        dense = extract_points(
-            grid,
-            self.cell_m,
-            OWN_SPACING_M,
-            occupied_below=OCCUPIED_BELOW,
-            max_points=OWN_MAX_POINTS,
-        )
         self._grid = grid
         self.own_points = refine_subcell(sparse, grid, self.cell_m)
-        self._q_points = refine_subcell(dense, grid, self.cell_m)
+        self._q_points = None
+        self._q_grid = grid.copy()
+        # whether there are enough: the first MIN_OWN_POINTS points of the walk at the
+        # dense spacing. `extract_points` widens that spacing only when the walk finds more
+        # than OWN_MAX_POINTS, and 1.25 times the spacing still keeps more than a 12th of
+        # them (disks of half the old spacing packed in a disk 1.75 times it): the same
+        # answer as counting the points extracted
+        self._q_enough = (
+            count_points(grid, self.cell_m, OWN_SPACING_M, OCCUPIED_BELOW, MIN_OWN_POINTS)
+            >= MIN_OWN_POINTS
+        )
+
+    def _targets(self) -> NDArray[np.float64]:
+        """This agent's dense points of its last `update_own_points` map (ICP's Q)."""
+        if self._q_points is None:
+            g = self._q_grid
+            assert g is not None
+            dense = extract_points(
+                g,
+                self.cell_m,
+                OWN_SPACING_M,
+                occupied_below=OCCUPIED_BELOW,
+                max_points=OWN_MAX_POINTS,
+            )
+            self._q_points = refine_subcell(dense, g, self.cell_m)
+            self._q_grid = None
+        return self._q_points
+
+    def _has_targets(self) -> bool:
+        if self._q_points is not None:
+            return len(self._q_points) >= MIN_OWN_POINTS
+        return self._q_enough
 
     def align_one(self, tick: int) -> None:
         """At most one ICP per tick: the neighbour whose turn it is, if it is due."""
         senders = [s for s in self.assembler.senders() if s != self.uav]
-        if not senders or len(self._q_points) < MIN_OWN_POINTS:
+        if not senders or not self._has_targets():
             return
         self._refill(tick)
         assembler, neighbours = self.assembler, self.neighbours
@@ -330,7 +359,7 @@ class Swarm:
         prior = self.layout_prior(j)
         if held is not None:
             a = align(
-                P, self._q_points, held, search_xy_m=0.0, search_theta=0.0, min_inliers=MIN_INLIERS
+                P, self._targets(), held, search_xy_m=0.0, search_theta=0.0, min_inliers=MIN_INLIERS
             )
             # refinements along a weakly constrained direction (a corridor, an aisle) creep:
             # with a layout they stay within its window
@@ -361,20 +390,20 @@ class Swarm:
         if prior is None:
             a = align(
                 P,
-                self._q_points,
+                self._targets(),
                 init if init is not None else chain.identity(),
                 min_inliers=MIN_INLIERS,
             )
         else:  # around where the layout says: a small window
             reach = inliers_within_reach(
-                P, self._q_points, prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD
+                P, self._targets(), prior, LAYOUT_SEARCH_M, LAYOUT_SEARCH_RAD
             )
             if reach < MIN_INLIERS:  # the two have not mapped the same walls near there yet
                 self.out_of_reach += 1
                 return
             a = align(
                 P,
-                self._q_points,
+                self._targets(),
                 prior,
                 search_xy_m=LAYOUT_SEARCH_M,
                 search_theta=LAYOUT_SEARCH_RAD,

@@ -23,6 +23,7 @@ from agent.chain import (
 from agent.icp import (
     align,
     cells_to_points,
+    count_points,
     distance_within,
     extract_points,
     icp_point_to_point,
@@ -134,6 +135,31 @@ def test_that_extract_points_keeps_to_the_budget_by_widening_the_spacing() -> No
     assert len(pts) <= 30
     assert (pts[:, 1] > 4.0).any() and (pts[:, 1] < -4.0).any()  # both walls, not truncated
     assert extract_points(np.full((SIZE, SIZE), 200, np.uint8), CELL_M, 0.3).shape == (0, 2)
+
+
+def _sequential_walk(occ: NDArray[np.bool_], spacing_cells: float) -> list[tuple[int, int]]:
+    """The paper's walk as written: every obstacle cell in raster order, kept unless a kept
+    point lies strictly within the spacing."""
+    kept: list[tuple[int, int]] = []
+    for r, c in zip(*np.nonzero(occ), strict=True):
+        if all((r - kr) ** 2 + (c - kc) ** 2 >= spacing_cells**2 for kr, kc in kept):
+            kept.append((int(r), int(c)))
+    return kept
+
+
+def test_that_extract_points_keeps_the_cells_of_the_sequential_walk() -> None:
+    rng = np.random.default_rng(4)
+    for trial in range(40):
+        n = int(rng.integers(5, 40))
+        grid = np.where(rng.random((n, n)) < rng.uniform(0.05, 0.6), 0, 255).astype(np.uint8)
+        spacing = float(rng.choice([0.1, 0.15, 0.2, 0.25, 0.35, 0.437, 0.6]))
+        walk = _sequential_walk(grid < 64, spacing / CELL_M)
+        pts = extract_points(grid, CELL_M, spacing, max_points=10_000)
+        rows, cols = np.array(walk, dtype=np.int64).reshape(-1, 2).T
+        np.testing.assert_array_equal(pts, cells_to_points(rows, cols, n, CELL_M), f"{trial}")
+        # the count before widening the spacing, up to a limit, is the walk's
+        for limit in (1, 12, len(walk) + 1):
+            assert count_points(grid, CELL_M, spacing, 64, limit) == min(limit, len(walk))
 
 
 # ---------------------------------------------------------------- ICP
