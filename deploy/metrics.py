@@ -18,6 +18,8 @@ from world.worldfile import World
 
 FloatArray = NDArray[np.float64]
 
+BATCH_TICKS = 10  # CoverageTruth: ticks of poses stamped together
+
 
 def to_frame(start: FloatArray, poses: FloatArray) -> FloatArray:
     """World poses ``(T, 3)`` (or points ``(T, 2)``) expressed in the frame of pose ``start``."""
@@ -51,9 +53,16 @@ class CoverageTruth:
         self.world = world
         self.r_c, self.w, self.l = r_c, w, l
         free = world.free
-        self.seen = np.zeros_like(free.mask)
+        self._seen = np.zeros_like(free.mask)
         self._total = int(free.mask.sum())
         self._reach = r_c + math.hypot(w / 2, l / 2)
+        self._pending: list[FloatArray] = []  # the active poses of ticks not yet stamped
+
+    @property
+    def seen(self) -> NDArray[np.bool_]:
+        """Free cells seen so far ``[row, col]`` (the world's free-space grid)."""
+        self.flush()
+        return self._seen
 
     @property
     def fraction(self) -> float:
@@ -62,16 +71,33 @@ class CoverageTruth:
     def update(self, poses: FloatArray, active: NDArray[np.bool_]) -> None:
         """Mark what each active UAV's camera sees at true poses ``(N, 3)`` [world frame].
 
-        All UAVs at once: each one's cells not yet seen within its footprint's bounding box,
-        gathered from one ``(N, B, B)`` window stack, tested for the footprint and for line of
+        The poses of up to ``BATCH_TICKS`` calls are stamped together, when the batch is full
+        or `seen` or `fraction` is read: the cells seen are a union, so stamping them later
+        gives the same cells (the paper mission: 0.23 -> 0.05 s of the monitor's CPU).
+        """
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(active, dtype=bool)]
+        if len(p):
+            self._pending.append(p)
+        if len(self._pending) >= BATCH_TICKS:
+            self.flush()
+
+    def flush(self) -> None:
+        """Stamp the poses buffered by `update`."""
+        if self._pending:
+            p = np.concatenate(self._pending)
+            self._pending = []
+            self._stamp(p)
+
+    def _stamp(self, p: FloatArray) -> None:
+        """Mark what a camera sees at each true pose ``(K, 3)`` [world frame].
+
+        All poses at once: each one's cells not yet seen within its footprint's bounding box,
+        gathered from one ``(K, B, B)`` window stack, tested for the footprint and for line of
         sight in one expression each (64 UAVs: 0.36 ms a tick; a loop over them took 0.84).
         """
         free = self.world.free
         h, wdt = free.mask.shape
         cell = free.cell_m
-        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(active, dtype=bool)]
-        if len(p) == 0:
-            return
         # per UAV in float math, as the footprint test below reads them
         cos = np.array([math.cos(t) for t in p[:, 2]])
         sin = np.array([math.sin(t) for t in p[:, 2]])
@@ -86,7 +112,7 @@ class CoverageTruth:
         cc = c0[:, None, None] + k[None, None, :]  # (N, 1, B)
         inside_map = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < wdt)
         rc, ccc = np.minimum(np.maximum(rr, 0), h - 1), np.minimum(np.maximum(cc, 0), wdt - 1)
-        todo = inside_map & free.mask[rc, ccc] & ~self.seen[rc, ccc]
+        todo = inside_map & free.mask[rc, ccc] & ~self._seen[rc, ccc]
         u, i, j = np.nonzero(todo)
         if len(u) == 0:
             return
@@ -101,7 +127,7 @@ class CoverageTruth:
             return
         pts, rows, cols, u = pts[inside], rows[inside], cols[inside], u[inside]
         visible = ~segments_cross(self.world.walls, p[u, :2], pts)
-        self.seen[rows[visible], cols[visible]] = True
+        self._seen[rows[visible], cols[visible]] = True
 
 
 def rmse(errors_xy: FloatArray) -> float | None:

@@ -567,7 +567,7 @@ class _Outputs:
             viewer_url=viewer_url,
         )
 
-    def truth(self, msg: Truth, coverage: float) -> None:
+    def truth(self, msg: Truth, coverage: CoverageTruth) -> None:
         if msg.tick % TRUTH_LOG_EVERY == 0 or msg.final:  # 5 Hz is plenty to watch
             poses = np.asarray(msg.poses, dtype=np.float64)
             self.rec.log_truth(msg.tick, msg.t_s, poses, np.asarray(msg.alive, dtype=bool))
@@ -577,7 +577,7 @@ class _Outputs:
                 msg.tick,
                 msg.t_s,
                 {
-                    "coverage/truth": coverage,
+                    "coverage/truth": coverage.fraction,
                     "radio/sent": float(r[0]),
                     "radio/delivered": float(r[1]),
                     "radio/dropped": float(r[2]),
@@ -755,7 +755,7 @@ def run_monitor(
                     scorer.on_truth(msg)
                     last_truth_wall = now
                     if outputs is not None:
-                        outputs.truth(msg, scorer.coverage.fraction)
+                        outputs.truth(msg, scorer.coverage)
                     if msg.final and final_at is None:
                         final_at = now
                         done.put(str(msg.tick))

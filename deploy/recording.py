@@ -306,7 +306,9 @@ class Recorder:
         strips = self._walls.reshape(-1, 2, 2)
         rec.log(
             "world/walls",
-            rr.LineStrips2D(list(strips), colors=_WALL_RGBA, radii=0.03, draw_order=10.0),
+            rr.LineStrips2D(
+                strips.astype(np.float32), colors=_WALL_RGBA, radii=0.03, draw_order=10.0
+            ),
             static=True,
         )
         ids = [i for i in range(n) if i < len(self._starts)]
@@ -351,7 +353,10 @@ class Recorder:
             tw = tw + np.asarray(offset[:2], dtype=np.float64)
             rec.log(
                 f"agent/{i}/true_walls",
-                rr.LineStrips2D(list(tw), colors=_TRUE_WALL_RGBA, radii=0.015, draw_order=5.0),
+                # an (M, 2, 2) array: rerun's numpy path (a list of strips: 30x slower)
+                rr.LineStrips2D(
+                    tw.astype(np.float32), colors=_TRUE_WALL_RGBA, radii=0.015, draw_order=5.0
+                ),
                 static=True,
             )
 

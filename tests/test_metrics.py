@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from deploy.metrics import map_scores, near_any, wall_samples
+from deploy.metrics import CoverageTruth, map_scores, near_any, wall_samples
 from world.geometry import distance_to_walls
 from world.worldfile import load_world
 
@@ -101,3 +101,32 @@ def test_that_the_map_offset_moves_the_slam_score_s_frame_and_not_the_flow_deck_
     assert ate == 0.0
     assert ate_unshifted == np.round(np.hypot(*offset), 4)
     assert odo == odo_unshifted and odo > 0.0
+
+
+def test_that_truth_coverage_batched_marks_the_cells_of_one_tick_at_a_time() -> None:
+    """The monitor stamps ten ticks of poses at once: the cells seen are those of stamping
+    each tick on its own, and reading the fraction mid-batch counts the ticks so far."""
+    world = load_world("two_rooms")
+    rng = np.random.default_rng(3)
+    free = world.free
+    rows, cols = np.nonzero(free.mask)
+    pick = rng.choice(len(rows), size=(37, 3))
+    poses = np.stack(
+        [
+            free.origin[0] + (cols[pick] + 0.5) * free.cell_m,
+            free.origin[1] + (rows[pick] + 0.5) * free.cell_m,
+            rng.uniform(-np.pi, np.pi, size=(37, 3)),
+        ],
+        axis=2,
+    )  # (ticks, UAVs, 3): UAVs all over the free space, any heading
+    alive = rng.random((37, 3)) > 0.2
+    one = CoverageTruth(world)
+    batched = CoverageTruth(world)
+    for t in range(37):
+        one.update(poses[t], alive[t])
+        one.flush()
+        batched.update(poses[t], alive[t])
+        if t == 14:  # read mid-batch: what the first 15 ticks saw
+            assert batched.fraction == one.fraction
+    assert one.fraction > 0.05
+    assert np.array_equal(batched.seen, one.seen)
