@@ -98,7 +98,7 @@ class CoverageTruth:
         free = self.world.free
         h, wdt = free.mask.shape
         cell = free.cell_m
-        # per UAV in float math, as the footprint test below reads them
+        # per pose in float math, as the footprint test below reads them
         cos = np.array([math.cos(t) for t in p[:, 2]])
         sin = np.array([math.sin(t) for t in p[:, 2]])
         cx = p[:, 0] + self.r_c * cos
@@ -108,8 +108,8 @@ class CoverageTruth:
         r0 = np.floor((cy - half - free.origin[1]) / cell).astype(np.int64)
         b = math.ceil(2.0 * half / cell) + 2  # cells of the box's side, with a cell to spare
         k = np.arange(b)
-        rr = r0[:, None, None] + k[None, :, None]  # (N, B, 1)
-        cc = c0[:, None, None] + k[None, None, :]  # (N, 1, B)
+        rr = r0[:, None, None] + k[None, :, None]  # (K, B, 1)
+        cc = c0[:, None, None] + k[None, None, :]  # (K, 1, B)
         inside_map = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < wdt)
         rc, ccc = np.minimum(np.maximum(rr, 0), h - 1), np.minimum(np.maximum(cc, 0), wdt - 1)
         todo = inside_map & free.mask[rc, ccc] & ~self._seen[rc, ccc]
