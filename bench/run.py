@@ -27,6 +27,7 @@ MODULES = [
     "bench.recording",
     "bench.bench_faults",
     "bench.scale",
+    "bench.parallel",
 ]
 
 

@@ -9,12 +9,13 @@ gives the same poses as long as every agent answers every tick.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from agent.onboard import AgentParams, Onboard
 from deploy.monitor import Scorer
-from protocol.messages import SensorFrame
+from protocol.messages import SensorFrame, Setpoint, Telemetry
 from world.process import truth_message
 from world.sim import SimParams, Simulation
 from world.worldfile import World
@@ -30,6 +31,10 @@ class LocalRun:
     scorer: Scorer
 
 
+#: answers a tick's frames, one per agent in id order, with each agent's (setpoint, telemetry)
+Answer = Callable[[list[SensorFrame]], list[tuple[Setpoint, Telemetry | None]]]
+
+
 def fly_local(
     world: World,
     n_agents: int,
@@ -39,8 +44,26 @@ def fly_local(
     agent_params: AgentParams | None = None,
 ) -> LocalRun:
     """Fly ``n_agents`` for ``duration_s`` simulated seconds; score like the monitor."""
-    sim = Simulation(world, n_agents, seed, sim_params)
     agents = [Onboard(i, seed, agent_params) for i in range(n_agents)]
+
+    def answer(frames: list[SensorFrame]) -> list[tuple[Setpoint, Telemetry | None]]:
+        return [agent.tick(frame) for agent, frame in zip(agents, frames, strict=True)]
+
+    summary, sim, scorer = fly_lockstep(world, n_agents, seed, duration_s, answer, sim_params)
+    return LocalRun(summary, sim, agents, scorer)
+
+
+def fly_lockstep(
+    world: World,
+    n_agents: int,
+    seed: int,
+    duration_s: float,
+    answer: Answer,
+    sim_params: SimParams | None = None,
+) -> tuple[dict[str, Any], Simulation, Scorer]:
+    """The lockstep loop of `fly_local` with the agents wherever ``answer`` keeps them (in
+    this process, or in processes of their own: `bench.parallel`)."""
+    sim = Simulation(world, n_agents, seed, sim_params)
     scorer = Scorer(world, n_agents, seed)
     for a in scorer.agents:
         a.alive = True
@@ -49,8 +72,8 @@ def fly_local(
         reading = sim.sense()
         final = tick == n_ticks
         scorer.on_truth(truth_message(sim, tick, final, reading.est))
-        for i, agent in enumerate(agents):
-            frame = SensorFrame(
+        frames = [
+            SensorFrame(
                 tick,
                 sim.t_s,
                 i,
@@ -58,10 +81,12 @@ def fly_local(
                 (float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2])),
                 tuple(reading.inbox[i]),
             )
-            sp, tel = agent.tick(frame)
+            for i in range(n_agents)
+        ]
+        for i, (sp, tel) in enumerate(answer(frames)):
             if tel is not None:
                 scorer.on_telemetry(tel)
             sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
         if not final:
             sim.step()
-    return LocalRun(scorer.summary(wall_seconds=0.0), sim, agents, scorer)
+    return scorer.summary(wall_seconds=0.0), sim, scorer
