@@ -28,7 +28,7 @@ TELEMETRY_EVERY = 2  # ticks between pose telemetry messages
 TELEMETRY_MAP_EVERY = 10  # ticks (1 s at 10 Hz) between maps in the telemetry
 SYNC_MAX_S = 25.0  # the initial SLAM and ICP phase lasts at most this long
 SYNC_STAGGER_S = 4.0  # then each agent waits this long per unplaced neighbour of lower id
-ALONE_AFTER_S = 3.0  # heard no other agent by then: explore alone
+ALONE_AFTER_S = 3.0  # heard no other agent by then (or only ones of the start layout): explore
 SYNC_YAW_RATE = 0.5  # rad/s: turning in place lets four beams map all round
 LAYOUT_LATE_TICKS = 10  # an agent whose first frame is later than this was not at its start
 
@@ -172,7 +172,8 @@ class Onboard:
 
     def _syncing(self, t_s: float, tick: int) -> bool:
         """Whether the initial phase goes on: until every agent heard is placed in this map, at
-        most ``SYNC_MAX_S`` plus ``SYNC_STAGGER_S`` for each heard agent of lower id not placed."""
+        most ``SYNC_MAX_S`` plus ``SYNC_STAGGER_S`` for each heard agent of lower id not placed;
+        ``ALONE_AFTER_S`` when no agent is heard, or every one heard is in the start layout."""
         if not self.synced:
             heard = set(self.swarm.neighbours)
             placed = set(self.swarm.transforms(tick))
@@ -180,10 +181,14 @@ class Onboard:
             # leave one by one when placing fails (a corridor start: ICP cannot fix the shift
             # along it, and UAVs blind to each other must not all set off at once)
             ahead = sum(1 for j in unplaced if j < self.uav)
+            # the operator's start layout places every agent it lists (`Swarm.others`): with
+            # all heard agents in it, the initial turn of an agent alone is enough (64 UAVs
+            # spread over `warehouse` otherwise waited minutes, 4 s per unplaced neighbour)
+            laid_out = bool(heard) and not (unplaced - set(self.swarm.in_layout()))
             self.synced = (
                 (bool(heard) and not unplaced)
                 or t_s >= SYNC_MAX_S + ahead * SYNC_STAGGER_S
-                or (t_s >= ALONE_AFTER_S and not heard)
+                or (t_s >= ALONE_AFTER_S and (not heard or laid_out))
             )
         return not self.synced
 

@@ -151,6 +151,7 @@ class Swarm:
         self._reset_at: dict[int, int] = {}
         self.resets = 0
         self._restarted = False  # this agent's map began mid-mission (see forget_layout)
+        self._layout_T: dict[int, NDArray[np.float64]] | None = None  # `layout_prior`'s, kept
         self.restart_waits = 0  # searches not made: restarted, and no chain to start from
         self.replaced = 0
         self.skipped_searches = 0  # refinement misses that did not start a search
@@ -245,6 +246,7 @@ class Swarm:
             last = chain.apply_poses_each(T[None, :], np.asarray([old.pose]))[0]
         self.chain.forget_agent(j)
         self._layout.pop(j, None)  # its new map starts where it restarted, not where it began
+        self._layout_T = None
         self.neighbours[j] = _Neighbour()
         if last is not None:
             self.neighbours[j].guess = chain.compose(np.asarray(last), chain.invert(new_pose))
@@ -457,7 +459,20 @@ class Swarm:
         first), never from the identity, where the 180° alias of a symmetric plan can lie
         closer than the truth (two_rooms, restarts facing 133-135° from the start)."""
         self._layout.clear()
+        self._layout_T = None
         self._restarted = True
+
+    def in_layout(self) -> dict[int, NDArray[np.float64]]:
+        """`layout_prior` of every other agent of the layout (empty without one): where the
+        operator's layout places each in this map while ICP has not yet."""
+        if self._layout_T is None:
+            self._layout_T = {}
+            if self.uav in self._layout:
+                for j in self._layout:
+                    T = self.layout_prior(j)
+                    if j != self.uav and T is not None:
+                        self._layout_T[j] = T
+        return self._layout_T
 
     def _plausible(
         self, T: NDArray[np.float64], nb: _Neighbour, tick: int, P: NDArray[np.float64]
@@ -505,8 +520,10 @@ class Swarm:
     # -- use -------------------------------------------------------------------------------
 
     def others(self, tick: int) -> dict[int, tuple[float, float, float]]:
-        """Where the others are, in this agent's map frame (fresh poses with a known transform)."""
+        """Where the others are, in this agent's map frame: fresh poses with a known transform,
+        or, while ICP has not placed an agent of the start layout, through `layout_prior`."""
         resolved = self._resolve_all(tick)
+        layout = self.in_layout()
         ids: list[int] = []
         Ts: list[NDArray[np.float64]] = []
         poses: list[tuple[float, float, float]] = []
@@ -515,7 +532,9 @@ class Swarm:
                 continue
             T = resolved.get(j)
             if T is None:
-                continue
+                T = layout.get(j)
+                if T is None:
+                    continue
             ids.append(j)
             Ts.append(T)
             poses.append(nb.pose)

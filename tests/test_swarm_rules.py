@@ -232,6 +232,56 @@ def test_that_agents_that_placed_nobody_leave_the_start_one_by_one() -> None:
     assert leaves_at(2, {0, 1, 3}) == 0.0
 
 
+def test_that_an_agent_of_the_start_layout_is_placed_where_the_layout_says_until_icp_does() -> None:
+    # UAV 1 was put down 3 m east of UAV 0, turned a quarter left; it reports (0.5, 0.2) in
+    # its own map, which is (3 - 0.2, 0.5) in UAV 0's. No ICP has run: without the layout UAV 0
+    # does not know where it is
+    layout = ((0.0, 0.0, 0.0), (3.0, 0.0, np.pi / 2))
+    for given, expected in ((layout, (2.8, 0.5, np.pi / 2 + 0.1)), (None, None)):
+        own = Swarm(0, 100, 0.1, given)
+        _hear_pose(own, 1, (0.5, 0.2, 0.1), 5)
+        others = own.others(5)
+        if expected is None:
+            assert others == {}
+            continue
+        np.testing.assert_allclose(others[1], expected, atol=1e-3)  # the packet's mm, mrad
+        # once ICP holds a transform, that one places it (here a deliberately different one)
+        own.chain.add(0, 1, np.array([2.9, 0.1, np.pi / 2]), 5, 0.01)
+        own._resolved_key = None
+        assert abs(own.others(6)[1][0] - 2.7) < 1e-3
+        # a restarted UAV 1 no longer starts at its layout pose: unknown again
+        own.chain.forget_agent(1)
+        own._forget(1, 7, (0.0, 0.0, 0.0))
+        _hear_pose(own, 1, (0.0, 0.0, 0.0), 8)
+        assert own.others(8) == {}
+
+
+def test_that_with_every_heard_agent_in_the_start_layout_the_start_phase_is_an_agent_alones() -> (
+    None
+):
+    from agent.onboard import ALONE_AFTER_S, SYNC_MAX_S, SYNC_STAGGER_S, AgentParams, Onboard
+    from agent.swarm import _Neighbour
+
+    layout = tuple((3.0 * k, 0.0, 0.0) for k in range(64))
+
+    def leaves_at(uav: int, params: AgentParams | None, heard: range) -> float:
+        ob = Onboard(uav, seed=0, params=params)
+        ob.swarm.neighbours = {j: _Neighbour() for j in heard if j != uav}
+        for tick in range(4000):
+            if not ob._syncing(tick * 0.1, tick):
+                return round(tick * 0.1, 1)
+        raise AssertionError("still in the start phase at 400 s")
+
+    # 64 UAVs spread over a plan, none placed by ICP yet: with the layout every one leaves
+    # after the initial turn of an agent alone ...
+    assert leaves_at(63, AgentParams(layout=layout), range(64)) == ALONE_AFTER_S
+    # ... without it, UAV 63 waits 4 s for each of its 63 unplaced elders
+    assert leaves_at(63, None, range(64)) == SYNC_MAX_S + 63 * SYNC_STAGGER_S
+    # heard agents the layout does not list (3 and 4): waited for as before, UAV 2 leaving
+    # 4 s after each unplaced elder
+    assert leaves_at(2, AgentParams(layout=layout[:3]), range(5)) == SYNC_MAX_S + 2 * SYNC_STAGGER_S
+
+
 def test_that_a_fit_putting_the_neighbours_walls_in_surely_free_space_is_an_alias() -> None:
     # this agent flew a 3.6 x 4 m room (a two_rooms room): walls dark, the inside surely free
     own = Swarm(0, 100, 0.1)
