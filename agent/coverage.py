@@ -179,21 +179,45 @@ def _visible(
     cols: NDArray[np.intp],
     occupied_threshold: int,
 ) -> NDArray[np.bool_]:
-    """Which of the (non-empty) cells ``(rows, cols)`` `visible_cells` keeps.
+    """Which of the (non-empty) cells ``(rows, cols)`` `visible_cells` keeps."""
+    ox = np.array([float(origin_xy[0])])
+    oy = np.array([float(origin_xy[1])])
+    owner = np.zeros(rows.size, dtype=np.intp)
+    return _visible_each(grid, cell_m, ox, oy, owner, rows, cols, occupied_threshold)
 
-    Samples are compared by flat cell index ``row * size + col``; a sample outside the map
-    (where flat indices would alias other cells) never blocks, and an origin outside the map
-    owns no cell.
+
+def _visible_each(
+    grid: U8Grid,
+    cell_m: float,
+    ox: FloatArray,
+    oy: FloatArray,
+    owner: NDArray[np.intp],
+    rows: NDArray[np.intp],
+    cols: NDArray[np.intp],
+    occupied_threshold: int,
+) -> NDArray[np.bool_]:
+    """Which of the cells ``(rows, cols)`` are in line of sight from the origin
+    ``(ox[owner], oy[owner])`` [m] of each (see `visible_cells`).
+
+    Each origin's rays are sampled at ``n`` points, ``n`` set by its farthest cell (a quarter
+    cell apart at most); the rays of all origins go in one ``(cells, max n)`` array, samples
+    past a ray's own ``n`` never blocking. Samples are compared by flat cell index
+    ``row * size + col``; a sample outside the map (where flat indices would alias other
+    cells) never blocks, and an origin outside the map owns no cell.
     """
     size = grid.shape[0]
-    ox, oy = float(origin_xy[0]), float(origin_xy[1])
     tx = (cols - size / 2 + 0.5) * cell_m
     ty = (rows - size / 2 + 0.5) * cell_m
-    dist = np.hypot(tx - ox, ty - oy)
-    n = max(math.ceil(float(dist.max()) / (0.25 * cell_m)), 1)
-    f = np.arange(n, dtype=np.float64) / n  # (S,) in [0, 1)
-    px = ox + f[None, :] * (tx - ox)[:, None]
-    py = oy + f[None, :] * (ty - oy)[:, None]
+    o_x, o_y = ox[owner], oy[owner]
+    dist = np.hypot(tx - o_x, ty - o_y)
+    far = np.zeros(len(ox))
+    np.maximum.at(far, owner, dist)
+    n = np.maximum(np.ceil(far / (0.25 * cell_m)), 1.0)  # (origins,) samples per ray
+    n_cell = n[owner]
+    j = np.arange(int(n.max()), dtype=np.float64)
+    f = j[None, :] / n_cell[:, None]  # (cells, S) in [0, 1) up to each ray's n
+    px = o_x[:, None] + f * (tx - o_x)[:, None]
+    py = o_y[:, None] + f * (ty - o_y)[:, None]
     pc = np.floor(px / cell_m + size / 2).astype(np.intp)
     pr = np.floor(py / cell_m + size / 2).astype(np.intp)
     # unsigned view: negative indices become huge, so one compare per axis tests both bounds
@@ -201,11 +225,14 @@ def _visible(
     flat = pr * size + pc
     occ = grid.reshape(-1).take(flat, mode="clip") <= occupied_threshold
     occ &= inside
+    occ &= j[None, :] < n_cell[:, None]
     # Samples in the target cell itself or in the origin's cell never block.
     occ &= flat != (rows * size + cols)[:, None]
-    o_r, o_c = math.floor(oy / cell_m + size / 2), math.floor(ox / cell_m + size / 2)
-    if 0 <= o_r < size and 0 <= o_c < size:
-        occ &= flat != o_r * size + o_c
+    o_r = np.floor(oy / cell_m + size / 2).astype(np.intp)
+    o_c = np.floor(ox / cell_m + size / 2).astype(np.intp)
+    o_in = (o_r >= 0) & (o_r < size) & (o_c >= 0) & (o_c < size)
+    o_flat = np.where(o_in, o_r * size + o_c, -1)[owner]  # -1: no cell (outside samples
+    occ &= flat != o_flat[:, None]  # never block anyway)
     keep: NDArray[np.bool_] = ~occ.any(axis=1)
     return keep
 
@@ -230,24 +257,59 @@ def stamp_poses(
     """Stamp the footprints of several poses ``(K, 3)`` (x, y, θ), already in this map frame.
 
     Used for the agent itself (K = 1) and for the other agents, whose received poses the
-    caller has carried into this agent's frame through the transform chain.
+    caller has carried into this agent's frame through the transform chain. The cells of
+    every `footprint_mask` at once: all K bounding boxes in one array, all rays of the
+    occlusion test in another (each pose's rays sampled as `visible_cells` samples them).
     """
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     size = m.shape[0]
     value = np.uint8(min(max(int(k), K_MIN), K_MAX))
-    for pose in poses:  # the cells of footprint_mask, stamped without building a full mask
-        rows, cols = _footprint_cells(size, cell_m, pose, r_c, w, l)
-        if occlusion_grid is not None and rows.size:
-            keep = _visible(
-                occlusion_grid,
-                cell_m,
-                (float(pose[0]), float(pose[1])),
-                rows,
-                cols,
-                occupied_threshold,
-            )
-            rows, cols = rows[keep], cols[keep]
-        m[rows, cols] = value
+    rows, cols, owner = _footprints_cells(size, cell_m, poses, r_c, w, l)
+    if occlusion_grid is not None and rows.size:
+        keep = _visible_each(
+            occlusion_grid, cell_m, poses[:, 0], poses[:, 1], owner, rows, cols, occupied_threshold
+        )
+        rows, cols = rows[keep], cols[keep]
+    m[rows, cols] = value
+
+
+def _footprints_cells(
+    size: int,
+    cell_m: float,
+    poses: FloatArray,
+    r_c: float,
+    w: float,
+    l: float,  # noqa: E741
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
+    """`_footprint_cells` of each of ``poses`` ``(K, 3)``, concatenated: ``(rows, cols,
+    owner)``, ``owner`` the index of the pose whose footprint holds the cell (the same
+    arithmetic, cell by cell, on boxes padded to the widest)."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    xc, yc = poses[:, 0] + r_c * c, poses[:, 1] + r_c * s
+    half_diag = 0.5 * math.hypot(w, l)
+    c0 = np.maximum(np.floor((xc - half_diag) / cell_m + size / 2), 0).astype(np.intp)
+    c1 = np.minimum(np.floor((xc + half_diag) / cell_m + size / 2) + 1, size).astype(np.intp)
+    r0 = np.maximum(np.floor((yc - half_diag) / cell_m + size / 2), 0).astype(np.intp)
+    r1 = np.minimum(np.floor((yc + half_diag) / cell_m + size / 2) + 1, size).astype(np.intp)
+    some = (c0 < c1) & (r0 < r1)
+    empty = np.zeros(0, dtype=np.intp)
+    if not some.any():
+        return empty, empty, empty
+    idx = np.nonzero(some)[0]
+    c0, c1, r0, r1 = c0[idx], c1[idx], r0[idx], r1[idx]
+    c, s, xc, yc = c[idx, None, None], s[idx, None, None], xc[idx], yc[idx]
+    bw, bh = int((c1 - c0).max()), int((r1 - r0).max())
+    col = c0[:, None] + np.arange(bw)  # (K, bw)
+    row = r0[:, None] + np.arange(bh)  # (K, bh)
+    dx = ((col - size / 2 + 0.5) * cell_m - xc[:, None])[:, None, :]  # (K, 1, bw)
+    dy = ((row - size / 2 + 0.5) * cell_m - yc[:, None])[:, :, None]  # (K, bh, 1)
+    a1 = dx * c + dy * s
+    a2 = -dx * s + dy * c
+    eps = 1e-9
+    inside = (np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps)
+    inside &= (col < c1[:, None])[:, None, :] & (row < r1[:, None])[:, :, None]
+    kk, rr, cc = np.nonzero(inside)
+    return row[kk, rr], col[kk, cc], idx[kk]
 
 
 def coverage_fraction(m: U8Grid, region: BoolGrid | None = None) -> float:

@@ -102,6 +102,37 @@ def test_that_stamping_self_and_others_marks_their_footprints() -> None:
     assert coverage_fraction(m) == pytest.approx(3 * 48 / SIZE**2, rel=0.2)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_that_stamping_many_poses_at_once_marks_each_ones_visible_footprint(seed: int) -> None:
+    # random walls and 40 poses, some across the map's edge, some off it (their origin too);
+    # together, the cells of each pose's own occluded `footprint_mask`, no more, no fewer
+    rng = np.random.default_rng(seed)
+    g = np.full((SIZE, SIZE), FREE, dtype=np.uint8)
+    for _ in range(12):
+        r, c = rng.integers(0, SIZE, 2)
+        if rng.random() < 0.5:
+            g[r, c : c + rng.integers(3, 20)] = OCC
+        else:
+            g[r : r + rng.integers(3, 20), c] = OCC
+    half = SIZE * CELL / 2
+    poses = np.column_stack(
+        [
+            rng.uniform(-half - 1.0, half + 1.0, 40),
+            rng.uniform(-half - 1.0, half + 1.0, 40),
+            rng.uniform(-np.pi, np.pi, 40),
+        ]
+    )
+    for occlusion in (g, None):
+        expected = np.zeros((SIZE, SIZE), dtype=bool)
+        for pose in poses:
+            expected |= footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
+        m = new_coverage_map(SIZE)
+        stamp_poses(m, poses, 12, CELL, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
+        np.testing.assert_array_equal(m > 0, expected)
+        assert set(np.unique(m)) <= {0, 12}
+    assert expected.sum() > 500  # the footprints are not all off the map
+
+
 def test_that_the_stalest_reachable_cell_wins() -> None:
     g = _box_room()
     m = np.full((SIZE, SIZE), 50, dtype=np.uint8)
