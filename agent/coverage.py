@@ -64,39 +64,6 @@ def cell_to_xy(row: int, col: int, size: int, cell_m: float) -> tuple[float, flo
     return ((col - size / 2 + 0.5) * cell_m, (row - size / 2 + 0.5) * cell_m)
 
 
-def _footprint_cells(
-    size: int,
-    cell_m: float,
-    pose: Sequence[float] | FloatArray,
-    r_c: float,
-    w: float,
-    l: float,  # noqa: E741
-) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """(rows, cols) of the cells whose centre lies in the footprint, in row-major order.
-
-    Only the rectangle's bounding box (clipped to the map) is tested, in one expression.
-    """
-    x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-    c, s = math.cos(th), math.sin(th)
-    xc, yc = x + r_c * c, y + r_c * s
-    half_diag = 0.5 * math.hypot(w, l)
-    # Bounding box of the rectangle in cell indices, clipped to the map.
-    c0 = max(math.floor((xc - half_diag) / cell_m + size / 2), 0)
-    c1 = min(math.floor((xc + half_diag) / cell_m + size / 2) + 1, size)
-    r0 = max(math.floor((yc - half_diag) / cell_m + size / 2), 0)
-    r1 = min(math.floor((yc + half_diag) / cell_m + size / 2) + 1, size)
-    if c0 >= c1 or r0 >= r1:
-        empty = np.zeros(0, dtype=np.intp)
-        return empty, empty
-    dx = (np.arange(c0, c1, dtype=np.float64) - size / 2 + 0.5) * cell_m - xc  # (C,)
-    dy = (np.arange(r0, r1, dtype=np.float64) - size / 2 + 0.5) * cell_m - yc  # (R,)
-    a1 = dx[None, :] * c + dy[:, None] * s  # projection on v1
-    a2 = -dx[None, :] * s + dy[:, None] * c  # projection on v2
-    eps = 1e-9
-    rr, cc = np.nonzero((np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps))
-    return rr + r0, cc + c0
-
-
 def footprint_mask(
     size: int,
     cell_m: float,
@@ -123,7 +90,7 @@ def footprint_mask(
         ``(size, size)`` bool grid.
     """
     mask = np.zeros((size, size), dtype=bool)
-    rows, cols = _footprint_cells(size, cell_m, pose, r_c, w, l)
+    rows, cols, _ = _footprints_cells(size, cell_m, np.asarray([pose], dtype=np.float64), r_c, w, l)
     if occlusion_grid is not None and rows.size:
         keep = _visible(
             occlusion_grid, cell_m, (float(pose[0]), float(pose[1])), rows, cols, occupied_threshold
@@ -281,9 +248,11 @@ def _footprints_cells(
     w: float,
     l: float,  # noqa: E741
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
-    """`_footprint_cells` of each of ``poses`` ``(K, 3)``, concatenated: ``(rows, cols,
-    owner)``, ``owner`` the index of the pose whose footprint holds the cell (the same
-    arithmetic, cell by cell, on boxes padded to the widest)."""
+    """The cells whose centre lies in the footprint of each of ``poses`` ``(K, 3)``:
+    ``(rows, cols, owner)``, ``owner`` the index of the pose whose footprint holds the cell.
+
+    Only each rectangle's bounding box (clipped to the map) is tested, all K boxes in one
+    expression on boxes padded to the widest."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     xc, yc = poses[:, 0] + r_c * c, poses[:, 1] + r_c * s
     half_diag = 0.5 * math.hypot(w, l)

@@ -122,10 +122,19 @@ def test_that_stamping_many_poses_at_once_marks_each_ones_visible_footprint(seed
             rng.uniform(-np.pi, np.pi, 40),
         ]
     )
+    # without occlusion, every cell centre of the map against every rectangle, written out
+    cx, cy = np.meshgrid(*[(np.arange(SIZE) - SIZE / 2 + 0.5) * CELL] * 2)
+    literal = np.zeros((SIZE, SIZE), dtype=bool)
+    for x, y, th in poses:
+        dx, dy = cx - (x + 0.5 * np.cos(th)), cy - (y + 0.5 * np.sin(th))
+        a1, a2 = dx * np.cos(th) + dy * np.sin(th), -dx * np.sin(th) + dy * np.cos(th)
+        literal |= (np.abs(a1) <= 0.3 + 1e-9) & (np.abs(a2) <= 0.4 + 1e-9)
     for occlusion in (g, None):
         expected = np.zeros((SIZE, SIZE), dtype=bool)
         for pose in poses:
             expected |= footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
+        if occlusion is None:
+            np.testing.assert_array_equal(expected, literal)
         m = new_coverage_map(SIZE)
         stamp_poses(m, poses, 12, CELL, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
         np.testing.assert_array_equal(m > 0, expected)
