@@ -25,11 +25,9 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from agent.onboard import Onboard
-from deploy.local import fly_lockstep
-from protocol.messages import SensorFrame, Setpoint, Telemetry
+from deploy.local import Answers, fly_lockstep
+from protocol.messages import SensorFrame
 from world.worldfile import World, load_world
-
-Answers = list[tuple[Setpoint, Telemetry | None]]
 
 DURATION_S = 180.0
 

@@ -31,8 +31,10 @@ class LocalRun:
     scorer: Scorer
 
 
-#: answers a tick's frames, one per agent in id order, with each agent's (setpoint, telemetry)
-Answer = Callable[[list[SensorFrame]], list[tuple[Setpoint, Telemetry | None]]]
+#: each agent's (setpoint, telemetry) of a tick, in id order
+Answers = list[tuple[Setpoint, Telemetry | None]]
+#: answers a tick's frames, one per agent in id order
+Answer = Callable[[list[SensorFrame]], Answers]
 
 
 def fly_local(
@@ -46,7 +48,7 @@ def fly_local(
     """Fly ``n_agents`` for ``duration_s`` simulated seconds; score like the monitor."""
     agents = [Onboard(i, seed, agent_params) for i in range(n_agents)]
 
-    def answer(frames: list[SensorFrame]) -> list[tuple[Setpoint, Telemetry | None]]:
+    def answer(frames: list[SensorFrame]) -> Answers:
         return [agent.tick(frame) for agent, frame in zip(agents, frames, strict=True)]
 
     summary, sim, scorer = fly_lockstep(world, n_agents, seed, duration_s, answer, sim_params)
