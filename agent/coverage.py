@@ -195,11 +195,12 @@ def _visible_each(
     occ &= j[None, :] < n_cell[:, None]
     # Samples in the target cell itself or in the origin's cell never block.
     occ &= flat != (rows * size + cols)[:, None]
-    o_r = np.floor(oy / cell_m + size / 2).astype(np.intp)
-    o_c = np.floor(ox / cell_m + size / 2).astype(np.intp)
-    o_in = (o_r >= 0) & (o_r < size) & (o_c >= 0) & (o_c < size)
-    o_flat = np.where(o_in, o_r * size + o_c, -1)[owner]  # -1: no cell (outside samples
-    occ &= flat != o_flat[:, None]  # never block anyway)
+    o_r = np.floor(oy / cell_m + size / 2)
+    o_c = np.floor(ox / cell_m + size / 2)
+    o_in = (o_r >= 0) & (o_r < size) & (o_c >= 0) & (o_c < size)  # (false for nan)
+    o_cell = (np.where(o_in, o_r, 0) * size + np.where(o_in, o_c, 0)).astype(np.intp)
+    o_flat = np.where(o_in, o_cell, -1)[owner]  # -1: no cell (outside samples never block)
+    occ &= flat != o_flat[:, None]
     keep: NDArray[np.bool_] = ~occ.any(axis=1)
     return keep
 
@@ -252,14 +253,21 @@ def _footprints_cells(
     ``(rows, cols, owner)``, ``owner`` the index of the pose whose footprint holds the cell.
 
     Only each rectangle's bounding box (clipped to the map) is tested, all K boxes in one
-    expression on boxes padded to the widest."""
+    expression on boxes padded to the widest. A pose with a non-finite number has none."""
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
     xc, yc = poses[:, 0] + r_c * c, poses[:, 1] + r_c * s
     half_diag = 0.5 * math.hypot(w, l)
-    c0 = np.maximum(np.floor((xc - half_diag) / cell_m + size / 2), 0).astype(np.intp)
-    c1 = np.minimum(np.floor((xc + half_diag) / cell_m + size / 2) + 1, size).astype(np.intp)
-    r0 = np.maximum(np.floor((yc - half_diag) / cell_m + size / 2), 0).astype(np.intp)
-    r1 = np.minimum(np.floor((yc + half_diag) / cell_m + size / 2) + 1, size).astype(np.intp)
+    box = np.stack(
+        [
+            np.floor((xc - half_diag) / cell_m + size / 2),
+            np.floor((xc + half_diag) / cell_m + size / 2) + 1,
+            np.floor((yc - half_diag) / cell_m + size / 2),
+            np.floor((yc + half_diag) / cell_m + size / 2) + 1,
+        ]
+    )
+    # clipped to the map (a box off it is then empty), non-finite ones emptied before the cast
+    box = np.where(np.isfinite(box).all(axis=0), np.clip(box, 0, size), 0).astype(np.intp)
+    c0, c1, r0, r1 = box
     some = (c0 < c1) & (r0 < r1)
     empty = np.zeros(0, dtype=np.intp)
     if not some.any():

@@ -142,6 +142,19 @@ def test_that_stamping_many_poses_at_once_marks_each_ones_visible_footprint(seed
     assert expected.sum() > 500  # the footprints are not all off the map
 
 
+def test_that_a_pose_with_a_non_finite_number_stamps_nothing() -> None:
+    g = np.full((SIZE, SIZE), FREE, dtype=np.uint8)
+    good = np.array([[0.0, 0.0, 0.3]])
+    bad = np.array([[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [1e300, 0.0, 0.0], [0.0, 0.0, np.nan]])
+    alone, mixed = new_coverage_map(SIZE), new_coverage_map(SIZE)
+    stamp_poses(alone, good, 5, CELL, 0.5, 0.6, 0.8, occlusion_grid=g)
+    stamp_poses(
+        mixed, np.vstack([bad[:2], good, bad[2:]]), 5, CELL, 0.5, 0.6, 0.8, occlusion_grid=g
+    )
+    np.testing.assert_array_equal(mixed, alone)
+    assert alone.sum() > 0
+
+
 def test_that_the_stalest_reachable_cell_wins() -> None:
     g = _box_room()
     m = np.full((SIZE, SIZE), 50, dtype=np.uint8)
