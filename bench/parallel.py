@@ -1,4 +1,4 @@
-"""What one process per agent costs on this machine, without any transport (``make bench``).
+"""What one process per agent costs on this machine, without Zenoh (``make bench``).
 
 The paper mission three ways, in the lockstep loop of `deploy.local.fly_local`
 (`fly_lockstep`: the same simulation, agents and scoring):
@@ -11,8 +11,9 @@ The paper mission three ways, in the lockstep loop of `deploy.local.fly_local`
 A run through the CLI adds Zenoh, the router, the recording and the report to the third.
 When the third is no faster than the second, the machine's second core does not help this
 workload, whatever the transport; when the agents' CPU over pipes exceeds their CPU in one
-process, that is the price of their processes taking turns (caches, scheduling). Session 23
-measured both on this project's 2-core machine (docs/results.md).
+process, most of the difference is the price of their processes taking turns (pickling a
+tick's frame and answer costs about 3 % of its CPU). Session 23 measured both on this
+project's 2-core machine (docs/results.md).
 """
 
 from __future__ import annotations
@@ -36,12 +37,15 @@ def _agent(uav: int, seed: int, conn: Connection) -> None:
     """An agent's process: a frame in, its setpoint and telemetry out, until ``None``."""
     onboard = Onboard(uav, seed)
     t0 = time.process_time()
-    while conn.poll(60.0):
-        frame = conn.recv()
-        if frame is None:
-            break
-        conn.send(onboard.tick(frame))
-    conn.send(time.process_time() - t0)
+    try:
+        while conn.poll(60.0):
+            frame = conn.recv()
+            if frame is None:
+                break
+            conn.send(onboard.tick(frame))
+        conn.send(time.process_time() - t0)
+    except (EOFError, OSError):  # the parent is gone
+        pass
 
 
 def fly_in_process(
@@ -87,6 +91,7 @@ def fly_pipes(
             mine, theirs = ctx.Pipe()
             p = ctx.Process(target=_agent, args=(i, seed, theirs), daemon=True)
             p.start()
+            theirs.close()  # the child holds it: a child that dies reads as EOF here
             conns.append(mine)
             procs.append(p)
 
@@ -108,13 +113,16 @@ def fly_pipes(
             c.send(None)
             agent_cpu.append(float(c.recv()) if c.poll(60.0) else float("nan"))
     finally:
-        for p in procs:
-            p.join(timeout=10.0)
+        for c in conns:
+            c.close()
+        for p in procs:  # each has stopped on its None, unless the run failed: then stop it
+            p.join(timeout=1.0)
+            if p.is_alive():
+                p.terminate()
+                p.join(timeout=10.0)
             if p.is_alive():
                 p.kill()
                 p.join(timeout=10.0)
-        for c in conns:
-            c.close()
         os.sched_setaffinity(0, before)
     return summary, {"wall": wall, "cpu": cpu, "agent_cpu": sum(agent_cpu) / n_agents}
 
