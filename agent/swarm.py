@@ -466,12 +466,8 @@ class Swarm:
         """`layout_prior` of every other agent of the layout (empty without one): where the
         operator's layout places each in this map while ICP has not yet."""
         if self._layout_T is None:
-            self._layout_T = {}
-            if self.uav in self._layout:
-                for j in self._layout:
-                    T = self.layout_prior(j)
-                    if j != self.uav and T is not None:
-                        self._layout_T[j] = T
+            priors = ((j, self.layout_prior(j)) for j in self._layout if j != self.uav)
+            self._layout_T = {j: T for j, T in priors if T is not None}
         return self._layout_T
 
     def _plausible(
