@@ -199,6 +199,8 @@ class Explorer:
                 occupied_threshold=ot,
                 inflate_m=inflate,
                 snap_m=p.snap_m,
+                grey_clear_m=p.grey_clear_m,
+                grey_cost=p.grey_cost,
             )
             self._path = None if path_w is None else win.to_map(path_w)
             self._planned_at = t_s
@@ -212,6 +214,7 @@ class Explorer:
             free_threshold=ft,
             occupied_threshold=ot,
             inflate_m=inflate,
+            grey_clear_m=p.grey_clear_m,
         )
         sx, sy = win.to_map(steer_w)
         steer = (float(sx), float(sy))

@@ -116,12 +116,17 @@ def _neighbours(pad: BoolGrid) -> NDArray[np.intp]:
     return out
 
 
-def path_lengths(mask: BoolGrid, start: tuple[int, int]) -> FloatArray:
+def path_lengths(
+    mask: BoolGrid, start: tuple[int, int], weights: FloatArray | None = None
+) -> FloatArray:
     """Shortest path length [cells] from cell ``start`` to every cell through ``mask``.
 
     8-connected: straight steps 1, diagonal √2, a diagonal only with both cells it cuts
     past in the mask. ``inf`` where unreachable (and everywhere when ``start`` is off the
     mask). Exact: the same lengths as Dijkstra (see the module docstring for how).
+    ``weights``: an optional ``(rows, cols)`` cost ≥ 1 of entering each cell, a step then
+    costs its length times the weight of the cell it enters (the least step stays 1, so a
+    wavefront is settled as before; a costly band takes proportionally more of them).
     """
     m = np.asarray(mask, dtype=bool)
     rows, cols = m.shape
@@ -140,6 +145,13 @@ def path_lengths(mask: BoolGrid, start: tuple[int, int]) -> FloatArray:
     is_open[s] = True
     frontier = np.array([s])
     step = _LENGTHS[:, None]
+    cost: FloatArray | None = None
+    if weights is not None:
+        w = np.asarray(weights, dtype=np.float64)
+        if w.shape != m.shape or not bool((w >= 1.0).all()):
+            raise ValueError("weights must match the mask's shape and be at least 1")
+        cost = np.ones(pad.size)
+        cost.reshape(rows + 2, cols + 2)[1:-1, 1:-1] = w
     while frontier.size:
         d = dist[frontier]
         final = d < d.min() + (1.0 - 1e-9)  # below the least open length + the shortest step
@@ -147,7 +159,7 @@ def path_lengths(mask: BoolGrid, start: tuple[int, int]) -> FloatArray:
         frontier = frontier[~final]
         is_open[batch] = False
         nb = nbr[:, batch]
-        nd = dist[batch] + step
+        nd = dist[batch] + (step if cost is None else step * cost[nb])
         better = nd < dist[nb]
         nb, nd = nb[better], nd[better]
         np.minimum.at(dist, nb, nd)
@@ -161,13 +173,17 @@ def path_lengths(mask: BoolGrid, start: tuple[int, int]) -> FloatArray:
 
 
 def descend(
-    mask: BoolGrid, lengths: FloatArray, goal: tuple[int, int], cell: float = 1.0
+    mask: BoolGrid,
+    lengths: FloatArray,
+    goal: tuple[int, int],
+    cell: float = 1.0,
+    weights: FloatArray | None = None,
 ) -> list[tuple[int, int]]:
     """The shortest path's cells from ``goal`` back to the start of ``lengths``
-    (`path_lengths` on the same ``mask``, scaled by ``cell``: pass the cell side when the
-    lengths are in metres), goal first: from each cell, the neighbour its length comes
-    through (of equally short ones the first in `STEPS` order). Empty when ``goal`` is
-    unreached."""
+    (`path_lengths` on the same ``mask`` and ``weights``, scaled by ``cell``: pass the cell
+    side when the lengths are in metres), goal first: from each cell, the neighbour its
+    length comes through (of equally short ones the first in `STEPS` order). Empty when
+    ``goal`` is unreached."""
     rows, cols = lengths.shape
     r, c = goal
     if not math.isfinite(float(lengths[r, c])):
@@ -177,17 +193,18 @@ def descend(
     steps = list(zip(STEPS, (_LENGTHS * cell).tolist(), strict=True))
     while here > 0.0:
         best: tuple[float, int, int] | None = None
+        enter = 1.0 if weights is None else float(weights[r, c])
         for (dr, dc), w in steps:
             pr, pc = r - dr, c - dc
             if not (0 <= pr < rows and 0 <= pc < cols and mask[pr, pc]):
                 continue
             if dr and dc and not (mask[r - dr, c] and mask[r, c - dc]):
                 continue
-            via = float(lengths[pr, pc]) + w
+            via = float(lengths[pr, pc]) + w * enter
             if best is None or via < best[0]:
                 best = (via, pr, pc)
         # a finite length came from a neighbour
-        assert best is not None and best[0] <= here + 1e-9 * cell
+        assert best is not None and best[0] <= here + 1e-9 * cell * enter
         _, r, c = best
         cells.append((r, c))
         here = float(lengths[r, c])

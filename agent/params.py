@@ -65,6 +65,10 @@ class ExplorationParams:
     )
     inflate_m: float = _p(0.25, "—", "m", "obstacle inflation (UAV radius + margin) for planning")
     snap_m: float = _p(0.5, "—", "m", "max distance to snap a start/goal onto traversable space")
+    grey_clear_m: float = _p(
+        0.2, "—", "m", "paths and sight lines keep this far from thin grey cells where they can"
+    )
+    grey_cost: float = _p(2.0, "—", "—", "cost factor of a path step within grey_clear_m of them")
     retarget_timeout_s: float = _p(
         25.0, "—", "s", "give up a camera point not reached in this time (then excluded)"
     )

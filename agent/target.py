@@ -663,6 +663,40 @@ def _string_pull(path: FloatArray, mask: BoolGrid, cell_m: float) -> FloatArray:
     return np.asarray(out)
 
 
+#: a grey cell counts as thin with at most this many grey cells in its 3 × 3 square (itself
+#: included): a line one cell wide, or its end
+THIN_GREY_MAX = 3
+
+
+def near_grey(
+    grid: U8Grid,
+    trav: BoolGrid,
+    cell_m: float,
+    clear_m: float,
+    free_threshold: int = 180,
+    occupied_threshold: int = 90,
+    thin_max: int = THIN_GREY_MAX,
+) -> BoolGrid:
+    """Traversable cells within ``clear_m`` [m] (centre to centre) of a *thin* grey cell: one
+    the map holds neither free nor occupied with at most ``thin_max`` grey cells in its
+    3 × 3 square. That is what a thin wall seen edge-on leaves: no beam meets a door jamb's
+    end head-on, and beams grazing its line brighten its cells to grey. A wide grey area
+    (the unknown space beyond a frontier) is left out: a clearance from it narrows every
+    frontier and door. Memoised on the map."""
+    if clear_m <= 0.0:
+        return np.zeros_like(trav)
+    key = ("grey", _grid_key(grid), cell_m, clear_m, free_threshold, occupied_threshold, thin_max)
+    hit = _memo_get(key)
+    if isinstance(hit, np.ndarray):
+        return hit
+    grey = (grid > occupied_threshold) & (grid < free_threshold)
+    grey &= _box_count(grey, 1) <= thin_max
+    out: BoolGrid = trav & within(grey, clear_m + 1e-9, cell_m)
+    out.setflags(write=False)
+    _memo_put(key, out)
+    return out
+
+
 def plan_path(
     grid: U8Grid,
     start_xy: XY,
@@ -674,11 +708,17 @@ def plan_path(
     inflate_m: float = 0.2,
     snap_m: float = 0.5,
     simplify: bool = True,
+    grey_clear_m: float = 0.0,
+    grey_cost: float = 1.0,
 ) -> FloatArray | None:
     """Shortest path [m] through traversable space from ``start_xy`` to ``goal_xy``.
 
     Start and goal are snapped onto the traversable set (within ``snap_m``); the path is
     Dijkstra on the 8-connected grid, then string-pulled by line of sight when ``simplify``.
+    With ``grey_clear_m`` > 0, a step into a cell within it of a thin grey cell
+    (`near_grey`) costs ``grey_cost`` times its length, and the string pulling keeps out of
+    those cells: a soft clearance from a jamb the map holds grey (the path may still pass
+    through them, as through a door narrower than twice the clearance).
 
     Returns:
         ``(N, 2)`` waypoints, the first ``start_xy`` and the last ``goal_xy``; ``None`` when
@@ -690,8 +730,19 @@ def plan_path(
     if s is None or g is None:
         return None
     size_c = trav.shape[1]
-    dist = distance_field(trav, cell_m, s)
-    back = descend(trav, dist, g, cell_m)
+    weights: FloatArray | None = None
+    sight = trav
+    if grey_clear_m > 0.0:
+        near = near_grey(grid, trav, cell_m, grey_clear_m, free_threshold, occupied_threshold)
+        if near.any():
+            sight = trav & ~near
+            if grey_cost > 1.0:
+                weights = np.where(near, grey_cost, 1.0)
+    if weights is None:
+        dist = distance_field(trav, cell_m, s)
+    else:
+        dist = path_lengths(trav, (int(s[0]), int(s[1])), weights) * cell_m
+    back = descend(trav, dist, g, cell_m, weights)
     if not back:
         return None
     ids = np.asarray([r * size_c + c for r, c in back[::-1]])
@@ -704,7 +755,7 @@ def plan_path(
     path = np.vstack([path, np.asarray(goal_xy, dtype=np.float64)[None, :2]])
     if simplify:
         # the legs to the real start and goal may leave the traversable set: pull inside only
-        inner = _string_pull(path[1:-1], trav, cell_m)
+        inner = _string_pull(path[1:-1], sight, cell_m)
         path = np.vstack([path[:1], inner, path[-1:]])
     return path
 
@@ -739,6 +790,7 @@ def steer_point(
     free_threshold: int = 180,
     occupied_threshold: int = 90,
     inflate_m: float = 0.2,
+    grey_clear_m: float = 0.0,
 ) -> tuple[float, float]:
     """The point to hand the control law as its desired camera point.
 
@@ -746,11 +798,17 @@ def steer_point(
     would reach the target stays traversable, and the rest is not through a believed wall);
     otherwise the farthest visible vertex W of ``path``, pushed r_c beyond W along the
     body's bearing to W, so that the *body* (not the camera, which runs r_c ahead) passes
-    through W and sees the next vertex. Without a path, the target.
+    through W and sees the next vertex. Without a path, the target. With ``grey_clear_m``
+    > 0 the body's lines of sight keep out of the cells near thin grey ones (`near_grey`),
+    as `plan_path`'s string pulling does.
     """
     tx, ty = float(target_xy[0]), float(target_xy[1])
     ux, uy = float(uav_xy[0]), float(uav_xy[1])
     trav = traversable_mask(grid, cell_m, free_threshold, occupied_threshold, inflate_m)
+    if grey_clear_m > 0.0:
+        near = near_grey(grid, trav, cell_m, grey_clear_m, free_threshold, occupied_threshold)
+        if near.any():
+            trav = trav & ~near
     d = math.hypot(tx - ux, ty - uy)
     stop = max(d - r_c, 0.0)
     sx, sy = (ux + (tx - ux) * stop / d, uy + (ty - uy) * stop / d) if d > 0 else (ux, uy)

@@ -59,8 +59,11 @@ def test_that_a_path_never_squeezes_between_cells_touching_at_a_corner() -> None
     assert np.isinf(path_lengths(mask, (1, 1))).all()
 
 
-def _dijkstra_reference(mask: np.ndarray, start: tuple[int, int]) -> np.ndarray:
-    """SciPy's Dijkstra on the same graph: 8 neighbours, a diagonal needs both cut cells."""
+def _dijkstra_reference(
+    mask: np.ndarray, start: tuple[int, int], weights: np.ndarray | None = None
+) -> np.ndarray:
+    """SciPy's Dijkstra on the same graph: 8 neighbours, a diagonal needs both cut cells; a
+    step costs its length times ``weights`` of the cell it enters (1 without)."""
     sparse = pytest.importorskip("scipy.sparse")
     csgraph = pytest.importorskip("scipy.sparse.csgraph")
     rows, cols = mask.shape
@@ -76,7 +79,8 @@ def _dijkstra_reference(mask: np.ndarray, start: tuple[int, int]) -> np.ndarray:
                     continue
                 src.append(ids[r, c])
                 dst.append(ids[pr, pc])
-                wts.append(math.hypot(dr, dc))
+                enter = 1.0 if weights is None else float(weights[pr, pc])
+                wts.append(math.hypot(dr, dc) * enter)
     g = sparse.csr_matrix((wts, (src, dst)), shape=(mask.size, mask.size))
     out: np.ndarray = csgraph.dijkstra(g, indices=int(ids[start])).reshape(mask.shape)
     return out
@@ -94,6 +98,44 @@ def test_that_path_lengths_are_dijkstras_on_random_masks() -> None:
         assert np.array_equal(np.isfinite(got), np.isfinite(want))
         fin = np.isfinite(want)
         assert np.abs(got[fin] - want[fin]).max() < 1e-9
+
+
+def test_that_weighted_path_lengths_are_dijkstras_with_the_entered_cells_cost() -> None:
+    rng = np.random.default_rng(6)
+    checked = 0
+    for mask in _random_masks(7, 80):
+        cells = np.argwhere(mask)
+        if not len(cells):
+            continue
+        start = tuple(int(v) for v in cells[rng.integers(len(cells))])
+        # bands of costly cells (as near grey ones) among cells of cost 1
+        weights = np.where(rng.random(mask.shape) < 0.3, rng.uniform(1.0, 8.0, mask.shape), 1.0)
+        want = _dijkstra_reference(mask, start, weights)
+        got = path_lengths(mask, start, weights)
+        assert np.array_equal(np.isfinite(got), np.isfinite(want))
+        fin = np.isfinite(want)
+        assert np.abs(got[fin] - want[fin]).max() < 1e-9
+        checked += int(fin.sum()) > 1
+    assert checked > 40
+    with pytest.raises(ValueError, match="at least 1"):
+        path_lengths(np.ones((3, 3), dtype=bool), (0, 0), np.full((3, 3), 0.5))
+
+
+def test_that_a_costly_band_is_walked_round_when_the_detour_is_cheaper() -> None:
+    mask = np.ones((9, 9), dtype=bool)
+    weights = np.ones((9, 9))
+    weights[4, :8] = 30.0  # a costly row with a cheap gap at its end (column 8)
+    lengths = path_lengths(mask, (0, 0), weights)
+    path = descend(mask, lengths, (8, 0), 1.0, weights)
+    assert path[0] == (8, 0) and path[-1] == (0, 0)
+    assert (4, 8) in path  # through the gap, not across the band
+    # the descent adds up to the weighted length: each step's length times its cell's cost
+    total = sum(
+        math.hypot(r0 - r1, c0 - c1) * weights[r0, c0]
+        for (r0, c0), (r1, c1) in itertools.pairwise(path)
+    )
+    assert total == pytest.approx(lengths[8, 0], abs=1e-9)
+    assert lengths[8, 0] < 8.0 + 29.0  # cheaper than straight across (7 steps + one at 30)
 
 
 def test_that_descend_walks_a_shortest_path_of_legal_steps_back_to_the_start() -> None:

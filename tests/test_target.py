@@ -284,6 +284,76 @@ def test_that_no_path_into_a_sealed_room() -> None:
     assert plan_path(g, _xy(40, 40), _xy(40, 60), CELL) is None
 
 
+GREY = 160  # neither free nor occupied: a thin jamb's cells brightened by grazing beams
+
+
+def _path_samples(path: np.ndarray, step_m: float = 0.01) -> np.ndarray:
+    out = [path[:1]]
+    for a, b in itertools.pairwise(path):
+        n = max(int(np.linalg.norm(b - a) / step_m), 1)
+        out.append(a + (b - a) * np.linspace(0.0, 1.0, n + 1)[1:, None])
+    return np.vstack(out)
+
+
+def _distance_to_cells(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    centres = np.array([_xy(int(r), int(c)) for r, c in cells])
+    return np.linalg.norm(points[:, None, :] - centres[None, :, :], axis=2).min(axis=1)
+
+
+def test_that_a_grey_clearance_keeps_the_path_off_a_grey_jamb_end() -> None:
+    g = _box_room()
+    g[30:56, 50] = GREY  # a jamb from the bottom wall, its end at row 55; 1.4 m gap above
+    start, goal = _xy(40, 40), _xy(40, 60)
+    grey = np.argwhere(g == GREY)
+    plain = plan_path(g, start, goal, CELL)
+    soft = plan_path(g, start, goal, CELL, grey_clear_m=0.2, grey_cost=5.0)
+    assert plain is not None and soft is not None
+    # without a clearance the path hugs the end of the grey line (a cell's side from it) ...
+    assert _distance_to_cells(_path_samples(plain[1:-1]), grey).min() < 0.15
+    # ... with one it keeps the clearance, the start and goal legs aside
+    assert _distance_to_cells(_path_samples(soft[1:-1]), grey).min() >= 0.2 - 1e-9
+    # the sight lines to the target keep it too: hidden behind the jamb, it is not steered at
+    sp = steer_point(g, CELL, start, goal, soft, r_c=0.3, grey_clear_m=0.2)
+    assert sp != pytest.approx(goal)
+    assert sp[1] > _xy(55, 0)[1]  # up past the jamb's end
+
+
+def test_that_a_grey_clearance_stops_steering_straight_past_a_grey_jamb_end() -> None:
+    g = _box_room()
+    g[30:56, 50] = GREY
+    # the straight line crosses the jamb's column 0.15 m above its end cell's centre: no
+    # grey cell on it, so without a clearance the UAV is steered straight at the target
+    uav, goal = _xy(54, 40), _xy(59, 60)
+    path = plan_path(g, uav, goal, CELL, grey_clear_m=0.2, grey_cost=2.0)
+    assert steer_point(g, CELL, uav, goal, path, r_c=0.3) == pytest.approx(goal)
+    sp = steer_point(g, CELL, uav, goal, path, r_c=0.3, grey_clear_m=0.2)
+    assert sp != pytest.approx(goal)
+    # it follows the path instead, whose legs keep the clearance
+    grey = np.argwhere(g == GREY)
+    assert path is not None
+    assert _distance_to_cells(_path_samples(path[1:-1]), grey).min() >= 0.2 - 1e-9
+
+
+def test_that_a_grey_clearance_still_lets_the_path_through_a_narrow_door() -> None:
+    g = _box_room()
+    g[30:47, 50] = GREY
+    g[51:70, 50] = GREY  # a door of rows 47-50 (0.4 m): every cell in it within 0.2 m of grey
+    start, goal = _xy(48, 40), _xy(48, 60)
+    soft = plan_path(g, start, goal, CELL, grey_clear_m=0.2, grey_cost=5.0)
+    assert soft is not None
+    crossing = _path_samples(soft)
+    at_door = crossing[np.abs(crossing[:, 0] - _xy(0, 50)[0]) < 0.05]
+    assert len(at_door) and (at_door[:, 1] > _xy(46, 0)[1]).all()
+    assert (at_door[:, 1] < _xy(51, 0)[1]).all()
+    # and the way is as short as through the door can be: no detour
+    length = float(np.linalg.norm(np.diff(soft, axis=0), axis=1).sum())
+    assert length < 2.3
+    # steered along it from before the door, the UAV heads into the door, not aside
+    sp = steer_point(g, CELL, start, goal, soft, r_c=0.3, grey_clear_m=0.2)
+    assert sp[0] > start[0] + 0.2
+    assert _xy(46, 0)[1] < sp[1] < _xy(51, 0)[1]
+
+
 def test_that_steer_point_follows_the_path_when_target_is_hidden() -> None:
     g = _box_room()
     g[30:62, 50] = OCC
