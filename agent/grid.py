@@ -117,7 +117,10 @@ def _neighbours(pad: BoolGrid) -> NDArray[np.intp]:
 
 
 def path_lengths(
-    mask: BoolGrid, start: tuple[int, int], weights: FloatArray | None = None
+    mask: BoolGrid,
+    start: tuple[int, int],
+    weights: FloatArray | None = None,
+    stop_at: tuple[int, int] | None = None,
 ) -> FloatArray:
     """Shortest path length [cells] from cell ``start`` to every cell through ``mask``.
 
@@ -127,6 +130,9 @@ def path_lengths(
     ``weights``: an optional ``(rows, cols)`` cost ≥ 1 of entering each cell, a step then
     costs its length times the weight of the cell it enters (the least step stays 1, so a
     wavefront is settled as before; a costly band takes proportionally more of them).
+    ``stop_at``: a cell whose length is all that is wanted (and a path to it, by `descend`):
+    the search ends once it is settled. Every cell shorter than it then holds its length,
+    the others an upper bound or ``inf``; `descend` from it walks the same cells.
     """
     m = np.asarray(mask, dtype=bool)
     rows, cols = m.shape
@@ -144,6 +150,9 @@ def path_lengths(
     dist[s] = 0.0
     is_open[s] = True
     frontier = np.array([s])
+    goal = -1
+    if stop_at is not None and 0 <= stop_at[0] < rows and 0 <= stop_at[1] < cols:
+        goal = (stop_at[0] + 1) * (cols + 2) + stop_at[1] + 1
     step = _LENGTHS[:, None]
     cost: FloatArray | None = None
     if weights is not None:
@@ -158,6 +167,8 @@ def path_lengths(
         batch = frontier[final]
         frontier = frontier[~final]
         is_open[batch] = False
+        if goal >= 0 and not is_open[goal] and dist[goal] < np.inf:
+            break  # settled: the rest is farther
         nb = nbr[:, batch]
         nd = dist[batch] + (step if cost is None else step * cost[nb])
         better = nd < dist[nb]

@@ -741,7 +741,9 @@ def plan_path(
     if weights is None:
         dist = distance_field(trav, cell_m, s)
     else:
-        dist = path_lengths(trav, (int(s[0]), int(s[1])), weights) * cell_m
+        # only the goal's length is wanted: the search ends once it is settled
+        rc = (int(s[0]), int(s[1]))
+        dist = path_lengths(trav, rc, weights, (int(g[0]), int(g[1]))) * cell_m
     back = descend(trav, dist, g, cell_m, weights)
     if not back:
         return None

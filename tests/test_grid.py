@@ -121,6 +121,27 @@ def test_that_weighted_path_lengths_are_dijkstras_with_the_entered_cells_cost() 
         path_lengths(np.ones((3, 3), dtype=bool), (0, 0), np.full((3, 3), 0.5))
 
 
+def test_that_a_search_stopped_at_a_goal_gives_its_path_and_every_shorter_length() -> None:
+    rng = np.random.default_rng(8)
+    checked = 0
+    for mask in _random_masks(9, 120):
+        cells = np.argwhere(mask)
+        if len(cells) < 2:
+            continue
+        start = tuple(int(v) for v in cells[0])
+        weights = np.where(rng.random(mask.shape) < 0.3, 2.0, 1.0)
+        full = path_lengths(mask, start, weights)
+        reached = np.argwhere(np.isfinite(full))
+        goal = tuple(int(v) for v in reached[rng.integers(len(reached))])
+        part = path_lengths(mask, start, weights, stop_at=goal)
+        shorter = full <= full[goal]
+        assert np.array_equal(part[shorter], full[shorter])
+        assert (part[~shorter] >= full[~shorter]).all()  # upper bounds, or not reached
+        assert descend(mask, part, goal, 1.0, weights) == descend(mask, full, goal, 1.0, weights)
+        checked += 1
+    assert checked > 60
+
+
 def test_that_a_costly_band_is_walked_round_when_the_detour_is_cheaper() -> None:
     mask = np.ones((9, 9), dtype=bool)
     weights = np.ones((9, 9))
