@@ -13,8 +13,9 @@ The planner's two graph algorithms (`agent.target`), on ``[row, col]`` masks:
   Dijkstra settling a whole wavefront at a time: every open cell whose tentative length is
   below the least open length plus 1 (the shortest step) is already final, so a batch of
   them is settled and relaxes its eight neighbours in one vectorised step (one batch per
-  cell of path length, a few dozen per plan). `descend` walks back from a goal along the
-  neighbours its length came through.
+  cell of path length, a few dozen per plan). It optionally takes a cost of entering each
+  cell (≥ 1: the rule holds) and stops once a goal is settled. `descend` walks back from a
+  goal along the neighbours its length came through.
 
 The agent used SciPy's ``ndimage.label`` and ``csgraph.dijkstra`` for these; the results
 are the same (the tests compare them), and an agent process no longer imports SciPy, which

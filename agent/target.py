@@ -682,18 +682,20 @@ def near_grey(
     3 × 3 square. That is what a thin wall seen edge-on leaves: no beam meets a door jamb's
     end head-on, and beams grazing its line brighten its cells to grey. A wide grey area
     (the unknown space beyond a frontier) is left out: a clearance from it narrows every
-    frontier and door. Memoised on the map."""
+    frontier and door. The band around the thin grey cells is memoised on the map (``trav``
+    is applied afresh: it depends on the inflation). Cells outside the grid count as not
+    grey, so a wide grey area cut to one row by a window's edge counts as thin there."""
     if clear_m <= 0.0:
         return np.zeros_like(trav)
     key = ("grey", _grid_key(grid), cell_m, clear_m, free_threshold, occupied_threshold, thin_max)
-    hit = _memo_get(key)
-    if isinstance(hit, np.ndarray):
-        return hit
-    grey = (grid > occupied_threshold) & (grid < free_threshold)
-    grey &= _box_count(grey, 1) <= thin_max
-    out: BoolGrid = trav & within(grey, clear_m + 1e-9, cell_m)
-    out.setflags(write=False)
-    _memo_put(key, out)
+    band = _memo_get(key)
+    if not isinstance(band, np.ndarray):
+        grey = (grid > occupied_threshold) & (grid < free_threshold)
+        grey &= _box_count(grey, 1) <= thin_max
+        band = within(grey, clear_m + 1e-9, cell_m)
+        band.setflags(write=False)
+        _memo_put(key, band)
+    out: BoolGrid = trav & band
     return out
 
 
@@ -716,9 +718,10 @@ def plan_path(
     Start and goal are snapped onto the traversable set (within ``snap_m``); the path is
     Dijkstra on the 8-connected grid, then string-pulled by line of sight when ``simplify``.
     With ``grey_clear_m`` > 0, a step into a cell within it of a thin grey cell
-    (`near_grey`) costs ``grey_cost`` times its length, and the string pulling keeps out of
-    those cells: a soft clearance from a jamb the map holds grey (the path may still pass
-    through them, as through a door narrower than twice the clearance).
+    (`near_grey`) costs ``grey_cost`` times its length (when above 1), and the string
+    pulling keeps out of those cells: a soft clearance from a jamb the map holds grey (the
+    path may still pass through them, as through a door narrower than twice the clearance).
+    That search stops once the goal is settled, so it costs about what the plain one does.
 
     Returns:
         ``(N, 2)`` waypoints, the first ``start_xy`` and the last ``goal_xy``; ``None`` when

@@ -123,7 +123,7 @@ def test_that_weighted_path_lengths_are_dijkstras_with_the_entered_cells_cost() 
 
 def test_that_a_search_stopped_at_a_goal_gives_its_path_and_every_shorter_length() -> None:
     rng = np.random.default_rng(8)
-    checked = 0
+    checked = stopped = 0
     for mask in _random_masks(9, 120):
         cells = np.argwhere(mask)
         if len(cells) < 2:
@@ -139,7 +139,9 @@ def test_that_a_search_stopped_at_a_goal_gives_its_path_and_every_shorter_length
         assert (part[~shorter] >= full[~shorter]).all()  # upper bounds, or not reached
         assert descend(mask, part, goal, 1.0, weights) == descend(mask, full, goal, 1.0, weights)
         checked += 1
+        stopped += bool((part != full).any())  # it ended before the farthest cells
     assert checked > 60
+    assert stopped > checked // 2
 
 
 def test_that_a_costly_band_is_walked_round_when_the_detour_is_cheaper() -> None:

@@ -345,7 +345,7 @@ def test_that_a_grey_clearance_still_lets_the_path_through_a_narrow_door() -> No
     at_door = crossing[np.abs(crossing[:, 0] - _xy(0, 50)[0]) < 0.05]
     assert len(at_door) and (at_door[:, 1] > _xy(46, 0)[1]).all()
     assert (at_door[:, 1] < _xy(51, 0)[1]).all()
-    # and the way is as short as through the door can be: no detour
+    # and the way through it is straight: no wiggle round the grey cells at its sides
     length = float(np.linalg.norm(np.diff(soft, axis=0), axis=1).sum())
     assert length < 2.3
     # steered along it from before the door, the UAV heads into the door, not aside
