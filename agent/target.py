@@ -18,7 +18,9 @@ explorer then looks there (see `agent.explorer`).
 
 Path planning is Dijkstra on the 8-connected traversable grid (`agent.grid.path_lengths`, a
 wavefront at a time), followed by line-of-sight string pulling. Line of sight samples a
-segment at a quarter-cell spacing against a bool mask.
+segment at a quarter-cell spacing against a bool mask. Thin lines of grey cells (a door
+jamb seen edge-on, which no beam meets) get a soft clearance: steps near them cost more and
+the sight lines of the string pulling and the steering keep out of them (`near_grey`).
 """
 
 from __future__ import annotations
