@@ -52,6 +52,9 @@ ROUTER_READY_TIMEOUT_S = 15.0
 #: at 0.02x. The paper mission (3 agents) gains ~6 % as peers.
 PEER_AGENTS_MAX = 8
 MONITOR_FINISH_TIMEOUT_S = 60.0
+#: once the monitor has finished, the world's last duties: its final acknowledgement and
+#: (``--crtp``) serving the Crazyflies while the bridge lands (world.process's 5 s and 10 s)
+WORLD_FINISH_TIMEOUT_S = 30.0
 TERM_GRACE_S = 5.0
 
 
@@ -99,12 +102,15 @@ class _Clock:
         #: the supervisor wakes on a truth message only from this simulated time on [s] (the
         #: next process fault); otherwise it looks every 0.1 s wall, not every tick
         self.wake_at_s = math.inf
+        #: the monitor has acknowledged the final tick
+        self.done = False
 
     def on_done(self, sample: zenoh.Sample) -> None:
         """The monitor has the final tick (`keys.monitor_done`): the mission's end, for a
         supervisor that stopped following the truth topic after its first message."""
         now = time.monotonic()
         with self.lock:
+            self.done = True
             if self.first_wall is not None:
                 self.last_wall = max(self.last_wall or now, now)
         self.wake.set()
@@ -533,8 +539,14 @@ def _watch(
         if faults is not None:
             clock.wake_at_s = faults.next_s()
         announced = False
+        monitor_finished = False
         while not interrupted.is_set():
             if not world_p.alive():
+                break
+            if clock.done and not monitor.alive() and monitor.proc.returncode == 0:
+                # the monitor had the final tick and has written its files; the world may
+                # still be serving the bridge's landing (--crtp)
+                monitor_finished = True
                 break
             for c in (monitor, router):
                 if not c.alive():
@@ -589,6 +601,9 @@ def _watch(
         release()
     if interrupted.is_set():
         return 130
+    if monitor_finished and world_p.wait(WORLD_FINISH_TIMEOUT_S) is None:
+        print("nanoswarm: the world did not finish in time", file=stream)
+        return 1
     # the world has finished: let the monitor write its files
     world_status = world_p.proc.returncode
     if monitor.wait(MONITOR_FINISH_TIMEOUT_S) is None:

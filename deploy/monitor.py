@@ -52,6 +52,9 @@ from world.faults import FaultError, FaultSchedule, load_faults
 from world.worldfile import World, WorldError, load_world
 
 FINAL_TELEMETRY_WAIT_S = 10.0  # only waited when an agent alive at the end is behind
+#: over CRTP an agent's ticks follow its Crazyflie's log clock (the bridge numbers frames by
+#: it, a tick off at times), not the world's: its last pose may come a couple of ticks short
+CRTP_TICK_SLACK = 2
 NO_TRUTH_TIMEOUT_S = 120.0
 COVERAGE_EVERY_TICKS = 10
 TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording
@@ -372,6 +375,8 @@ class Scorer:
             # its last telemetry arrives (they travel separately)
             # (pose telemetry comes on even ticks: the last even tick is the one to wait for)
             due = self.last_truth.tick - self.last_truth.tick % 2
+            if self.link == "crtp":
+                due -= CRTP_TICK_SLACK
             if self.last_truth.alive[i] and (a.last is None or a.last.tick < due):
                 out[i] = None if a.last is None else a.last.tick
         return out

@@ -130,3 +130,28 @@ def test_that_truth_coverage_batched_marks_the_cells_of_one_tick_at_a_time() -> 
             assert batched.fraction == one.fraction
     assert one.fraction > 0.05
     assert np.array_equal(batched.seen, one.seen)
+
+
+def test_that_the_monitor_waits_for_the_final_pose_but_a_crtp_agent_may_end_two_short() -> None:
+    """The last truth tick is 20: a directly linked agent whose last pose is tick 18 is still
+    behind (its pose of tick 20 is due); over CRTP, whose ticks follow the Crazyflie's clock,
+    18 is the end, and 16 is still behind."""
+    from deploy.monitor import Scorer
+    from protocol.messages import Telemetry
+    from world.process import truth_message
+    from world.sim import Simulation
+
+    w = load_world("two_rooms")
+    behind = {}
+    for link, last in (("direct", 18), ("direct", 20), ("crtp", 18), ("crtp", 16)):
+        sim = Simulation(w, 1, 5)
+        scorer = Scorer(w, 1, 5, link=link)
+        scorer.on_truth(truth_message(sim, 20, True, sim.sense().est))
+        scorer.on_telemetry(Telemetry(tick=last, uav=0, pose=(0.0, 0.0, 0.0)))
+        behind[link, last] = scorer.telemetry_behind()
+    assert behind == {
+        ("direct", 18): {0: 18},
+        ("direct", 20): {},
+        ("crtp", 18): {},
+        ("crtp", 16): {0: 16},
+    }
