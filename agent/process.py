@@ -24,7 +24,13 @@ import zenoh
 from agent.onboard import AgentParams, Onboard
 from protocol import keys
 from protocol.layout import parse_layout
-from protocol.lifecycle import batch_scheduling, die_with_parent, profiled, stop_on_signals
+from protocol.lifecycle import (
+    OneLineParser,
+    batch_scheduling,
+    die_with_parent,
+    profiled,
+    stop_on_signals,
+)
 from protocol.messages import MessageError, SensorFrame, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 
@@ -151,7 +157,7 @@ def run_agent(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="nanoswarm agent", description="one UAV's onboard software")
+    p = OneLineParser(prog="nanoswarm agent", description="one UAV's onboard software")
     p.add_argument("--connect", required=True)
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)

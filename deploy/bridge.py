@@ -48,7 +48,7 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.lifecycle import OneLineParser, die_with_parent, stop_on_signals
 from protocol.messages import (
     MAX_RADIO_ITEMS,
     MAX_UAVS,
@@ -60,6 +60,7 @@ from protocol.messages import (
 )
 from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.medium import Medium, MediumParams
+from world.sim import flight_heights
 
 COMMAND_PERIOD_S = 0.05  # the commander's setpoint rate: 20 Hz
 LOG_PERIOD_MS = 100  # 10 Hz, a multiple of the firmware's 10 ms period unit
@@ -105,6 +106,7 @@ class BridgeOptions:
     run: str
     height_m: float = 0.4
     height_step_m: float = 0.1
+    max_height_m: float = 2.0
     takeoff_s: float = 2.0
     land_s: float = 2.0
     duration_s: float = 0.0  # 0: until interrupted
@@ -494,12 +496,13 @@ def run_bridge(
     if opt.cache_dir is None:  # cflib warns on every connect that it cannot cache
         logging.getLogger("cflib.crazyflie.toccache").setLevel(logging.ERROR)
     cflib.crtp.init_drivers()
+    heights = flight_heights(len(opt.uris), opt.height_m, opt.height_step_m, opt.max_height_m)
     links = [
         _Link(
             uav=u,
             index=i,
             uri=uri,
-            height_m=opt.height_m + i * opt.height_step_m,
+            height_m=float(heights[i]),
             min_vbat=opt.min_vbat,
             yaw_sign=yaw_sign,
         )
@@ -626,9 +629,7 @@ def _fly(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="nanoswarm bridge", description="fly Crazyflies for the agents of a run"
-    )
+    p = OneLineParser(prog="nanoswarm bridge", description="fly Crazyflies for the agents of a run")
     p.add_argument("--uri", action="append", required=True, help="cflib URI, once per UAV")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
@@ -636,6 +637,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ids", type=int, nargs="+", default=None, help="agent ids (default 0..N-1)")
     p.add_argument("--height", type=float, default=0.4, help="height of the first UAV [m]")
     p.add_argument("--height-step", type=float, default=0.1, help="extra height per UAV [m]")
+    p.add_argument(
+        "--max-height",
+        type=float,
+        default=2.0,
+        help="no UAV above this [m]: the steps start again at --height",
+    )
     p.add_argument("--takeoff-s", type=float, default=2.0)
     p.add_argument("--land-s", type=float, default=2.0)
     p.add_argument("--duration", type=float, default=0.0, help="seconds of flight, 0 = until ^C")
@@ -666,6 +673,7 @@ def _options(args: argparse.Namespace) -> BridgeOptions:
     checks = {
         "--height": (args.height, 0.1, 2.0),
         "--height-step": (args.height_step, 0.0, 0.5),
+        "--max-height": (args.max_height, 0.1, 3.0),
         "--takeoff-s": (args.takeoff_s, 0.1, 30.0),
         "--land-s": (args.land_s, 0.1, 30.0),
         "--duration": (args.duration, 0.0, 86400.0),
@@ -679,6 +687,8 @@ def _options(args: argparse.Namespace) -> BridgeOptions:
     for name, (v, lo, hi) in checks.items():
         if not (math.isfinite(v) and lo <= v <= hi):
             raise ValueError(f"{name} {v}: must be in [{lo:g}, {hi:g}]")
+    if args.max_height < args.height:
+        raise ValueError(f"--max-height {args.max_height}: below --height {args.height}")
     keys.run_prefix(args.run)
     return BridgeOptions(
         uris=uris,
@@ -687,6 +697,7 @@ def _options(args: argparse.Namespace) -> BridgeOptions:
         run=args.run,
         height_m=args.height,
         height_step_m=args.height_step,
+        max_height_m=args.max_height,
         takeoff_s=args.takeoff_s,
         land_s=args.land_s,
         duration_s=args.duration,

@@ -13,18 +13,11 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
+from protocol.lifecycle import OneLineParser
 from protocol.messages import MAX_MAP_SIDE
 from world.worldfile import WorldError
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message (and status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
-        raise SystemExit(2)
 
 
 class BadInputError(ValueError):
@@ -63,9 +56,9 @@ def _number(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="nanoswarm", description="a swarm of nano-UAVs: tinySLAM, ICP, coverage")
+    p = OneLineParser(prog="nanoswarm", description="a swarm of nano-UAVs: tinySLAM, ICP, coverage")
     p.add_argument("--version", action=_VersionAction, help="show the version and exit")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
     r = sub.add_parser("run", help="fly a mission: router, world, agents, monitor")
     r.add_argument("--world", default="two_rooms", help="built-in world name or world file (.json)")

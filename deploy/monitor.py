@@ -45,7 +45,7 @@ from deploy.metrics import (
     wall_samples,
 )
 from protocol import keys
-from protocol.lifecycle import die_with_parent, profiled, stop_on_signals
+from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
 from protocol.messages import MessageError, Telemetry, Truth, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, open_client
 from world.faults import FaultError, FaultSchedule, load_faults
@@ -805,7 +805,7 @@ def run_monitor(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="nanoswarm monitor", description="metrics, recording, summary")
+    p = OneLineParser(prog="nanoswarm monitor", description="metrics, recording, summary")
     p.add_argument("--connect", required=True)
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.slam import compose, match_scan, new_map, update_map
+from protocol.lifecycle import OneLineParser
 
 N_BEAMS = 682
 N_TOKENS = 707
@@ -174,9 +175,7 @@ def run_slam_log(path: Path, out_dir: Path) -> dict[str, float | int]:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="nanoswarm slam-log", description="tinySLAM on a recorded laser log"
-    )
+    p = OneLineParser(prog="nanoswarm slam-log", description="tinySLAM on a recorded laser log")
     p.add_argument("file", type=Path, metavar="FILE.dat")
     p.add_argument("--out", type=Path, required=True, metavar="DIR")
     return p

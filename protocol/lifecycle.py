@@ -7,6 +7,7 @@ flag the role's bounded loop checks, letting it close its Zenoh session and writ
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import ctypes
 import os
@@ -15,8 +16,18 @@ import sys
 import threading
 from collections.abc import Iterator
 from types import FrameType
+from typing import NoReturn
 
 _PR_SET_PDEATHSIG = 1
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose bad input is one line on stderr, ``PROG: error: MESSAGE``, and status 2
+    (not the whole usage): every ``nanoswarm`` command parses with it."""
+
+    def error(self, message: str) -> NoReturn:
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(2)
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:

@@ -123,3 +123,17 @@ def test_that_a_small_swarm_links_as_peers_and_a_large_one_through_the_router() 
     large = agent_link_args(common, PEER_AGENTS_MAX + 1)
     assert large == ["--connect", "tcp/127.0.0.1:7447", "--run", "r1"]
     assert common[-2:] == ["--peer-listen", "tcp/127.0.0.1:0"]  # the caller's list is kept
+
+
+@pytest.mark.parametrize("role", ["router", "world", "agent", "monitor", "bridge", "slam-log"])
+def test_that_every_role_rejects_an_unknown_option_in_one_line(
+    role: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Bad options of every command: status 2 and one line (argparse prints the whole usage)."""
+    try:
+        code = main([role, "--no-such-option"])
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith(f"nanoswarm {role}: error: "), err

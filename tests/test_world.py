@@ -233,3 +233,29 @@ def test_that_a_start_inside_a_thick_wall_is_refused() -> None:
     walls = np.vstack([BOX4, [[2.0, 0.0, 2.0, 3.0]]]).tolist()
     with pytest.raises(WorldError, match=r"starts\[0\] lies inside a wall"):
         build_world({"walls": walls, "starts": [[2.08, 1, 0]], "wall_thickness_m": 0.1}, "w.json")
+
+
+def test_that_a_large_swarm_flies_in_height_levels_under_the_ceiling() -> None:
+    """Neighbours in id fly 10 cm apart from 0.4 m up, and the levels start again below
+    2.0 m: 64 UAVs must not fly through a 2.5 m ceiling (nor read the up beam as 0 mm)."""
+    starts = [[1.0 + 0.1 * (i % 64), 1.0 + 0.2 * (i // 16), 0.0] for i in range(64)]
+    w = build_world({"name": "box", "walls": BOX10.tolist(), "starts": starts}, "box.json")
+    sim = Simulation(w, 64, 0)
+    assert sim.heights[:3].tolist() == pytest.approx([0.4, 0.5, 0.6])
+    assert sim.heights.max() == pytest.approx(2.0)
+    assert (np.abs(np.diff(sim.heights)) >= 0.1 - 1e-9).all()
+    up = sim.sense().ranges_mm[:, 4] / 1000.0
+    assert up.min() == pytest.approx(0.5, abs=0.02)
+
+
+def test_that_the_bridge_keeps_its_crazyflies_below_max_height(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from deploy.bridge import main as bridge_main
+    from world.sim import flight_heights
+
+    assert flight_heights(5, 0.4, 0.3, 1.0).tolist() == pytest.approx([0.4, 0.7, 1.0, 0.4, 0.7])
+    link = ["--uri", "udp://127.0.0.1:1", "--connect", "tcp/127.0.0.1:1", "--run", "r"]
+    code = bridge_main([*link, "--height", "1.0", "--max-height", "0.8"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--max-height 0.8" in err[0], err

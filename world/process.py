@@ -34,7 +34,13 @@ import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.lifecycle import announce_ready, die_with_parent, profiled, stop_on_signals
+from protocol.lifecycle import (
+    OneLineParser,
+    announce_ready,
+    die_with_parent,
+    profiled,
+    stop_on_signals,
+)
 from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 from world.estimator import EstimatorParams
@@ -379,7 +385,7 @@ def truth_message(
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="nanoswarm world", description="the world process")
+    p = OneLineParser(prog="nanoswarm world", description="the world process")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)

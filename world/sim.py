@@ -16,6 +16,7 @@ sensor dropouts (the Multi-ranger's five beams report no return in the window).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -30,12 +31,22 @@ from world.sensors import RangerParams, read_ranger
 from world.worldfile import World
 
 
+def flight_heights(n: int, base_m: float, step_m: float, top_m: float) -> NDArray[np.float64]:
+    """Heights [m] of ``n`` UAVs: ``base_m`` + ``step_m`` per id, starting again at ``base_m``
+    above ``top_m`` (64 UAVs must not fly through the ceiling)."""
+    levels = max(math.floor((top_m - base_m) / step_m + 1e-9) + 1, 1) if step_m > 0 else 1
+    return base_m + step_m * (np.arange(n) % levels).astype(np.float64)
+
+
 @dataclass(frozen=True)
 class SimParams:
     dt: float = 0.1
     hold_s: float = 0.5
-    base_height_m: float = 0.4  # UAV i flies at base + i · step, so beams don't interfere
+    #: UAV i flies at base + (i mod levels) · step, so beams don't interfere; the levels
+    #: stop ``headroom_m`` below the ceiling (17 with these: 0.4 … 2.0 m under 2.5 m)
+    base_height_m: float = 0.4
     height_step_m: float = 0.1
+    headroom_m: float = 0.5
     ranger: RangerParams = field(default_factory=RangerParams)
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     motion: MotionParams = field(default_factory=MotionParams)
@@ -80,8 +91,8 @@ class Simulation:
         if self.faults.radio:
             self.radio_faults = RadioFaults(self.faults.radio, n, self.p.dt, r_faults)
             self.medium.extra_loss = self.radio_faults.extra_loss
-        steps = self.p.height_step_m * np.arange(n, dtype=np.float64)
-        self.heights: NDArray[np.float64] = self.p.base_height_m + steps
+        top = self.p.ranger.ceiling_m - self.p.headroom_m
+        self.heights = flight_heights(n, self.p.base_height_m, self.p.height_step_m, top)
         self.alive = np.ones(n, dtype=bool)
         self.sensing = np.ones(n, dtype=bool)
         self.tick = 0
