@@ -497,6 +497,11 @@ def run_bridge(
         logging.getLogger("cflib.crazyflie.toccache").setLevel(logging.ERROR)
     cflib.crtp.init_drivers()
     heights = flight_heights(len(opt.uris), opt.height_m, opt.height_step_m, opt.max_height_m)
+    if opt.height_step_m > 0 and len(set(heights.round(3))) < len(heights):
+        say(
+            f"{len(heights)} UAVs share {len(set(heights.round(3)))} heights "
+            f"({opt.height_m:g}-{heights.max():g} m under --max-height {opt.max_height_m:g})"
+        )
     links = [
         _Link(
             uav=u,
@@ -518,6 +523,8 @@ def run_bridge(
     over = threading.Event()  # a simulated world's mission has ended: land
     resources.append(session.declare_subscriber(keys.monitor_done(opt.run), lambda _: over.set()))
     status = 0
+    previous_hook = threading.excepthook
+    threading.excepthook = partial(_cflib_self_join_tolerated, previous_hook, say)
     try:
         for lk in links:
             pub = session.declare_publisher(
@@ -564,9 +571,32 @@ def run_bridge(
             _safe(r.undeclare)
         total = {k: sum(lk.counters[k] for lk in links) for k in links[0].counters}
         say(", ".join(f"{k} {v}" for k, v in total.items()))
+        threading.excepthook = previous_hook
     if status == 0 and stop.is_set():
         status = 130
     return status
+
+
+def _cflib_self_join_tolerated(
+    previous: Callable[[threading.ExceptHookArgs], Any],
+    say: Callable[[str], None],
+    args: threading.ExceptHookArgs,
+) -> None:
+    """``threading.excepthook`` while the bridge runs: one line for a known cflib fault,
+    the previous hook for anything else. cflib (0.1.34) sends its latency pings from a thread
+    of their own; a link error met there closes the link from that thread, whose stop then
+    joins the thread with itself ("cannot join current thread"). The link is lost either
+    way, and the bridge deals with that (it lands the others)."""
+    thread = args.thread
+    if (
+        args.exc_type is RuntimeError
+        and "join current thread" in str(args.exc_value)
+        and thread is not None
+        and thread.name == "ping_thread"
+    ):
+        say("cflib's ping thread failed to join itself after a link error (a cflib fault)")
+        return
+    previous(args)
 
 
 def _fly(
@@ -689,6 +719,8 @@ def _options(args: argparse.Namespace) -> BridgeOptions:
             raise ValueError(f"{name} {v}: must be in [{lo:g}, {hi:g}]")
     if args.max_height < args.height:
         raise ValueError(f"--max-height {args.max_height}: below --height {args.height}")
+    if 0.0 < args.height_step < 0.01:
+        raise ValueError(f"--height-step {args.height_step}: 0, or at least 0.01 m")
     keys.run_prefix(args.run)
     return BridgeOptions(
         uris=uris,

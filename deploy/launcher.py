@@ -55,6 +55,8 @@ MONITOR_FINISH_TIMEOUT_S = 60.0
 #: once the monitor has finished, the world's last duties: its final acknowledgement and
 #: (``--crtp``) serving the Crazyflies while the bridge lands (world.process's 5 s and 10 s)
 WORLD_FINISH_TIMEOUT_S = 30.0
+#: a monitor that exited 0: how long its acknowledgement of the final tick may trail its exit
+MONITOR_DONE_GRACE_S = 1.0
 TERM_GRACE_S = 5.0
 
 
@@ -540,14 +542,23 @@ def _watch(
             clock.wake_at_s = faults.next_s()
         announced = False
         monitor_finished = False
+        monitor_exit_at: float | None = None
         while not interrupted.is_set():
             if not world_p.alive():
                 break
-            if clock.done and not monitor.alive() and monitor.proc.returncode == 0:
-                # the monitor had the final tick and has written its files; the world may
-                # still be serving the bridge's landing (--crtp)
-                monitor_finished = True
-                break
+            if not monitor.alive() and monitor.proc.returncode == 0:
+                # it exits 0 once its files are written; if it had the final tick (its
+                # acknowledgement may trail its exit a little), the world may still be
+                # serving the bridge's landing (--crtp)
+                if monitor_exit_at is None:
+                    monitor_exit_at = time.monotonic()
+                if clock.done:
+                    monitor_finished = True
+                    break
+                if time.monotonic() - monitor_exit_at < MONITOR_DONE_GRACE_S:
+                    clock.wake.wait(0.05)
+                    clock.wake.clear()
+                    continue
             for c in (monitor, router):
                 if not c.alive():
                     print(
@@ -601,9 +612,14 @@ def _watch(
         release()
     if interrupted.is_set():
         return 130
-    if monitor_finished and world_p.wait(WORLD_FINISH_TIMEOUT_S) is None:
-        print("nanoswarm: the world did not finish in time", file=stream)
-        return 1
+    if monitor_finished:
+        finish_by = time.monotonic() + WORLD_FINISH_TIMEOUT_S
+        while world_p.alive() and time.monotonic() < finish_by:
+            if interrupted.wait(0.05):
+                return 130
+        if world_p.alive():
+            print("nanoswarm: the world did not finish in time", file=stream)
+            return 1
     # the world has finished: let the monitor write its files
     world_status = world_p.proc.returncode
     if monitor.wait(MONITOR_FINISH_TIMEOUT_S) is None:

@@ -130,8 +130,12 @@ def test_that_every_role_rejects_an_unknown_option_in_one_line(
     role: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Bad options of every command: status 2 and one line (argparse prints the whole usage)."""
+    from deploy import slam_log
+
+    # slam-log's own parser (``python -m deploy.slam_log``), not the CLI's subcommand
+    run = slam_log.main if role == "slam-log" else lambda argv: main([role, *argv])
     try:
-        code = main([role, "--no-such-option"])
+        code = run(["--no-such-option"])
     except SystemExit as exc:
         code = exc.code
     err = capsys.readouterr().err.strip().splitlines()

@@ -450,3 +450,24 @@ def test_that_a_crtp_mission_flies_two_agents_through_cflib_end_to_end(tmp_path:
     # it lands on the monitor's word, while the world still serves its Crazyflies
     assert "the mission is over" in log and "landed" in log
     assert "link lost" not in log and "Traceback" not in log
+
+
+def test_that_the_bridge_reports_cflibs_ping_thread_joining_itself_in_one_line() -> None:
+    """cflib's ping thread meeting a link error joins itself; the bridge says so in one line
+    and passes every other thread's exception on."""
+    import threading
+    from functools import partial
+
+    from deploy.bridge import _cflib_self_join_tolerated
+
+    said: list[str] = []
+    passed: list[object] = []
+    hook = partial(_cflib_self_join_tolerated, passed.append, said.append)
+    ping = threading.Thread(name="ping_thread")
+    other = threading.Thread(name="reader")
+    fault = RuntimeError("cannot join current thread")
+    hook(threading.ExceptHookArgs([RuntimeError, fault, None, ping]))
+    assert len(said) == 1 and "cflib" in said[0] and passed == []
+    hook(threading.ExceptHookArgs([RuntimeError, fault, None, other]))
+    hook(threading.ExceptHookArgs([ValueError, ValueError("x"), None, ping]))
+    assert len(passed) == 2 and len(said) == 1

@@ -255,7 +255,11 @@ def test_that_the_bridge_keeps_its_crazyflies_below_max_height(
     from world.sim import flight_heights
 
     assert flight_heights(5, 0.4, 0.3, 1.0).tolist() == pytest.approx([0.4, 0.7, 1.0, 0.4, 0.7])
+    assert flight_heights(3, 0.4, 1e-320, 2.0).tolist() == pytest.approx([0.4] * 3)
     link = ["--uri", "udp://127.0.0.1:1", "--connect", "tcp/127.0.0.1:1", "--run", "r"]
     code = bridge_main([*link, "--height", "1.0", "--max-height", "0.8"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--max-height 0.8" in err[0], err
+    code = bridge_main([*link, "--height-step", "0.001"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "--height-step 0.001" in err[0], err

@@ -34,7 +34,8 @@ from world.worldfile import World
 def flight_heights(n: int, base_m: float, step_m: float, top_m: float) -> NDArray[np.float64]:
     """Heights [m] of ``n`` UAVs: ``base_m`` + ``step_m`` per id, starting again at ``base_m``
     above ``top_m`` (64 UAVs must not fly through the ceiling)."""
-    levels = max(math.floor((top_m - base_m) / step_m + 1e-9) + 1, 1) if step_m > 0 else 1
+    span = (top_m - base_m) / step_m if step_m > 0 else 0.0
+    levels = min(max(math.floor(span + 1e-9) + 1, 1), max(n, 1)) if math.isfinite(span) else 1
     return base_m + step_m * (np.arange(n) % levels).astype(np.float64)
 
 

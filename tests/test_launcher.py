@@ -1,0 +1,94 @@
+"""The launcher's supervision loop against stand-in processes: how a run's end is judged."""
+
+from __future__ import annotations
+
+import io
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+
+import pytest
+
+from deploy import launcher
+from deploy.children import Child, wait_line
+from protocol.zconfig import endpoint, free_port
+from tests.conftest import child_env
+
+
+@pytest.fixture
+def router() -> Iterator[tuple[Child, str]]:
+    loc = endpoint(free_port())
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "deploy.router", "--listen", loc],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        env=child_env(),
+    )
+    child = Child("router", proc, io.BytesIO())  # type: ignore[arg-type]
+    try:
+        wait_line(child, "READY router", 30.0)
+        yield child, loc
+    finally:
+        child.signal(15)
+        if child.wait(10.0) is None:
+            proc.kill()
+            proc.wait(5.0)
+        assert proc.stdout is not None
+        proc.stdout.close()
+
+
+def _watch(
+    router: tuple[Child, str], world_cmd: list[str], monitor_cmd: list[str], done: bool
+) -> tuple[int, str]:
+    """``_watch`` over a stand-in world and monitor; ``done``: the monitor's acknowledgement
+    of the final tick has arrived. Returns the status and what the launcher printed."""
+    child, loc = router
+    world = Child("world", subprocess.Popen(world_cmd), io.BytesIO())  # type: ignore[arg-type]
+    monitor = Child("monitor", subprocess.Popen(monitor_cmd), io.BytesIO())  # type: ignore[arg-type]
+    clock = launcher._Clock()
+    clock.done = done
+    out = io.StringIO()
+    try:
+        status = launcher._watch(
+            launcher.RunOptions(duration=5.0, quiet=True),
+            loc,
+            "rtest",
+            world,
+            monitor,
+            child,
+            [],
+            threading.Event(),
+            out,
+            None,
+            clock,
+            lambda: None,
+        )
+    finally:
+        for c in (world, monitor):
+            c.signal(15)
+            c.wait(10.0)
+    return status, out.getvalue()
+
+
+def test_that_a_world_still_landing_the_bridge_after_the_monitor_is_done_is_a_success(
+    router: tuple[Child, str],
+) -> None:
+    """Over CRTP the world serves the bridge's landing after the monitor has acknowledged
+    the final tick and written its files (CI once failed this as "monitor exited")."""
+    status, printed = _watch(router, ["sh", "-c", "sleep 1.5"], ["true"], done=True)
+    assert (status, printed) == (0, "")
+
+
+def test_that_the_world_failing_after_the_monitor_is_done_is_a_failure(
+    router: tuple[Child, str],
+) -> None:
+    status, printed = _watch(router, ["sh", "-c", "sleep 1.5; exit 3"], ["true"], done=True)
+    assert status == 1 and "world exited with status 3" in printed
+
+
+def test_that_a_monitor_gone_without_the_final_tick_is_a_failure(
+    router: tuple[Child, str],
+) -> None:
+    status, printed = _watch(router, ["sh", "-c", "sleep 20"], ["true"], done=False)
+    assert status == 1 and "monitor exited with status 0" in printed
