@@ -497,9 +497,10 @@ def run_bridge(
         logging.getLogger("cflib.crazyflie.toccache").setLevel(logging.ERROR)
     cflib.crtp.init_drivers()
     heights = flight_heights(len(opt.uris), opt.height_m, opt.height_step_m, opt.max_height_m)
-    if opt.height_step_m > 0 and len(set(heights.round(3))) < len(heights):
+    levels = len(set(heights.round(3)))
+    if opt.height_step_m > 0 and levels < len(heights):
         say(
-            f"{len(heights)} UAVs share {len(set(heights.round(3)))} heights "
+            f"{len(heights)} UAVs share {levels} heights "
             f"({opt.height_m:g}-{heights.max():g} m under --max-height {opt.max_height_m:g})"
         )
     links = [
