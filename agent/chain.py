@@ -1,9 +1,6 @@
 """SE(2) transforms between agents' map frames, and the chain that composes them.
 
-A transform is a ``(3,)`` float array ``(x, y, theta)`` [m, m, rad], ``theta`` wrapped to
-(−π, π]. ``T_a<-b`` maps coordinates in frame ``b`` into frame ``a``:
-``p_a = R(theta) p_b + (x, y)``. Composition follows the arrows:
-``compose(T_a<-b, T_b<-c) == T_a<-c`` and ``invert(T_a<-b) == T_b<-a``.
+Transforms follow :mod:`protocol.geometry`: ``T_a<-b`` maps frame ``b`` into frame ``a``.
 
 The paper chains the ICP transforms of predetermined neighbours so that every agent can
 express every other agent's pose in its own map. :class:`TransformChain` generalises this to a
@@ -23,101 +20,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.geometry import compose, identity, invert, wrap_angle
+
 FloatArray = NDArray[np.float64]
-
-
-def wrap_angle(theta: ArrayLike) -> FloatArray:
-    """Angles [rad] wrapped to (−π, π] (element-wise; returns an array, 0-d for a scalar)."""
-    a = np.asarray(theta, dtype=np.float64)
-    w: FloatArray = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
-    return w
-
-
-def se2(x: float, y: float, theta: float) -> FloatArray:
-    """The transform ``(x, y, theta)`` [m, m, rad] as a ``(3,)`` array, theta wrapped."""
-    return np.array([x, y, float(wrap_angle(theta))], dtype=np.float64)
-
-
-def identity() -> FloatArray:
-    """The identity transform."""
-    return np.zeros(3, dtype=np.float64)
-
-
-def as_tuple(T: ArrayLike) -> tuple[float, float, float]:
-    """``(x, y, theta)`` as plain floats."""
-    t = np.asarray(T, dtype=np.float64).reshape(3)
-    return float(t[0]), float(t[1]), float(t[2])
-
-
-def rotation(theta: float) -> FloatArray:
-    """The 2×2 rotation matrix R(theta)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]], dtype=np.float64)
-
-
-def compose(a: ArrayLike, b: ArrayLike) -> FloatArray:
-    """``a ∘ b``: apply ``b`` first, then ``a`` (``T_x<-y ∘ T_y<-z = T_x<-z``)."""
-    ta = np.asarray(a, dtype=np.float64).reshape(3)
-    tb = np.asarray(b, dtype=np.float64).reshape(3)
-    xy = rotation(ta[2]) @ tb[:2] + ta[:2]
-    return np.array([xy[0], xy[1], float(wrap_angle(ta[2] + tb[2]))], dtype=np.float64)
-
-
-def invert(a: ArrayLike) -> FloatArray:
-    """The inverse transform (``T_a<-b`` → ``T_b<-a``)."""
-    t = np.asarray(a, dtype=np.float64).reshape(3)
-    xy = -(rotation(-t[2]) @ t[:2])
-    return np.array([xy[0], xy[1], float(wrap_angle(-t[2]))], dtype=np.float64)
-
-
-def between(a: ArrayLike, b: ArrayLike) -> FloatArray:
-    """``invert(a) ∘ b``: with ``a``, ``b`` poses in one frame, ``b`` expressed in ``a``'s frame."""
-    return compose(invert(a), b)
-
-
-def apply_points(T: ArrayLike, points: ArrayLike) -> FloatArray:
-    """Points ``(N, 2)`` [m] mapped through ``T`` (``p' = R p + t``), vectorised."""
-    t = np.asarray(T, dtype=np.float64).reshape(3)
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    out: FloatArray = p @ rotation(t[2]).T + t[:2]
-    return out
-
-
-def apply_poses(T: ArrayLike, poses: ArrayLike) -> FloatArray:
-    """Poses ``(N, 3)`` or ``(3,)`` (x, y, heading) re-expressed through ``T``; same shape back."""
-    t = np.asarray(T, dtype=np.float64).reshape(3)
-    q = np.asarray(poses, dtype=np.float64)
-    flat = q.reshape(-1, 3)
-    out = np.empty_like(flat)
-    out[:, :2] = apply_points(t, flat[:, :2])
-    out[:, 2] = wrap_angle(flat[:, 2] + t[2])
-    res: FloatArray = out.reshape(q.shape)
-    return res
-
-
-def apply_poses_each(T: ArrayLike, poses: ArrayLike) -> FloatArray:
-    """Pose ``k`` of ``(K, 3)`` re-expressed through transform ``k`` of ``(K, 3)``, all at once
-    (the same numbers as `apply_poses` one pair at a time)."""
-    t = np.asarray(T, dtype=np.float64).reshape(-1, 3)
-    q = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    c, s = np.cos(t[:, 2]), np.sin(t[:, 2])
-    R = np.empty((len(t), 2, 2))
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
-    out = np.empty_like(q)
-    out[:, :2] = (q[:, None, :2] @ R.transpose(0, 2, 1))[:, 0, :] + t[:, :2]
-    out[:, 2] = wrap_angle(q[:, 2] + t[:, 2])
-    return out
-
-
-def transform_error(estimate: ArrayLike, truth: ArrayLike) -> tuple[float, float]:
-    """Translation error [m] and absolute rotation error [rad] of ``estimate`` against ``truth``.
-
-    Both errors are those of ``invert(truth) ∘ estimate`` in the target frame's units: the
-    translation part is ``|t_est − t_true|`` and the rotation part the wrapped angle difference.
-    """
-    e = np.asarray(estimate, dtype=np.float64).reshape(3)
-    t = np.asarray(truth, dtype=np.float64).reshape(3)
-    return float(np.hypot(*(e[:2] - t[:2]))), float(abs(wrap_angle(e[2] - t[2])))
 
 
 @dataclass(frozen=True)

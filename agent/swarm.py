@@ -50,6 +50,7 @@ from agent.icp import (
     points_to_indices,
     refine_subcell,
 )
+from protocol import geometry
 from protocol.radio import (
     PointsChunk,
     PointSetAssembler,
@@ -243,13 +244,13 @@ class Swarm:
         last = None
         if T is not None and old is not None and old.pose is not None:
             # its last known pose, however old: a UAV whose agent died hovers where it was
-            last = chain.apply_poses_each(T[None, :], np.asarray([old.pose]))[0]
+            last = geometry.apply_poses_each(T[None, :], np.asarray([old.pose]))[0]
         self.chain.forget_agent(j)
         self._layout.pop(j, None)  # its new map starts where it restarted, not where it began
         self._layout_T = None
         self.neighbours[j] = _Neighbour()
         if last is not None:
-            self.neighbours[j].guess = chain.compose(np.asarray(last), chain.invert(new_pose))
+            self.neighbours[j].guess = geometry.compose(np.asarray(last), geometry.invert(new_pose))
         self._reset_at[j] = tick
         self.resets += 1
 
@@ -393,7 +394,7 @@ class Swarm:
             a = align(
                 P,
                 self._targets(),
-                init if init is not None else chain.identity(),
+                init if init is not None else geometry.identity(),
                 min_inliers=MIN_INLIERS,
             )
         else:  # around where the layout says: a small window
@@ -449,7 +450,7 @@ class Swarm:
         own, other = self._layout.get(self.uav), self._layout.get(j)
         if own is None or other is None:
             return None
-        return chain.compose(chain.invert(np.asarray(own)), np.asarray(other))
+        return geometry.compose(geometry.invert(np.asarray(own)), np.asarray(other))
 
     def forget_layout(self) -> None:
         """This agent's map no longer starts at its layout pose (it restarted mid-mission).
@@ -494,7 +495,7 @@ class Swarm:
         """
         g = self._grid
         if g is not None and len(P):
-            Q = chain.apply_points(T, P)
+            Q = geometry.apply_points(T, P)
             rows = np.floor(Q[:, 1] / self.cell_m + self.size / 2).astype(np.int64)
             cols = np.floor(Q[:, 0] / self.cell_m + self.size / 2).astype(np.int64)
             on_map = (rows >= 0) & (rows < self.size) & (cols >= 0) & (cols < self.size)
@@ -503,7 +504,7 @@ class Swarm:
                 return False
         if nb.pose is None or tick - nb.pose_tick > POSE_FRESH_TICKS or self._own_pose is None:
             return True  # nothing to check against
-        x, y, _ = chain.as_tuple(chain.compose(T, np.asarray(nb.pose)))
+        x, y, _ = geometry.as_tuple(geometry.compose(T, np.asarray(nb.pose)))
         if math.hypot(x - self._own_pose[0], y - self._own_pose[1]) < MIN_SEPARATION_M:
             return False
         if g is None:
@@ -536,7 +537,7 @@ class Swarm:
             poses.append(nb.pose)
         if not ids:
             return {}
-        placed = chain.apply_poses_each(np.asarray(Ts), np.asarray(poses)).tolist()
+        placed = geometry.apply_poses_each(np.asarray(Ts), np.asarray(poses)).tolist()
         return {j: (p[0], p[1], p[2]) for j, p in zip(ids, placed, strict=True)}
 
     def transforms(self, tick: int) -> dict[int, NDArray[np.float64]]:
@@ -566,7 +567,7 @@ class Swarm:
         if phase % TRANSFORMS_EVERY == TRANSFORMS_EVERY // 2:
             for e in self.chain.edges():
                 if e.to == self.uav:
-                    x, y, th = chain.as_tuple(e.T)
+                    x, y, th = geometry.as_tuple(e.T)
                     pkt = TransformPacket.from_si(
                         self.uav, tick, e.frm, e.to, x, y, th, e.residual_m, 1.0
                     )

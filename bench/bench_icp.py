@@ -21,8 +21,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.chain import compose, invert, se2, transform_error
 from agent.icp import align, cells_to_points, extract_points, icp_point_to_point, points_to_cells
+from protocol.geometry import compose, invert, se2, transform_error_m_rad
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
@@ -110,7 +110,7 @@ def perturb(T: FloatArray, rng: np.random.Generator) -> FloatArray:
 
 
 def _ok(T: FloatArray, truth: FloatArray) -> bool:
-    et, er = transform_error(T, truth)
+    et, er = transform_error_m_rad(T, truth)
     return et <= TRANS_TOL_M and er <= ROT_TOL_RAD
 
 
@@ -143,7 +143,7 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
             ours += int(a.accepted and good)
             p2p += int(_ok(icp_point_to_point(P, Q, init, max_dist=0.5).T, T))
             if a.accepted:
-                errs.append(transform_error(a.T, T))
+                errs.append(transform_error_m_rad(a.T, T))
         w2, s2 = plans[(k + 3) % len(plans)]
         P2, _, _, _ = make_pair(w2, s2, rng)
         unrelated += int(align(P2, Q, init).accepted)

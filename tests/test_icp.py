@@ -10,16 +10,7 @@ import pytest
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agent.chain import (
-    TransformChain,
-    apply_points,
-    apply_poses,
-    compose,
-    invert,
-    se2,
-    transform_error,
-    wrap_angle,
-)
+from agent.chain import TransformChain
 from agent.icp import (
     align,
     cells_to_points,
@@ -31,6 +22,15 @@ from agent.icp import (
     inliers_within_reach,
     points_to_cells,
     points_to_indices,
+)
+from protocol.geometry import (
+    apply_points,
+    apply_poses,
+    compose,
+    invert,
+    se2,
+    transform_error_m_rad,
+    wrap_angle,
 )
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
@@ -177,7 +177,7 @@ def test_that_paper_icp_recovers_a_transform_of_the_same_samples() -> None:
     T = se2(0.08, -0.06, np.deg2rad(2.0))  # within the nearest-neighbour basin
     P = apply_points(invert(T), Q) + rng.normal(0, 0.002, Q.shape)
     a = icp_point_to_point(P, Q, init=(0.0, 0.0, 0.0), max_dist=0.8, iters=100)
-    et, er = transform_error(a.T, T)
+    et, er = transform_error_m_rad(a.T, T)
     assert et < 0.01 and er < np.deg2rad(0.2)
     assert a.overlap == 1.0
 
@@ -194,7 +194,7 @@ def test_that_align_recovers_known_transforms_between_independent_samples_of_rea
             continue  # ill-posed from the truth itself (e.g. one straight wall): skip
         posed += 1
         a = align(P, Q, init)
-        et, er = transform_error(a.T, T)
+        et, er = transform_error_m_rad(a.T, T)
         errs.append((et, er))
         ok += int(a.accepted and et <= TOL_M and er <= TOL_RAD)
     e = np.array(errs)
@@ -204,7 +204,7 @@ def test_that_align_recovers_known_transforms_between_independent_samples_of_rea
 
 
 def _within(T: FloatArray, truth: FloatArray) -> bool:
-    et, er = transform_error(T, truth)
+    et, er = transform_error_m_rad(T, truth)
     return et <= TOL_M and er <= TOL_RAD
 
 
@@ -220,14 +220,15 @@ def test_that_align_does_better_than_the_papers_icp_from_poor_guesses() -> None:
             sum(
                 x <= t
                 for x, t in zip(
-                    transform_error(align(P, Q, init).T, T), (TOL_M, TOL_RAD), strict=True
+                    transform_error_m_rad(align(P, Q, init).T, T), (TOL_M, TOL_RAD), strict=True
                 )
             )
             == 2
         )
         pt = icp_point_to_point(P, Q, init, max_dist=0.5).T
         paper += (
-            sum(x <= t for x, t in zip(transform_error(pt, T), (TOL_M, TOL_RAD), strict=True)) == 2
+            sum(x <= t for x, t in zip(transform_error_m_rad(pt, T), (TOL_M, TOL_RAD), strict=True))
+            == 2
         )
     assert ours >= 2 * paper and ours >= 14
 
@@ -300,13 +301,13 @@ def test_that_the_chain_composes_along_a_path_and_survives_a_missing_link() -> N
     for j in range(4):
         T = ch.resolve(0, j)
         assert T is not None
-        et, er = transform_error(T, _rel(F, 0, j))
+        et, er = transform_error_m_rad(T, _rel(F, 0, j))
         assert et < 1e-9 and er < 1e-9
     ch.remove(2, 1)
     assert ch.resolve(0, 3) is None  # the only path is gone
     ch.add(3, 0, _rel(F, 3, 0), tick=12)  # another link appears
     T = ch.resolve(0, 2)
-    assert T is not None and transform_error(T, _rel(F, 0, 2))[0] < 1e-9
+    assert T is not None and transform_error_m_rad(T, _rel(F, 0, 2))[0] < 1e-9
     assert list(ch.reachable(0)) == [1, 2, 3]
 
 
@@ -318,7 +319,7 @@ def test_that_the_chain_prefers_fresh_low_residual_edges_and_expires_old_ones() 
     ch.add(0, 1, _rel(F, 0, 1), tick=90, residual_m=0.01)
     ch.add(1, 2, _rel(F, 1, 2), tick=90, residual_m=0.01)
     T = ch.resolve(0, 2, now=95)
-    assert T is not None and transform_error(T, _rel(F, 0, 2))[0] < 1e-9
+    assert T is not None and transform_error_m_rad(T, _rel(F, 0, 2))[0] < 1e-9
     assert not ch.add(0, 1, bad, tick=50)  # older than the held edge: ignored
     ch.remove(0, 1)
     assert ch.resolve(0, 2, now=95) is not None  # falls back on the direct edge

@@ -10,8 +10,8 @@ import pytest
 from numpy.typing import NDArray
 
 import agent.swarm as swarm_mod
-from agent.chain import apply_points, invert
 from agent.swarm import Swarm
+from protocol.geometry import apply_points, invert
 
 FloatArray = NDArray[np.float64]
 
@@ -344,7 +344,7 @@ def test_that_a_neighbour_restarting_after_a_silence_is_searched_from_its_last_p
     assert own.resets == 1
     guess = own.neighbours[1].guess
     assert guess is not None
-    from agent.chain import apply_poses_each
+    from protocol.geometry import apply_poses_each
 
     expected = apply_poses_each(T[None, :], np.asarray([last]))[0]
     assert np.allclose(guess[:2], expected[:2], atol=0.03)
