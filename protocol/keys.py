@@ -66,16 +66,6 @@ def parse_alive(key: str) -> tuple[str, str] | None:
     return parts[3], parts[4]
 
 
-def uav_of(key: str) -> int | None:
-    """The UAV id in a ``.../uav/<id>/...`` key, or None."""
-    parts = key.split("/")
-    try:
-        i = parts.index("uav")
-        return int(parts[i + 1])
-    except (ValueError, IndexError):
-        return None
-
-
 def monitor_done(run: str) -> str:
     """The monitor's acknowledgement that it received the world's final tick."""
     return f"{run_prefix(run)}/monitor/done"

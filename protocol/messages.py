@@ -22,6 +22,8 @@ from typing import Any, ClassVar, TypeVar
 import msgpack
 
 VERSION = 1
+#: one tick of the whole system [s]: the Multi-ranger's 10 Hz; every process counts in ticks
+TICK_S = 0.1
 _INF = math.inf
 NO_RETURN_MM = 32767
 #: the largest message any topic accepts (telemetry carries two maps, up to 512 × 512 each)
