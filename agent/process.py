@@ -17,6 +17,7 @@ import queue
 import sys
 import threading
 import time
+from dataclasses import dataclass
 
 import numpy.ma  # noqa: F401 -- np.unique's first call imports it: load it before agents fork
 import zenoh
@@ -31,7 +32,7 @@ from protocol.lifecycle import (
     profiled,
     stop_on_signals,
 )
-from protocol.messages import MessageError, SensorFrame, decode_as
+from protocol.messages import MessageError, SensorFrame, Telemetry, decode_as
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 
 IDLE_TIMEOUT_S = 30.0
@@ -40,120 +41,146 @@ MONITOR_MATCH_TIMEOUT_S = 2.0  # the first telemetry waits this long for the mon
 WORLD_GONE_GRACE_S = 2.0  # two leases: a process frozen past its lease reconnects within it
 
 
-def run_agent(
-    session: zenoh.Session,
-    run: str,
-    uav: int,
-    seed: int,
-    stop: threading.Event,
-    map_size: int = 100,
-    layout: tuple[tuple[float, float, float], ...] | None = None,
-) -> int:
-    frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
-    dropped = [0]
-    world_gone = threading.Event()
+@dataclass(frozen=True)
+class AgentRole:
+    """Who this process is in which run: the keys it uses and the onboard it builds."""
 
-    def on_frame(sample: zenoh.Sample) -> None:
+    run: str
+    uav: int
+    seed: int
+    params: AgentParams
+
+
+class AgentLoop:
+    """The agent's loop over its sensor frames, in phases: :meth:`next_frame` waits for one
+    (and notices the world gone), :meth:`answer` decides and publishes the setpoint, then
+    the telemetry; :meth:`close` logs the loop's counters and leaves the session clean."""
+
+    def __init__(self, session: zenoh.Session, role: AgentRole, stop: threading.Event) -> None:
+        self.role, self.stop = role, stop
+        self.frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
+        self.dropped = 0  # frames lost to a full queue
+        self.repeats = 0  # frames sent again by the world, answered with the same setpoint
+        self.world_gone = threading.Event()
+        self.onboard = Onboard(role.uav, role.seed, role.params)
+        self.last_tick = -1  # the last tick answered, and its answer (for a repeated frame)
+        self.last_sp: bytes | None = None
+        self.tel_matched = False
+        self.timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
+        run, uav, block = role.run, role.uav, zenoh.CongestionControl.BLOCK
+        self.sub = session.declare_subscriber(keys.sensor(run, uav), direct(self._on_frame))
+        self.wsub = session.liveliness().declare_subscriber(
+            keys.alive(run, "world", 0), self._on_world
+        )
+        self.sp_pub = session.declare_publisher(
+            keys.setpoint(run, uav), congestion_control=block, express=True
+        )
+        self.tel_pub = session.declare_publisher(
+            keys.telemetry(run, uav), congestion_control=block, express=True
+        )
+        self.token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
+
+    def _on_frame(self, sample: zenoh.Sample) -> None:
         try:
-            frames.put_nowait(sample.payload.to_bytes())
+            self.frames.put_nowait(sample.payload.to_bytes())
         except queue.Full:  # 256 frames behind: the world has long given up on them
-            dropped[0] += 1
+            self.dropped += 1
 
-    def on_world(sample: zenoh.Sample) -> None:
+    def _on_world(self, sample: zenoh.Sample) -> None:
         # said in the log: a frozen agent that does not come back is otherwise silent
         if sample.kind == zenoh.SampleKind.DELETE:
-            world_gone.set()
+            self.world_gone.set()
             print(f"agent: the world's token went ({time.strftime('%H:%M:%S')})", file=sys.stderr)
         else:  # back: e.g. this process was frozen past its lease and has reconnected
-            if world_gone.is_set():
+            if self.world_gone.is_set():
                 print("agent: the world's token is back", file=sys.stderr)
-            world_gone.clear()
+            self.world_gone.clear()
 
-    block = zenoh.CongestionControl.BLOCK
-    sub = session.declare_subscriber(keys.sensor(run, uav), direct(on_frame))
-    wsub = session.liveliness().declare_subscriber(keys.alive(run, "world", 0), on_world)
-    sp_pub = session.declare_publisher(
-        keys.setpoint(run, uav), congestion_control=block, express=True
-    )
-    tel_pub = session.declare_publisher(
-        keys.telemetry(run, uav), congestion_control=block, express=True
-    )
-    token = session.liveliness().declare_token(keys.alive(run, "agent", uav))
-    onboard = Onboard(uav, seed, AgentParams(map_size=map_size, layout=layout))
-    idle = 0.0
-    last_tick = -1  # the last tick answered, and its answer (for a repeated frame)
-    last_sp: bytes | None = None
-    repeats = 0
-    tel_matched = False
-    timing = {"tick_s": 0.0, "publish_s": 0.0, "ticks": 0.0}
-    try:
-        gone_for = 0.0
-        while not stop.is_set() and idle < IDLE_TIMEOUT_S:
+    def run(self) -> int:
+        """Answer frames until stopped, idle for ``IDLE_TIMEOUT_S`` or the world is gone."""
+        try:
+            while (data := self.next_frame()) is not None:
+                self.answer(data)
+        finally:
+            self.close()
+        return 0
+
+    def next_frame(self) -> bytes | None:
+        """The next frame's bytes, or None when the loop is to end."""
+        idle = gone_for = 0.0
+        while not self.stop.is_set() and idle < IDLE_TIMEOUT_S:
+            gone = self.world_gone.is_set()
             try:
                 # once the world is gone, answer what is queued (its final frame) and stop --
                 # unless it comes back within WORLD_GONE_GRACE_S (a link lost and regained)
-                data = frames.get(timeout=0.05 if world_gone.is_set() else 0.25)
+                return self.frames.get(timeout=0.05 if gone else 0.25)
             except queue.Empty:
-                if world_gone.is_set():
-                    gone_for += 0.05
-                    if gone_for >= WORLD_GONE_GRACE_S:
-                        print(
-                            f"agent: stopping, the world has been gone {WORLD_GONE_GRACE_S} s",
-                            file=sys.stderr,
-                        )
-                        break
+                if not gone:
+                    gone_for = 0.0
+                    idle += 0.25
                     continue
-                gone_for = 0.0
-                idle += 0.25
-                continue
-            idle = gone_for = 0.0
-            try:
-                frame = decode_as(data, SensorFrame)
-            except MessageError:
-                onboard.rejected += 1
-                continue
-            if frame.uav != uav:
-                onboard.rejected += 1
-                continue
-            if frame.tick == last_tick and last_sp is not None:
-                sp_pub.put(last_sp)  # the world sent it again (lockstep): the same answer
-                repeats += 1
-                continue
-            last_tick = frame.tick
-            t0 = time.perf_counter()
-            sp = onboard.decide(frame)
-            t1 = time.perf_counter()
-            last_sp = sp.encode()
-            sp_pub.put(last_sp)  # the world waits for this; the rest can follow
-            # ... after the agents still deciding: with more agents than cores, one waiting
-            # for a core decides before this one maps (paper mission, five interleaved pairs
-            # of runs: 10.97 -> 10.20 s; 64 UAVs unchanged within noise)
-            _yield_cpu()
-            tel = onboard.finish(frame)
-            if tel is not None:
-                try:
-                    data = tel.encode()
-                except MessageError:  # maps too large for a message: send the pose alone
-                    data = dataclasses.replace(tel, slam_map=None, coverage_map=None).encode()
-                if not tel_matched:  # the world started on the monitor's token: it is there
-                    tel_matched = True
-                    if not wait_matching([tel_pub], MONITOR_MATCH_TIMEOUT_S, stop):
-                        print("agent: no monitor subscribes to the telemetry", file=sys.stderr)
-                tel_pub.put(data)
-            timing["tick_s"] += t1 - t0
-            timing["publish_s"] += time.perf_counter() - t1
-            timing["ticks"] += 1
-    finally:
+                gone_for += 0.05
+                if gone_for >= WORLD_GONE_GRACE_S:
+                    print(
+                        f"agent: stopping, the world has been gone {WORLD_GONE_GRACE_S} s",
+                        file=sys.stderr,
+                    )
+                    return None
+        return None
+
+    def answer(self, data: bytes) -> None:
+        """Decode a frame, publish its setpoint (once per tick), then its telemetry."""
+        try:
+            frame = decode_as(data, SensorFrame)
+        except MessageError:
+            self.onboard.rejected += 1
+            return
+        if frame.uav != self.role.uav:
+            self.onboard.rejected += 1
+            return
+        if frame.tick == self.last_tick and self.last_sp is not None:
+            self.sp_pub.put(self.last_sp)  # the world sent it again (lockstep): the same answer
+            self.repeats += 1
+            return
+        self.last_tick = frame.tick
+        t0 = time.perf_counter()
+        sp = self.onboard.decide(frame)
+        t1 = time.perf_counter()
+        self.last_sp = sp.encode()
+        self.sp_pub.put(self.last_sp)  # the world waits for this; the rest can follow
+        # ... after the agents still deciding: with more agents than cores, one waiting for
+        # a core decides before this one maps
+        _yield_cpu()
+        tel = self.onboard.finish(frame)
+        if tel is not None:
+            self._publish_telemetry(tel)
+        self.timing["tick_s"] += t1 - t0
+        self.timing["publish_s"] += time.perf_counter() - t1
+        self.timing["ticks"] += 1
+
+    def _publish_telemetry(self, tel: Telemetry) -> None:
+        try:
+            data = tel.encode()
+        except MessageError:  # maps too large for a message: send the pose alone
+            data = dataclasses.replace(tel, slam_map=None, coverage_map=None).encode()
+        if not self.tel_matched:  # the world started on the monitor's token: it is there
+            self.tel_matched = True
+            if not wait_matching([self.tel_pub], MONITOR_MATCH_TIMEOUT_S, self.stop):
+                print("agent: no monitor subscribes to the telemetry", file=sys.stderr)
+        self.tel_pub.put(data)
+
+    def close(self) -> None:
+        """Log the loop's counters; undeclare the token and the subscribers."""
         print(
             "agent: "
-            + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
-            + f", frames dropped (queue full) {dropped[0]}, repeated frames answered {repeats}",
+            + ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items())
+            + f", frames dropped (queue full) {self.dropped},"
+            + f" repeated frames answered {self.repeats}",
             file=sys.stderr,
         )
-        token.undeclare()
-        sub.undeclare()
-        wsub.undeclare()
-    return 0
+        self.token.undeclare()
+        self.sub.undeclare()
+        self.wsub.undeclare()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -186,7 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     batch_scheduling()
     stop = stop_on_signals()
     with profiled("agent"), open_client(args.connect, args.peer_listen) as session:
-        return run_agent(session, args.run, args.id, args.seed, stop, args.map_size, args.layout)
+        params = AgentParams(map_size=args.map_size, layout=args.layout)
+        return AgentLoop(session, AgentRole(args.run, args.id, args.seed, params), stop).run()
 
 
 if __name__ == "__main__":
