@@ -27,7 +27,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.slam import compose, match_scan, new_map, update_map
+from agent.slam_map import new_map, update_map
+from agent.slam_match import match_scan
+from protocol.geometry import compose_atan2 as compose
 from protocol.lifecycle import OneLineParser
 
 N_BEAMS = 682

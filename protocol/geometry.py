@@ -167,3 +167,30 @@ class MapFrame:
     def contains(self, row: int, col: int) -> bool:
         """Whether cell ``(row, col)`` lies on the grid."""
         return 0 <= row < self.size and 0 <= col < self.size
+
+
+def compose_atan2(
+    a: tuple[float, float, float], b: tuple[float, float, float]
+) -> tuple[float, float, float]:
+    """`compose` of two ``(x, y, theta)`` tuples in scalar math, ``theta`` wrapped by
+    `wrap_angle_atan2`: tinySLAM's pose arithmetic (it differs from `compose` in the last bits)."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], wrap_angle_atan2(a[2] + b[2]))
+
+
+def invert_atan2(a: tuple[float, float, float]) -> tuple[float, float, float]:
+    """`invert` of an ``(x, y, theta)`` tuple in the arithmetic of `compose_atan2`:
+    ``compose_atan2(invert_atan2(a), a) == (0, 0, 0)`` up to rounding."""
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return (-c * a[0] - s * a[1], s * a[0] - c * a[1], wrap_angle_atan2(-a[2]))
+
+
+def apply_points_f(pose: tuple[float, float, float], points: FloatArray) -> FloatArray:
+    """`apply_points` with the rotation's cosine and sine in scalar math, each coordinate
+    summed as ``x + c px − s py`` (tinySLAM's order; it differs from `apply_points` in the last
+    bits): ``(N, 2)`` points [m] from the frame of ``pose`` into its parent frame."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    out = np.empty_like(points, dtype=np.float64)
+    out[:, 0] = pose[0] + c * points[:, 0] - s * points[:, 1]
+    out[:, 1] = pose[1] + s * points[:, 0] + c * points[:, 1]
+    return out

@@ -7,18 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from agent.slam import (
-    BEAM_ANGLES,
-    FourBeamSlam,
-    ScanAccumulator,
-    constrained_both_ways,
-    constrained_direction,
-    eq1,
-    grid_phase,
-    match_scan,
-    new_map,
-    update_map,
-)
+from agent.slam import FourBeamSlam
+from agent.slam_gating import constrained_both_ways, constrained_direction, grid_phase
+from agent.slam_map import eq1, new_map, update_map
+from agent.slam_match import match_scan
+from agent.slam_scan import BEAM_ANGLES, ScanAccumulator
 from world.geometry import cast_rays
 
 # Two 4 m x 4 m rooms side by side with a 1 m door, and a pillar in the first room [m].
@@ -243,7 +236,7 @@ def test_that_four_beam_slam_beats_drifting_odometry_in_two_rooms() -> None:
 
 
 def test_that_the_bilinear_score_is_the_mean_of_per_point_bilinear_reads() -> None:
-    from agent.slam import padded, score_poses
+    from agent.slam_match import padded, score_poses
 
     rng = np.random.default_rng(4)
     g = rng.integers(0, 256, (20, 20)).astype(np.uint8)

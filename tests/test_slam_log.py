@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.slam import compose, new_map, padded, score_poses, update_map
+from agent.slam_map import new_map, update_map
+from agent.slam_match import padded, score_poses
 from deploy.slam_log import (
     CELL_M,
     HOLE_WIDTH_M,
@@ -21,6 +22,7 @@ from deploy.slam_log import (
     run_slam_log,
     scan_points,
 )
+from protocol.geometry import compose_atan2 as compose
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 

@@ -1,0 +1,129 @@
+"""Gating."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.slam_map import MapArray
+from agent.slam_scan import BEAM_ANGLES
+from protocol.geometry import wrap_angle_atan2
+
+FloatArray = NDArray[np.float64]
+
+
+def grid_phase(
+    ranges_m: FloatArray,
+    poses: FloatArray,
+    cell_m: float,
+    beam_angles: FloatArray = BEAM_ANGLES,
+    max_angle_rad: float = math.radians(30.0),
+) -> tuple[float, float]:
+    """The shift ``(ox, oy)`` [m] of the map frame from the poses' frame (each within half a
+    cell) that puts the walls these first readings meet head-on at cell centres.
+
+    The bilinear read (:func:`score_poses`) has its minimum on a cell centre: a wall whose
+    face lies on a cell boundary reads as a trough with a flat floor a cell wide, and one
+    near a boundary pulls the pose towards the nearer centre. A map started with its start
+    walls there begins up to half a cell off (``houseexpo_f841045c``, whose start row lies
+    0.60 m from a wall: every agent 4-6 cm off within 4 s of its start turn, and 1-2 cm with
+    the start poses moved by half a cell). Choosing the grid's phase puts the walls the
+    UAV starts against at cell centres instead. Each axis takes the beams within
+    ``max_angle_rad`` of it (a wall met head-on lies across that axis) and the circular mean
+    of their hits' phases, weighted by 1 / range² (the range error grows with range); an axis
+    no such beam returns on keeps a shift of 0.
+
+    ``ranges_m``: ``(T, B)`` [m], nan = no return; ``poses``: ``(T, 3)`` the readings' poses
+    (x, y [m], yaw [rad]); ``beam_angles``: ``(B,)`` body-frame beam directions [rad].
+    """
+    r = np.atleast_2d(np.asarray(ranges_m, dtype=np.float64))
+    p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    ang = p[:, 2:3] + np.asarray(beam_angles, dtype=np.float64)[None, :]
+    ok = np.isfinite(r)
+    rr = np.where(ok, r, 0.0)
+    hx = p[:, 0:1] + np.cos(ang) * rr
+    hy = p[:, 1:2] + np.sin(ang) * rr
+    w_all = 1.0 / np.maximum(rr, 0.1) ** 2  # a near wall's range is the sharper
+    shift = []
+    for coord, along in ((hx, np.abs(np.cos(ang))), (hy, np.abs(np.sin(ang)))):
+        use = ok & (along >= math.cos(max_angle_rad))
+        if not use.any():
+            shift.append(0.0)
+            continue
+        phase = 2.0 * math.pi * coord[use] / cell_m
+        w = w_all[use]
+        mean = math.atan2(float((w * np.sin(phase)).sum()), float((w * np.cos(phase)).sum()))
+        # a hit at phase pi (mod 2 pi) sits on a cell centre
+        shift.append(wrap_angle_atan2(math.pi - mean) / (2.0 * math.pi) * cell_m)
+    return shift[0], shift[1]
+
+
+def constrained_direction(
+    grid: MapArray, cell_m: float, points: FloatArray, ratio: float
+) -> FloatArray | None:
+    """The one direction a scan pins down, if it pins down only one.
+
+    ``points`` ``(N, 2)`` are a scan's hits in the map frame [m]. Around each hit the map's
+    gradients point across the wall it lies on; the scan constrains translation along
+    ``J = Σ n nᵀ`` of those unit normals. When J's smaller eigenvalue is below ``ratio`` times
+    the larger (all hits on parallel walls: a corridor, one wall), translation along the
+    walls is free and a match can only slide there: returns the unit vector across them
+    (J's main eigenvector). ``None`` when both directions are constrained or nothing is
+    known.
+
+    A hit lies in its wall's trough, whose floor is flat across and uneven along the wall:
+    the gradient at the hit's own cell points anywhere. Each hit's ``n nᵀ`` is therefore the
+    structure tensor of the 3 × 3 cells around it (the sum of their gradients' outer
+    products, normalised to trace 1), which sees both flanks of the trough: rank one on a
+    straight wall, round at a corner. Measured on ``4debe413`` (an agent flying along one
+    wall, its side beam the only return): the hit's own gradient called 18 of 20 such scans
+    constrained both ways, and the agent slid 15 cm along the wall in 8 s.
+    """
+    J = _structure(grid, cell_m, points)
+    if J is None:
+        return None
+    w, v = np.linalg.eigh(J)  # ascending
+    if w[1] <= 0.0 or w[0] >= ratio * w[1]:
+        return None
+    out: FloatArray = v[:, 1]
+    return out
+
+
+def constrained_both_ways(grid: MapArray, cell_m: float, points: FloatArray, ratio: float) -> bool:
+    """Whether a scan pins translation down in both directions: enough hits on walls, and
+    no single direction free (:func:`constrained_direction` finds none, *and* knows enough:
+    at least 3 hits where the map has a wall)."""
+    J = _structure(grid, cell_m, points)
+    if J is None:
+        return False
+    w = np.linalg.eigvalsh(J)  # ascending; the test of constrained_direction, passed
+    return bool(w[1] > 0.0 and w[0] >= ratio * w[1])
+
+
+def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:
+    """``J`` of :func:`constrained_direction` (``None`` when fewer than 3 hits lie on walls)."""
+    size = grid.shape[0]
+    ix = np.minimum(
+        np.maximum(np.floor(points[:, 0] / cell_m + size / 2).astype(np.int64), 2), size - 3
+    )
+    iy = np.minimum(
+        np.maximum(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 2), size - 3
+    )
+    off = np.arange(-1, 2)
+    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)  # (N, 3, 3)
+    cy = (iy[:, None, None] + off[None, :, None]).repeat(3, axis=2)
+    gx = grid[cy, cx + 1].astype(np.float64) - grid[cy, cx - 1]
+    gy = grid[cy + 1, cx].astype(np.float64) - grid[cy - 1, cx]
+    txx, txy, tyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
+    tr = txx + tyy
+    ok = tr > 9.0 * 4.0  # on average a gradient of more than 2 levels per cell
+    if ok.sum() < 3:
+        return None
+    return np.array(
+        [
+            [(txx[ok] / tr[ok]).sum(), (txy[ok] / tr[ok]).sum()],
+            [(txy[ok] / tr[ok]).sum(), (tyy[ok] / tr[ok]).sum()],
+        ]
+    )

@@ -1,0 +1,86 @@
+"""Scan window."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+#: Body-frame beam directions of the Multi-ranger's horizontal sensors [rad]:
+#: front, back, left, right.
+BEAM_ANGLES = np.array([0.0, math.pi, math.pi / 2.0, -math.pi / 2.0])
+
+
+class ScanAccumulator:
+    """The last ``k`` ticks of four-beam ranges, turned into one scan in the latest body frame.
+
+    Stores per tick the four ranges [m] (nan = no return) and the estimator's pose
+    (odometry frame) as float32: ``k * 28`` bytes. :meth:`scan` moves every stored beam's
+    sensor origin and hit point into the body frame of the latest tick with the odometry
+    motion ``inv(odom_latest) * odom_j`` -- over a window of a couple of seconds the flow
+    deck's error is millimetres, so the accumulated scan is nearly as rigid as a real one.
+    """
+
+    def __init__(self, k: int, beam_angles: FloatArray = BEAM_ANGLES) -> None:
+        self.k = k
+        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)
+        nb = len(self.beam_angles)
+        self.ranges = np.full((k, nb), np.nan, dtype=np.float32)
+        self.poses = np.zeros((k, 3), dtype=np.float32)
+        self.count = 0
+        self._dirs = np.stack([np.cos(self.beam_angles), np.sin(self.beam_angles)], axis=1)
+
+    def push(self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]) -> None:
+        """Add one tick: ranges [m] (nan = no return) and the odometry pose (x, y, yaw)."""
+        i = self.count % self.k
+        self.ranges[i] = ranges_m
+        self.poses[i] = odom_pose
+        self.count += 1
+
+    def __len__(self) -> int:
+        return min(self.count, self.k)
+
+    def scan(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The accumulated scan in the latest body frame [m].
+
+        Returns:
+            ``(origins, hits, free_origins, free_dirs)``: ``(N, 2)`` sensor positions and hit
+            points of the beams with a return, and ``(M, 2)`` sensor positions and unit
+            directions of the beams without one.
+        """
+        n = len(self)
+        if n == 0:
+            z = np.zeros((0, 2))
+            return z, z, z, z
+        last = (self.count - 1) % self.k
+        idx = (last - np.arange(n)) % self.k  # newest first
+        poses = self.poses[idx].astype(np.float64)
+        r = self.ranges[idx].astype(np.float64)
+        ref = poses[0]
+        c0, s0 = math.cos(ref[2]), math.sin(ref[2])
+        dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
+        rel_x = c0 * dx + s0 * dy
+        rel_y = -s0 * dx + c0 * dy
+        rel_t = poses[:, 2] - ref[2]
+        ok = np.isfinite(r)
+        out = []
+        for sel in (ok, ~ok):  # beams with a return, then without (row-major order)
+            tick, beam = np.nonzero(sel)
+            ang = rel_t[tick] + self.beam_angles[beam]
+            o = np.empty((len(tick), 2))
+            o[:, 0] = rel_x[tick]
+            o[:, 1] = rel_y[tick]
+            d = np.empty((len(tick), 2))
+            d[:, 0] = np.cos(ang)
+            d[:, 1] = np.sin(ang)
+            out += [o, d]
+        origins, dirs, free_o, free_d = out
+        hits = origins + dirs * r[ok][:, None]
+        return origins, hits, free_o, free_d
+
+    def nbytes(self) -> int:
+        """Bytes of state held."""
+        return int(self.ranges.nbytes + self.poses.nbytes)
