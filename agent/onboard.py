@@ -20,8 +20,9 @@ from numpy.typing import NDArray
 
 from agent.explorer import Explorer
 from agent.params import ExplorationParams
-from agent.slam import FourBeamSlam
+from agent.slam import FourBeamSlam, SlamConfig
 from agent.swarm import Swarm
+from protocol.geometry import MapFrame
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
 TELEMETRY_EVERY = 2  # ticks between pose telemetry messages
@@ -59,7 +60,9 @@ class Onboard:
         self.uav = uav
         self.p = params or AgentParams()
         size, cell = self.p.map_size, self.p.cell_m
-        self.slam = FourBeamSlam(size=size, cell_m=cell, seed=int(seed) * 1000 + uav)
+        self.slam = FourBeamSlam(
+            SlamConfig(frame=MapFrame(size, cell)), seed=int(seed) * 1000 + uav
+        )
         self.swarm = Swarm(uav, size, cell, self.p.layout)
         self._first_frame = True
         self.explorer = Explorer(size, cell, self.p.exploration)

@@ -1,4 +1,11 @@
-"""Gating."""
+"""What four beams pin down: the grid's phase at the start, and the directions a scan
+constrains.
+
+A bilinear read of the map (:class:`agent.slam_match.Scorer`) has its minimum on a cell
+centre, so a map should start with the walls the UAV starts against on cell centres
+(:func:`grid_phase`); and a scan whose hits all lie on parallel walls says nothing about
+translation along them (:func:`constrained_direction`). Points and shifts are map-frame [m].
+"""
 
 from __future__ import annotations
 
@@ -9,14 +16,14 @@ from numpy.typing import NDArray
 
 from agent.slam_map import MapArray
 from agent.slam_scan import BEAM_ANGLES
-from protocol.geometry import wrap_angle_atan2
+from protocol.geometry import MapFrame, wrap_angle_atan2
 
 FloatArray = NDArray[np.float64]
 
 
 def grid_phase(
     ranges_m: FloatArray,
-    poses: FloatArray,
+    poses: FloatArray | tuple[float, float, float],
     cell_m: float,
     beam_angles: FloatArray = BEAM_ANGLES,
     max_angle_rad: float = math.radians(30.0),
@@ -24,16 +31,11 @@ def grid_phase(
     """The shift ``(ox, oy)`` [m] of the map frame from the poses' frame (each within half a
     cell) that puts the walls these first readings meet head-on at cell centres.
 
-    The bilinear read (:func:`score_poses`) has its minimum on a cell centre: a wall whose
-    face lies on a cell boundary reads as a trough with a flat floor a cell wide, and one
-    near a boundary pulls the pose towards the nearer centre. A map started with its start
-    walls there begins up to half a cell off (``houseexpo_f841045c``, whose start row lies
-    0.60 m from a wall: every agent 4-6 cm off within 4 s of its start turn, and 1-2 cm with
-    the start poses moved by half a cell). Choosing the grid's phase puts the walls the
-    UAV starts against at cell centres instead. Each axis takes the beams within
-    ``max_angle_rad`` of it (a wall met head-on lies across that axis) and the circular mean
-    of their hits' phases, weighted by 1 / range² (the range error grows with range); an axis
-    no such beam returns on keeps a shift of 0.
+    A wall whose face lies on a cell boundary reads, bilinearly, as a trough with a flat
+    floor a cell wide, and one near a boundary pulls the pose towards the nearer centre.
+    Each axis takes the beams within ``max_angle_rad`` of it (a wall met head-on lies across
+    that axis) and the circular mean of their hits' phases, weighted by 1 / range² (the range
+    error grows with range); an axis no such beam returns on keeps a shift of 0.
 
     ``ranges_m``: ``(T, B)`` [m], nan = no return; ``poses``: ``(T, 3)`` the readings' poses
     (x, y [m], yaw [rad]); ``beam_angles``: ``(B,)`` body-frame beam directions [rad].
@@ -77,9 +79,7 @@ def constrained_direction(
     the gradient at the hit's own cell points anywhere. Each hit's ``n nᵀ`` is therefore the
     structure tensor of the 3 × 3 cells around it (the sum of their gradients' outer
     products, normalised to trace 1), which sees both flanks of the trough: rank one on a
-    straight wall, round at a corner. Measured on ``4debe413`` (an agent flying along one
-    wall, its side beam the only return): the hit's own gradient called 18 of 20 such scans
-    constrained both ways, and the agent slid 15 cm along the wall in 8 s.
+    straight wall, round at a corner.
     """
     J = _structure(grid, cell_m, points)
     if J is None:
@@ -91,26 +91,12 @@ def constrained_direction(
     return out
 
 
-def constrained_both_ways(grid: MapArray, cell_m: float, points: FloatArray, ratio: float) -> bool:
-    """Whether a scan pins translation down in both directions: enough hits on walls, and
-    no single direction free (:func:`constrained_direction` finds none, *and* knows enough:
-    at least 3 hits where the map has a wall)."""
-    J = _structure(grid, cell_m, points)
-    if J is None:
-        return False
-    w = np.linalg.eigvalsh(J)  # ascending; the test of constrained_direction, passed
-    return bool(w[1] > 0.0 and w[0] >= ratio * w[1])
-
-
 def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:
     """``J`` of :func:`constrained_direction` (``None`` when fewer than 3 hits lie on walls)."""
     size = grid.shape[0]
-    ix = np.minimum(
-        np.maximum(np.floor(points[:, 0] / cell_m + size / 2).astype(np.int64), 2), size - 3
-    )
-    iy = np.minimum(
-        np.maximum(np.floor(points[:, 1] / cell_m + size / 2).astype(np.int64), 2), size - 3
-    )
+    rows, cols = MapFrame(size, cell_m).cells_of(points)
+    ix = np.minimum(np.maximum(cols, 2), size - 3)
+    iy = np.minimum(np.maximum(rows, 2), size - 3)
     off = np.arange(-1, 2)
     cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)  # (N, 3, 3)
     cy = (iy[:, None, None] + off[None, :, None]).repeat(3, axis=2)

@@ -1,6 +1,23 @@
-"""The 8-bit occupancy map."""
+"""The SLAM's 8-bit occupancy map and its update: tinySLAM's eq. (1) along Bresenham rays.
+
+The map is ``uint8``: 0 occupied, 255 free, 127 unknown (the paper's representation), on the
+centred grid of :class:`protocol.geometry.MapFrame`: cell ``grid[iy, ix]`` covers
+``x in [(ix - W/2) c, (ix + 1 - W/2) c)`` and likewise for y, ``c = cell_m``, metres in the
+map frame.
+
+:func:`update_map` applies the paper's eq. (1) ``n <- ((255 - a) n + a y) // 255`` in integer
+arithmetic along integer-DDA (Bresenham) rays, all rays of a scan at once: a padded
+``(rays, cells)`` index array plus a mask. ``y`` follows tinySLAM's hole function: free (255)
+up to ``hole/2`` before the hit, then a V-shaped trough reaching 0 at the hit and rising back
+to 255 ``hole/2`` behind it. A cell touched by several rays of one scan is updated once, with
+the darkest ``y``. Ranges shorter than ``hole/2`` are kept: the front half of the trough is
+compressed to fit between the sensor and the hit, so the sensor's own cell stays free.
+"""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -10,12 +27,42 @@ from protocol.geometry import apply_points_f
 FloatArray = NDArray[np.float64]
 MapArray = NDArray[np.uint8]
 
-OCCUPIED = 0
 FREE = 255
 UNKNOWN = 127
 
 
-def new_map(size: int = 100) -> MapArray:
+class Rays(NamedTuple):
+    """``(N, 2)`` ray origins (the sensors) and ends, in the body frame [m]."""
+
+    origins: FloatArray
+    ends: FloatArray
+
+
+class Contra(NamedTuple):
+    """A hit ray aiming a settled wall (a cell at most ``occupied_at``) brighter updates it
+    with ``alpha`` instead of the full alpha: one reading against a settled cell."""
+
+    alpha: int
+    occupied_at: int
+
+
+@dataclass(frozen=True)
+class MapUpdate:
+    """How rays change the map.
+
+    ``alpha``: eq. (1)'s confidence (0..255) for hit rays; no-return rays clear with
+    ``alpha // 4`` (tinySLAM's quality / 4). ``hole_width_m``: the width of the trough around a
+    hit [m]. ``free_floor``: no-return rays leave cells darker than this as they are (0: none).
+    ``contra``: the lower alpha against settled walls (None: none).
+    """
+
+    alpha: int
+    hole_width_m: float
+    free_floor: int
+    contra: Contra | None
+
+
+def new_map(size: int) -> MapArray:
     """A ``size x size`` map, every cell unknown (127)."""
     return np.full((size, size), UNKNOWN, dtype=np.uint8)
 
@@ -67,14 +114,12 @@ def _apply(
     flat: NDArray[np.int64],
     y: NDArray[np.int64],
     alpha: int,
-    contra: tuple[int, int, int] | None = None,
+    contra: Contra | None = None,
 ) -> None:
     """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it.
 
     The darkest ``y`` per cell comes from one sort of the keys ``cell * 512 + y`` (``y`` in
-    0..255): the first key of each cell's run holds its minimum. ``contra = (alpha_low,
-    occupied_at, free_at)``: a cell at most ``occupied_at`` aimed brighter, or at least
-    ``free_at`` aimed darker, gets ``alpha_low`` instead (one reading against a settled cell).
+    0..255): the first key of each cell's run holds its minimum.
     """
     if len(flat) == 0 or alpha <= 0:
         return
@@ -89,70 +134,58 @@ def _apply(
     if contra is None:
         g[cells] = eq1(n, ymin, alpha)
         return
-    lo, occ, free = contra
-    against = ((n <= occ) & (ymin > n)) | ((n >= free) & (ymin < n))
-    g[cells] = eq1(n, ymin, np.where(against, lo, alpha))
+    against = (n <= contra.occupied_at) & (ymin > n)
+    g[cells] = eq1(n, ymin, np.where(against, contra.alpha, alpha))
+
+
+def _hole_profile(t: FloatArray, r: FloatArray, half: float) -> NDArray[np.int64]:
+    """The hole function's ``y`` (0..255) at distances ``t`` [m] along rays whose hits lie
+    at ranges ``r`` [m], for a trough ``2 half`` wide."""
+    front = np.minimum(half, r)[:, None]  # compressed front slope for short ranges
+    dt = t - r[:, None]
+    prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
+    return np.rint(np.minimum(np.maximum(prof, 0.0), 1.0) * FREE).astype(np.int64)
 
 
 def update_map(
     grid: MapArray,
     cell_m: float,
-    pose: tuple[float, ...],
-    origins_body: FloatArray,
-    hits_body: FloatArray,
-    alpha: int,
-    hole_width_m: float,
-    free_ends_body: FloatArray | None = None,
-    free_origins_body: FloatArray | None = None,
-    alpha_free: int | None = None,
-    free_floor: int = 0,
-    contra: tuple[int, int, int] | None = None,
+    pose: tuple[float, float, float],
+    hits: Rays,
+    params: MapUpdate,
+    free: Rays | None = None,
 ) -> None:
     """Integrate rays into ``grid`` in place (eq. (1) along Bresenham rays, hole function).
 
-    Args:
-        grid: the uint8 map, updated in place.
-        cell_m: cell size [m].
-        pose: the body's pose in the map frame (x, y, yaw) [m, m, rad].
-        origins_body: ``(N, 2)`` sensor positions of the hit rays, body frame [m].
-        hits_body: ``(N, 2)`` hit points, body frame [m].
-        alpha: confidence alpha in 0..255 of eq. (1).
-        hole_width_m: width of tinySLAM's trough around a hit [m].
-        free_ends_body, free_origins_body: optional ``(M, 2)`` no-return rays, body frame [m];
-            their cells are all aimed at 255 (free), with ``alpha_free``.
-        alpha_free: alpha for no-return rays; default ``alpha // 4`` (tinySLAM's quality/4).
-        free_floor: no-return rays leave cells darker than this as they are (0: none).
+    ``pose``: the body's pose in the map frame (x [m], y [m], yaw [rad]); ``hits``: the rays
+    that returned, ending at their hit points; ``free``: no-return rays, their cells all
+    aimed at 255 (free). Hit rays are drawn ``hole/2`` beyond the hit, for the trough's far
+    half.
     """
-    half = hole_width_m / 2.0
-    n_free = 0
-    if free_ends_body is not None and free_origins_body is not None and len(free_ends_body):
-        n_free = len(free_ends_body)
+    half = params.hole_width_m / 2.0
+    n_free = len(free.ends) if free is not None else 0
+    origins_body, hits_body = hits
     if n_free == 0 and len(hits_body) == 0:
         return
     v = hits_body - origins_body
     r = np.hypot(v[:, 0], v[:, 1])
     r_safe = np.maximum(r, 1e-6)
     ends_body = hits_body + v * (half / r_safe)[:, None]
-    if n_free:
-        assert free_ends_body is not None and free_origins_body is not None
-        ends_body = np.concatenate([free_ends_body, ends_body])
-        origins_body = np.concatenate([free_origins_body, origins_body])
+    if free is not None and n_free:
+        ends_body = np.concatenate([free.ends, ends_body])
+        origins_body = np.concatenate([free.origins, origins_body])
     # every ray, free ones first, in one pass: a ray's cells do not depend on the others
     ix, iy, t, mask = _ray_cells(
         grid.shape, cell_m, apply_points_f(pose, origins_body), apply_points_f(pose, ends_body)
     )
     cells = iy * grid.shape[1] + ix
     if n_free:
-        a_f = alpha // 4 if alpha_free is None else alpha_free
         flat = cells[:n_free][mask[:n_free]]
-        if free_floor > 0:
-            flat = flat[grid.reshape(-1)[flat] >= free_floor]
-        _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), a_f)
+        if params.free_floor > 0:
+            flat = flat[grid.reshape(-1)[flat] >= params.free_floor]
+        _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), params.alpha // 4)
     if len(hits_body) == 0:
         return
     t, mask, cells = t[n_free:], mask[n_free:], cells[n_free:]
-    front = np.minimum(half, r)[:, None]  # compressed front slope for short ranges
-    dt = t - r[:, None]
-    prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
-    y = np.rint(np.minimum(np.maximum(prof, 0.0), 1.0) * FREE).astype(np.int64)
-    _apply(grid, cells[mask], y[mask], alpha, contra)
+    y = _hole_profile(t, r, half)
+    _apply(grid, cells[mask], y[mask], params.alpha, params.contra)

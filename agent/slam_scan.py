@@ -1,4 +1,8 @@
-"""Scan window."""
+"""The four-beam scan window: the last ``k`` ticks of the Multi-ranger's four horizontal
+beams, moved by the odometry into the latest body frame so that together they form a scan.
+
+Body frame: x forward, y left, yaw counter-clockwise [rad]; ranges and points in metres.
+"""
 
 from __future__ import annotations
 
@@ -20,8 +24,8 @@ class ScanAccumulator:
     Stores per tick the four ranges [m] (nan = no return) and the estimator's pose
     (odometry frame) as float32: ``k * 28`` bytes. :meth:`scan` moves every stored beam's
     sensor origin and hit point into the body frame of the latest tick with the odometry
-    motion ``inv(odom_latest) * odom_j`` -- over a window of a couple of seconds the flow
-    deck's error is millimetres, so the accumulated scan is nearly as rigid as a real one.
+    motion ``inv(odom_latest) * odom_j``: over a window of a couple of seconds the flow deck's
+    error is millimetres, so the accumulated scan is nearly as rigid as a real one.
     """
 
     def __init__(self, k: int, beam_angles: FloatArray = BEAM_ANGLES) -> None:
@@ -31,7 +35,8 @@ class ScanAccumulator:
         self.ranges = np.full((k, nb), np.nan, dtype=np.float32)
         self.poses = np.zeros((k, 3), dtype=np.float32)
         self.count = 0
-        self._dirs = np.stack([np.cos(self.beam_angles), np.sin(self.beam_angles)], axis=1)
+        #: ``(B, 2)`` unit vectors of the beams in the body frame
+        self.dirs = np.stack([np.cos(self.beam_angles), np.sin(self.beam_angles)], axis=1)
 
     def push(self, ranges_m: FloatArray, odom_pose: tuple[float, float, float]) -> None:
         """Add one tick: ranges [m] (nan = no return) and the odometry pose (x, y, yaw)."""
@@ -43,18 +48,14 @@ class ScanAccumulator:
     def __len__(self) -> int:
         return min(self.count, self.k)
 
-    def scan(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """The accumulated scan in the latest body frame [m].
-
-        Returns:
-            ``(origins, hits, free_origins, free_dirs)``: ``(N, 2)`` sensor positions and hit
-            points of the beams with a return, and ``(M, 2)`` sensor positions and unit
-            directions of the beams without one.
-        """
+    def scan(self) -> tuple[FloatArray, FloatArray]:
+        """The accumulated scan in the latest body frame [m]: ``(origins, hits)``, the
+        ``(N, 2)`` sensor positions and hit points of the beams with a return, newest tick
+        first."""
         n = len(self)
         if n == 0:
             z = np.zeros((0, 2))
-            return z, z, z, z
+            return z, z
         last = (self.count - 1) % self.k
         idx = (last - np.arange(n)) % self.k  # newest first
         poses = self.poses[idx].astype(np.float64)
@@ -66,20 +67,16 @@ class ScanAccumulator:
         rel_y = -s0 * dx + c0 * dy
         rel_t = poses[:, 2] - ref[2]
         ok = np.isfinite(r)
-        out = []
-        for sel in (ok, ~ok):  # beams with a return, then without (row-major order)
-            tick, beam = np.nonzero(sel)
-            ang = rel_t[tick] + self.beam_angles[beam]
-            o = np.empty((len(tick), 2))
-            o[:, 0] = rel_x[tick]
-            o[:, 1] = rel_y[tick]
-            d = np.empty((len(tick), 2))
-            d[:, 0] = np.cos(ang)
-            d[:, 1] = np.sin(ang)
-            out += [o, d]
-        origins, dirs, free_o, free_d = out
+        tick, beam = np.nonzero(ok)  # row-major: by tick, then by beam
+        ang = rel_t[tick] + self.beam_angles[beam]
+        origins = np.empty((len(tick), 2))
+        origins[:, 0] = rel_x[tick]
+        origins[:, 1] = rel_y[tick]
+        dirs = np.empty((len(tick), 2))
+        dirs[:, 0] = np.cos(ang)
+        dirs[:, 1] = np.sin(ang)
         hits = origins + dirs * r[ok][:, None]
-        return origins, hits, free_o, free_d
+        return origins, hits
 
     def nbytes(self) -> int:
         """Bytes of state held."""

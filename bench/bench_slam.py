@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from agent.slam import FourBeamSlam
+from agent.slam import FourBeamSlam, SlamConfig
 from deploy.slam_log import read_log, slam_log
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+DATA = ROOT / "tests" / "data"
 
 
 def run() -> dict[str, float]:
@@ -24,7 +24,7 @@ def run() -> dict[str, float]:
     ticks, errs, odom_errs = [], [], []
     for seed in (0, 1, 2):
         truth, odom, ranges = simulate(seed)
-        slam = FourBeamSlam(seed=seed)
+        slam = FourBeamSlam(SlamConfig(), seed=seed)
         est = np.zeros_like(truth)
         for i in range(len(truth)):
             t0 = time.perf_counter()

@@ -9,7 +9,7 @@ at a time, and prints what the exploration and SLAM targets ask about::
     python -m bench.sweep --world office --agents 4 --duration 240 --explore wall_release=0
     python -m bench.sweep --preset paper --seeds 0-19 --flow-drift 2
 
-``--slam K=V`` overrides a :class:`agent.slam.FourBeamSlam` argument and ``--explore K=V`` an
+``--slam K=V`` overrides an :class:`agent.slam.SlamConfig` field and ``--explore K=V`` an
 :class:`agent.params.ExplorationParams` field, for every agent. ``--out`` writes one JSON line
 per mission; ``--summarise FILE...`` prints the summary of files written before.
 """
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import statistics
 import sys
@@ -84,7 +83,9 @@ def fly(
     from world.worldfile import load_world
 
     # the agents build their SLAM through this name; every job sets it afresh
-    onboard.FourBeamSlam = functools.partial(FourBeamSlam, **slam)  # type: ignore[assignment,misc]
+    onboard.FourBeamSlam = lambda config, seed: FourBeamSlam(  # type: ignore[assignment,misc]
+        dataclasses.replace(config, **slam), seed
+    )
     w = load_world(world)
     params = onboard.AgentParams(
         map_size=min(w.map_cells_needed(agents), MAX_MAP_SIDE),

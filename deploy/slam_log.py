@@ -1,17 +1,17 @@
 """``nanoswarm slam-log``: the agents' tinySLAM core on a recorded CoreSLAM/BreezySLAM laser log.
 
-The log format is described in ``../shared/data/README.md``: one scan per line, 707 tokens;
-token 0 the timestamp [us], tokens 2 and 3 the left and right wheel encoder counts, tokens
-24..705 682 ranges [mm] over 240 degrees (0 and 1..20 = no return). The robot's odometry
-from the count changes ``dl, dr`` between two scans: forward ``77 pi (dl + dr) / 2000`` mm,
-rotation ``77 pi (dr - dl) / (165 * 2000)`` rad. The laser sits 145 mm ahead of the axle.
+The log is a CoreSLAM/BreezySLAM ``.dat`` log: one scan per line, 707 tokens; token 0 the
+timestamp [us], tokens 2 and 3 the left and right wheel encoder counts, tokens 24..705 682
+ranges [mm] over 240 degrees (0 and 1..20 = no return). The robot's odometry from the count
+changes ``dl, dr`` between two scans: forward ``77 pi (dl + dr) / 2000`` mm, rotation
+``77 pi (dr - dl) / (165 * 2000)`` rad. The laser sits 145 mm ahead of the axle.
 
-The SLAM is exactly :mod:`agent.slam` (eq. (1) map update with the hole function, batched
-Monte Carlo random-walk matching), run with tinySLAM's classic settings for a dense 240
-degree scan: 5 cm cells over 40 m, hole width 600 mm, quality (alpha) 50, 1000 random-walk
-steps with sigma 100 mm / 20 degrees, nearest-cell score; each scan is matched from the
-odometry prediction, then integrated at the matched pose. The tracked pose is the axle
-centre's; the map frame's origin is the first pose.
+The SLAM is exactly the agents' (:func:`agent.slam_map.update_map`, eq. (1) with the hole
+function; :func:`agent.slam_match.match_scan`, the batched Monte Carlo random walk), run with
+tinySLAM's classic settings for a dense 240 degree scan: 5 cm cells over 40 m, hole width
+600 mm, quality (alpha) 50, 1000 random-walk steps with sigma 100 mm / 20 degrees,
+nearest-cell score; each scan is matched from the odometry prediction, then integrated at the
+matched pose. The tracked pose is the axle centre's; the map frame's origin is the first pose.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.slam_map import new_map, update_map
-from agent.slam_match import match_scan
-from protocol.geometry import compose_atan2 as compose
+from agent.slam_map import MapUpdate, Rays, new_map, update_map
+from agent.slam_match import MatchConfig, match_scan
+from protocol.geometry import compose_atan2
 from protocol.lifecycle import OneLineParser
 
 N_BEAMS = 682
@@ -42,12 +42,15 @@ MAX_ERROR_CODE = 20
 #: Classic tinySLAM settings for this log.
 CELL_M = 0.05
 MAP_SIZE = 800
-HOLE_WIDTH_M = 0.6
-QUALITY = 50
-N_STEPS = 1000
-SIGMA_XY_M = 0.1
-SIGMA_THETA_RAD = math.radians(20.0)
-BATCH = 50
+MAP_UPDATE = MapUpdate(alpha=50, hole_width_m=0.6, free_floor=0, contra=None)
+MATCH = MatchConfig(
+    sigma_xy_m=0.1,
+    sigma_theta_rad=math.radians(20.0),
+    n_steps=1000,
+    batch=50,
+    patience=2,
+    interp="nearest",
+)
 
 
 class LogFormatError(ValueError):
@@ -120,31 +123,20 @@ def slam_log(
     """
     rng = np.random.default_rng(seed)
     grid = new_map(MAP_SIZE)
-    pose: tuple[float, ...] = (0.0, 0.0, 0.0)
+    pose = (0.0, 0.0, 0.0)
     poses = np.zeros((len(timestamps_s), 3))
     origin = np.array([[LASER_OFFSET_M, 0.0]])
     t0 = time.perf_counter()
     for i in range(len(timestamps_s)):
         pts = scan_points(ranges_mm[i])
         fwd, rot = float(odometry[i, 0]), float(odometry[i, 1])
-        pose = compose(pose, (fwd * math.cos(rot / 2), fwd * math.sin(rot / 2), rot))  # type: ignore[arg-type]
+        pose = compose_atan2(pose, (fwd * math.cos(rot / 2), fwd * math.sin(rot / 2), rot))
         if i > 0 and len(pts):
-            pose, _ = match_scan(
-                grid,
-                CELL_M,
-                pts,
-                pose,
-                rng,
-                SIGMA_XY_M,
-                SIGMA_THETA_RAD,
-                N_STEPS,
-                BATCH,
-                interp="nearest",
-            )
+            pose, _ = match_scan(grid, CELL_M, pts, pose, rng, MATCH)
         if len(pts):
             origins = np.repeat(origin, len(pts), axis=0)
-            update_map(grid, CELL_M, pose, origins, pts, QUALITY, HOLE_WIDTH_M)
-        poses[i] = pose[:3]
+            update_map(grid, CELL_M, pose, Rays(origins, pts), MAP_UPDATE)
+        poses[i] = pose
     return poses, grid, time.perf_counter() - t0
 
 
@@ -168,9 +160,9 @@ def run_slam_log(path: Path, out_dir: Path) -> dict[str, float | int]:
         "scans_per_s": len(t) / seconds if seconds > 0 else float("inf"),
         "cell_m": CELL_M,
         "map_size": MAP_SIZE,
-        "hole_width_m": HOLE_WIDTH_M,
-        "quality": QUALITY,
-        "random_walk_steps": N_STEPS,
+        "hole_width_m": MAP_UPDATE.hole_width_m,
+        "quality": MAP_UPDATE.alpha,
+        "random_walk_steps": MATCH.n_steps,
     }
     (out_dir / "stats.json").write_text(json.dumps(stats, indent=2) + "\n")
     return stats

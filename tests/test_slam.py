@@ -1,18 +1,32 @@
-"""tinySLAM core: map update, matcher, scan accumulation, closed loop on a two-room layout."""
+"""tinySLAM core: map update, matcher, scan window, gating, closed loop on a two-room layout."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from typing import Literal
 
 import numpy as np
 import pytest
 
-from agent.slam import FourBeamSlam
-from agent.slam_gating import constrained_both_ways, constrained_direction, grid_phase
-from agent.slam_map import eq1, new_map, update_map
-from agent.slam_match import match_scan
+from agent.slam import FourBeamSlam, SlamConfig
+from agent.slam_gating import constrained_direction, grid_phase
+from agent.slam_map import Rays, eq1, new_map, update_map
+from agent.slam_match import Scorer, match_scan
 from agent.slam_scan import BEAM_ANGLES, ScanAccumulator
+from protocol.messages import TICK_S
 from world.geometry import cast_rays
+
+#: the map update and the random walk the agents fly
+FLOWN_MAP = SlamConfig().map_update()
+FLOWN_MATCH = SlamConfig().match()
+ORIGIN = (0.0, 0.0, 0.0)
+
+
+def _from_origin(hits: np.ndarray) -> Rays:
+    """Rays from the body-frame origin to ``hits``."""
+    return Rays(np.zeros_like(hits), hits)
+
 
 # Two 4 m x 4 m rooms side by side with a 1 m door, and a pillar in the first room [m].
 TWO_ROOMS = np.array(
@@ -40,17 +54,15 @@ def simulate(
     seed: int,
     duration_s: float = 180.0,
     start: tuple[float, float, float] = (3.537, 1.023, 0.0),
-    fixed_bias: tuple[float, float, float] = (0.0, 0.0, 0.0),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Fly a turning waypoint tour at 0.3 m/s; returns (truth, odometry, ranges), start frame.
 
     Odometry: a 0.5 % scale error, a slowly wandering velocity bias, velocity noise, a
-    wandering gyro bias: a few tenths of a metre and a few degrees of drift in 180 s; plus
-    ``fixed_bias``, a constant body-frame velocity bias (x, y) [m/s] and yaw-rate bias [rad/s].
+    wandering gyro bias: a few tenths of a metre and a few degrees of drift in 180 s.
     Ranges: cast from the true pose, noise 2 mm + 0.4 % of range, nan beyond 4 m.
     """
     rng = np.random.default_rng(seed)
-    dt, n = 0.1, round(duration_s / 0.1)
+    dt, n = TICK_S, round(duration_s / TICK_S)
     truth, odom, ranges = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 4))
     x, y, th = start
     o = np.zeros(3)
@@ -72,8 +84,8 @@ def simulate(
         truth[i] = (c * dx + s * dy, -s * dx + c * dy, th - start[2])
         bias = 0.999 * (bias + rng.normal(0, 0.0004, 2))
         gbias = 0.999 * (gbias + rng.normal(0, 0.00002))
-        vm = np.array([v * scale, 0.0]) + bias + fixed_bias[:2] + rng.normal(0, 0.01, 2)
-        wm = w + gbias + fixed_bias[2] + rng.normal(0, 0.005)
+        vm = np.array([v * scale, 0.0]) + bias + rng.normal(0, 0.01, 2)
+        wm = w + gbias + rng.normal(0, 0.005)
         o[0] += (math.cos(o[2]) * vm[0] - math.sin(o[2]) * vm[1]) * dt
         o[1] += (math.sin(o[2]) * vm[0] + math.cos(o[2]) * vm[1]) * dt
         o[2] += wm * dt
@@ -104,7 +116,7 @@ def test_that_eq1_is_the_papers_integer_arithmetic_exactly() -> None:
 def test_that_a_hit_ray_clears_free_cells_and_darkens_the_hit_with_the_hole_profile() -> None:
     g = new_map(20)  # 0.1 m cells, map centre at the corner of cells 9 and 10
     hit = np.array([[0.55, 0.0]])  # at the centre of cell 15
-    update_map(g, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), hit, alpha=255, hole_width_m=0.4)
+    update_map(g, 0.1, ORIGIN, _from_origin(hit), replace(FLOWN_MAP, alpha=255, hole_width_m=0.4))
     row = g[10].tolist()
     assert row[10:14] == [255, 255, 255, 255]  # free up to hole/2 before the hit
     assert abs(row[14] - 128) <= 1 and row[15] == 0 and abs(row[16] - 128) <= 1  # V trough
@@ -113,36 +125,35 @@ def test_that_a_hit_ray_clears_free_cells_and_darkens_the_hit_with_the_hole_prof
     assert (g[np.arange(20) != 10] == 127).all()
 
     g2 = new_map(20)
-    update_map(g2, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), hit, alpha=50, hole_width_m=0.4)
+    update_map(g2, 0.1, ORIGIN, _from_origin(hit), replace(FLOWN_MAP, alpha=50, hole_width_m=0.4))
     assert (g2[10, 10:14] > 127).all() and g2[10, 15] < 127  # one update only moves a little
     assert g2[10, 15] == eq1(np.array([127]), np.array([0]), 50)[0]
 
 
-def test_that_one_reading_against_a_settled_cell_moves_it_with_the_low_alpha() -> None:
-    """A hit 20 cm short of a wall the map holds (a pose lagging the truth) darkens the
-    settled free cells before the wall with ``alpha_low``, and a hit 20 cm beyond it (a pose
-    ahead) brightens the settled wall with ``alpha_low``; unknown cells get the full alpha."""
-    contra = (10, 40, 215)
-    hit_short = np.array([[0.35, 0.0]])  # the wall is held at x = 0.55 m (cell 15)
-    for use in (None, contra):
+def test_that_a_reading_brighter_than_a_settled_wall_moves_it_with_the_low_alpha() -> None:
+    """A hit 20 cm beyond a wall the map holds (a pose ahead of the truth) brightens the
+    settled wall with the low alpha; a hit 20 cm short of it darkens the settled free cells
+    before it, and new cells, with the full alpha; without the low alpha, all get the full."""
+    assert FLOWN_MAP.contra is not None
+    for params in (FLOWN_MAP, replace(FLOWN_MAP, contra=None)):
+        low = params.contra.alpha if params.contra is not None else params.alpha
         g = new_map(20)
         g[10, 10:15] = 250  # settled free
-        g[10, 15] = 10  # settled wall
-        update_map(g, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), hit_short, 40, 0.4, contra=use)
-        a = 40 if use is None else 10
-        assert g[10, 13] == eq1(np.array([250]), np.array([0]), a)[0]  # the ghost's cell
-        beyond = np.array([[0.75, 0.0]])
+        g[10, 15] = 10  # a settled wall at x = 0.55 m (cell 15)
+        update_map(g, 0.1, ORIGIN, _from_origin(np.array([[0.35, 0.0]])), params)
+        assert g[10, 13] == eq1(np.array([250]), np.array([0]), params.alpha)[0]  # the ghost
         g[10, 10:15], g[10, 15] = 250, 10
         g[10, 16:] = 127  # behind the wall: unknown
-        update_map(g, 0.1, (0.0, 0.0, 0.0), np.zeros((1, 2)), beyond, 40, 0.4, contra=use)
-        assert g[10, 15] == eq1(np.array([10]), np.array([255]), a)[0]  # the wall, brightened
-        assert g[10, 17] == eq1(np.array([127]), np.array([0]), 40)[0]  # new: the full alpha
+        update_map(g, 0.1, ORIGIN, _from_origin(np.array([[0.75, 0.0]])), params)
+        assert g[10, 15] == eq1(np.array([10]), np.array([255]), low)[0]  # the wall, brightened
+        assert g[10, 17] == eq1(np.array([127]), np.array([0]), params.alpha)[0]  # new cell
 
 
 def test_that_a_short_range_is_drawn_not_dropped() -> None:
     g = new_map(20)
     hit = np.array([[0.0, 0.2]])  # 20 cm, under half the 0.6 m hole: cell (10, 12)
-    update_map(g, 0.1, (0.05, 0.05, 0.0), np.array([[0.0, 0.0]]), hit, 255, 0.6)
+    params = replace(FLOWN_MAP, alpha=255, hole_width_m=0.6)
+    update_map(g, 0.1, (0.05, 0.05, 0.0), _from_origin(hit), params)
     assert g[12, 10] < 20  # the hit cell is dark
     assert g[10, 10] > 200  # the sensor's own cell stays free
 
@@ -150,9 +161,8 @@ def test_that_a_short_range_is_drawn_not_dropped() -> None:
 def test_that_a_no_return_beam_clears_free_space_up_to_the_clear_range_and_spares_walls() -> None:
     nan = float("nan")
     ranges = np.array([nan, 1.0, nan, nan])  # front: nothing within reach; back: 1 m
-    slam = FourBeamSlam(
-        seed=0, clear_no_return=True, clear_range_m=3.5, clear_floor=90, phase_ticks=0
-    )
+    unshifted = replace(SlamConfig(), phase_ticks=0)  # the map frame is the start frame
+    slam = FourBeamSlam(replace(unshifted, clear_floor=90), seed=0)
     slam.grid[50, 70] = 40  # a wall the map holds 2 m ahead (x = 2.05 m)
     slam.step(ranges, (0.05, 0.05, 0.0))  # at the centre of cell (50, 50), facing +x
     row = slam.grid[50]
@@ -163,11 +173,11 @@ def test_that_a_no_return_beam_clears_free_space_up_to_the_clear_range_and_spare
     assert (slam.grid[60:84, 50] > 127).all()  # the left beam's no return, along +y
     assert (slam.grid[60, 55:] == 127).all()  # off the beams: untouched
 
-    off = FourBeamSlam(seed=0, clear_no_return=False, phase_ticks=0)
+    off = FourBeamSlam(replace(unshifted, clear_no_return=False), seed=0)
     off.step(ranges, (0.05, 0.05, 0.0))
     assert (off.grid[50, 51:] == 127).all()  # without clearing, nothing ahead is mapped
 
-    nofloor = FourBeamSlam(seed=0, clear_no_return=True, clear_floor=0, phase_ticks=0)
+    nofloor = FourBeamSlam(replace(unshifted, clear_floor=0), seed=0)
     nofloor.grid[50, 70] = 40
     nofloor.step(ranges, (0.05, 0.05, 0.0))
     assert nofloor.grid[50, 70] > 40
@@ -185,19 +195,20 @@ def _room_scan(pose: tuple[float, float, float], n: int = 360) -> np.ndarray:
     ("cell_m", "interp", "tol_m"), [(0.05, "nearest", 0.03), (0.1, "bilinear", 0.03)]
 )
 def test_that_the_matcher_recovers_a_known_pose_offset(
-    cell_m: float, interp: str, tol_m: float
+    cell_m: float, interp: Literal["nearest", "bilinear"], tol_m: float
 ) -> None:
     g = new_map(round(8 / cell_m))
     for _ in range(5):
         pts = _room_scan((0.0, 0.0, 0.0))
-        update_map(g, cell_m, (0.0, 0.0, 0.0), np.zeros_like(pts), pts, 100, 0.3)
+        update_map(g, cell_m, ORIGIN, _from_origin(pts), replace(FLOWN_MAP, alpha=100))
     true_pose = (0.3, -0.2, math.radians(10.0))
     scan = _room_scan(true_pose)
     start = (0.3 + 0.12, -0.2 - 0.08, math.radians(10.0 + 6.0))  # the odometry's guess
     rng = np.random.default_rng(3)
-    pose, _ = match_scan(
-        g, cell_m, scan, start, rng, 0.1, math.radians(10), 1000, 50, interp=interp
+    walk = replace(
+        FLOWN_MATCH, sigma_xy_m=0.1, sigma_theta_rad=math.radians(10), n_steps=1000, interp=interp
     )
+    pose, _ = match_scan(g, cell_m, scan, start, rng, walk)
     assert math.hypot(pose[0] - true_pose[0], pose[1] - true_pose[1]) < tol_m
     assert abs(math.degrees(pose[2] - true_pose[2])) < 1.0
 
@@ -208,13 +219,12 @@ def test_that_the_accumulated_scan_is_built_from_the_known_motion() -> None:
     acc.push(np.array([2.0, np.nan, np.nan, np.nan]), (0.0, 0.0, 0.0))  # front beam hits (2, 0)
     acc.push(np.array([np.nan, np.nan, 0.5, np.nan]), (1.0, 0.0, math.pi / 2))  # left: (0.5, 0)
     acc.push(np.array([np.nan, 1.0, np.nan, np.nan]), (1.0, 1.0, math.pi / 2))  # back: (1, 0)
-    origins, hits, free_o, free_d = acc.scan()
+    origins, hits = acc.scan()
     # Latest body frame: origin (1, 1), x along world +y, y along world -x.
     world = np.array([[1.0, 0.0], [0.5, 0.0], [2.0, 0.0]])  # newest first
     expected = np.stack([world[:, 1] - 1.0, -(world[:, 0] - 1.0)], axis=1)
     np.testing.assert_allclose(hits, expected, atol=1e-6)
     np.testing.assert_allclose(origins, [[0, 0], [-1, 0], [-1, 1]], atol=1e-6)
-    assert len(free_o) == 9 and np.allclose(np.hypot(*free_d.T), 1.0)
     acc.push(np.array([3.0, np.nan, np.nan, np.nan]), (1.0, 1.0, math.pi / 2))
     assert len(acc.scan()[1]) == 3  # the oldest tick fell out of the window
 
@@ -223,7 +233,7 @@ def test_that_four_beam_slam_beats_drifting_odometry_in_two_rooms() -> None:
     errs, odom_errs = [], []
     for seed in (0, 1):
         truth, odom, ranges = simulate(seed)
-        slam = FourBeamSlam(seed=seed)
+        slam = FourBeamSlam(SlamConfig(), seed=seed)
         est = np.array([slam.step(ranges[i], tuple(odom[i])) for i in range(len(truth))])
         est[:, :2] -= slam.offset  # the map frame is the start frame shifted by it
         errs.append(ate(est, truth))
@@ -236,14 +246,12 @@ def test_that_four_beam_slam_beats_drifting_odometry_in_two_rooms() -> None:
 
 
 def test_that_the_bilinear_score_is_the_mean_of_per_point_bilinear_reads() -> None:
-    from agent.slam_match import padded, score_poses
-
     rng = np.random.default_rng(4)
     g = rng.integers(0, 256, (20, 20)).astype(np.uint8)
-    gp = padded(g).astype(np.float64)
+    gp = np.pad(g, 2, constant_values=127).astype(np.float64)  # the scorer's unknown border
     pts = rng.uniform(-0.5, 0.5, (7, 2))  # inside the map: no clipping
     poses = rng.normal(0.0, 0.1, (5, 3))
-    got = score_poses(padded(g), 0.1, pts, poses, "bilinear")
+    got = Scorer(g, 0.1, pts, "bilinear")(poses)
     for pose, s in zip(poses, got, strict=True):
         c, sn = math.cos(pose[2]), math.sin(pose[2])
         vals = []
@@ -330,10 +338,10 @@ def test_that_a_start_turn_against_walls_on_cell_boundaries_is_not_pulled_half_a
     start = np.array([0.6, 0.6])
     worst = {}
     for phase in (True, False):
-        slam = FourBeamSlam(seed=3, phase_ticks=5 if phase else 0)
+        slam = FourBeamSlam(SlamConfig() if phase else replace(SlamConfig(), phase_ticks=0), 3)
         errs = []
         for k in range(200):
-            th = 0.5 * k * 0.1  # 0.5 rad/s, as the start turn
+            th = 0.5 * k * TICK_S  # 0.5 rad/s, as the start turn
             r = cast_rays(room, np.tile(start, (4, 1)), th + BEAM_ANGLES)
             r = r + rng.normal(0, 1, 4) * (0.002 + 0.01 * r)
             r[~(r <= 4.0)] = np.nan
@@ -342,56 +350,3 @@ def test_that_a_start_turn_against_walls_on_cell_boundaries_is_not_pulled_half_a
         worst[phase] = max(errs[40:])
     assert worst[True] < 0.02
     assert worst[False] > 0.03  # the unshifted grid: the flat-floored trough lets it slide
-
-
-def test_that_the_slam_learns_a_constant_flow_deck_bias_and_takes_it_off() -> None:
-    """A flow deck that reads 1.5 cm/s forward and -1 cm/s to the left too much (and
-    0.1 deg/s of gyro bias) on top of the usual drift: learning the bias from the matches
-    takes the SLAM's error below 9 cm and below the error without it (13.1 / 9.1 -> 7.4 /
-    7.9 cm on seeds 0 / 1), and the learnt velocity bias lands near the true one."""
-    fixed = (0.015, -0.01, math.radians(0.1))
-    for seed in (0, 1):
-        truth, odom, ranges = simulate(seed, fixed_bias=fixed)
-        errs = {}
-        for tau in (0.0, 10.0):
-            slam = FourBeamSlam(seed=seed, bias_tau_s=tau, gyro_bias_tau_s=tau)
-            est = np.array([slam.step(ranges[i], tuple(odom[i])) for i in range(len(truth))])
-            est[:, :2] -= slam.offset
-            errs[tau] = ate(est, truth)
-        assert errs[10.0] < 0.09 and errs[10.0] < 0.95 * errs[0.0]
-        miss = math.hypot(slam.bias[0] - fixed[0], slam.bias[1] - fixed[1])
-        assert miss < 0.4 * math.hypot(fixed[0], fixed[1])
-
-
-def test_that_a_learnt_bias_fades_over_the_forgetting_time() -> None:
-    """``bias_forget_s``: a bias learnt wrong (from wrong matches) does not stay; with nothing
-    to match (no returns), 10 s of a 10 s forgetting time leave a third of it (e^-1)."""
-    slam = FourBeamSlam(bias_tau_s=10.0, gyro_bias_tau_s=10.0, bias_forget_s=10.0)
-    slam.bias = (0.02, -0.01, 0.001)
-    nan4 = np.full(4, np.nan)
-    for _ in range(100):
-        slam.step(nan4, (0.0, 0.0, 0.0))
-    for got, was in zip(slam.bias, (0.02, -0.01, 0.001), strict=True):
-        assert got == pytest.approx(was * math.exp(-1.0), rel=1e-9)
-    kept = FourBeamSlam(bias_tau_s=10.0, gyro_bias_tau_s=10.0)  # 0: never forgets
-    kept.bias = (0.02, -0.01, 0.001)
-    for _ in range(100):
-        kept.step(nan4, (0.0, 0.0, 0.0))
-    assert kept.bias == (0.02, -0.01, 0.001)
-
-
-def test_that_only_hits_on_walls_of_two_directions_constrain_both_ways() -> None:
-    """The bias learner's test (``bias_both_ways``): hits on one straight wall leave the
-    direction along it free; hits on two perpendicular walls pin both; hits in free space
-    know nothing."""
-    grid = np.full((100, 100), 255, dtype=np.uint8)
-    grid[:, 70] = 0  # a wall along y at x = 2.05 m
-    grid[80, :] = 0  # a wall along x at y = 3.05 m
-    cell = 0.1
-    along_x_wall = np.array([[2.05, y] for y in np.linspace(-2.0, 2.0, 12)])
-    along_y_wall = np.array([[x, 3.05] for x in np.linspace(-3.0, 1.0, 12)])
-    assert not constrained_both_ways(grid, cell, along_x_wall, 0.2)
-    assert constrained_both_ways(grid, cell, np.vstack([along_x_wall, along_y_wall]), 0.2)
-    free = np.array([[x, -2.0] for x in np.linspace(-3.0, 1.0, 12)])
-    assert not constrained_both_ways(grid, cell, free, 0.2)
-    assert constrained_direction(grid, cell, free, 0.2) is None  # (it cannot tell)

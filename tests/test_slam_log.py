@@ -9,22 +9,22 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agent.slam_map import new_map, update_map
-from agent.slam_match import padded, score_poses
+from agent.slam_map import Rays, new_map, update_map
+from agent.slam_match import Scorer
 from deploy.slam_log import (
     CELL_M,
-    HOLE_WIDTH_M,
     LASER_OFFSET_M,
     MAP_SIZE,
-    QUALITY,
+    MAP_UPDATE,
+    MATCH,
     main,
     read_log,
     run_slam_log,
     scan_points,
 )
-from protocol.geometry import compose_atan2 as compose
+from protocol.geometry import compose_atan2
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def _log(name: str) -> Path:
@@ -57,20 +57,21 @@ def _pgm(out: Path) -> np.ndarray:
 
 
 def _odometry_poses(odo: np.ndarray) -> np.ndarray:
-    p: tuple[float, ...] = (0.0, 0.0, 0.0)
+    p = (0.0, 0.0, 0.0)
     out = []
     for f, r in odo:
-        p = compose(p, (f * math.cos(r / 2), f * math.sin(r / 2), r))  # type: ignore[arg-type]
+        p = compose_atan2(p, (f * math.cos(r / 2), f * math.sin(r / 2), r))
         out.append(p)
     return np.array(out)
 
 
 def _consistency(grid: np.ndarray, poses: np.ndarray, ranges: np.ndarray) -> float:
     """Mean map value under every 10th scan at its pose: low when the map explains the scans."""
-    gp = padded(grid)
     idx = range(0, len(poses), 10)
     return float(
-        np.mean([score_poses(gp, CELL_M, scan_points(ranges[i]), poses[i : i + 1])[0] for i in idx])
+        np.mean(
+            [Scorer(grid, CELL_M, scan_points(ranges[i]), MATCH.interp)(poses[i])[0] for i in idx]
+        )
     )
 
 
@@ -114,7 +115,7 @@ def test_that_the_map_walls_are_sharp(run: tuple) -> None:
     for i in range(len(odom)):
         pts = scan_points(ranges[i])
         org = np.repeat([[LASER_OFFSET_M, 0.0]], len(pts), axis=0)
-        update_map(g, CELL_M, tuple(odom[i]), org, pts, QUALITY, HOLE_WIDTH_M)
+        update_map(g, CELL_M, tuple(odom[i]), Rays(org, pts), MAP_UPDATE)
     odom_score = _consistency(g, odom, ranges)
     assert slam_score < 75.0
     assert slam_score < 0.8 * odom_score
