@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
-from typing import Literal
 
 import numpy as np
 import pytest
@@ -12,7 +11,7 @@ import pytest
 from agent.slam import FourBeamSlam, SlamConfig
 from agent.slam_gating import constrained_direction, grid_phase
 from agent.slam_map import Rays, eq1, new_map, update_map
-from agent.slam_match import Scorer, match_scan
+from agent.slam_match import Interp, Scorer, match_scan
 from agent.slam_scan import BEAM_ANGLES, ScanAccumulator
 from protocol.messages import TICK_S
 from world.geometry import cast_rays
@@ -195,7 +194,7 @@ def _room_scan(pose: tuple[float, float, float], n: int = 360) -> np.ndarray:
     ("cell_m", "interp", "tol_m"), [(0.05, "nearest", 0.03), (0.1, "bilinear", 0.03)]
 )
 def test_that_the_matcher_recovers_a_known_pose_offset(
-    cell_m: float, interp: Literal["nearest", "bilinear"], tol_m: float
+    cell_m: float, interp: Interp, tol_m: float
 ) -> None:
     g = new_map(round(8 / cell_m))
     for _ in range(5):
