@@ -1,8 +1,7 @@
 """The camera coverage map m: when each cell was last inside some camera footprint.
 
-The map is a ``uint8`` grid on the SLAM map's grid (``m[row, col]``, default 100 × 100 cells
-of 0.10 m). Cell (r, c) has its centre at x = (c − size/2 + 0.5)·cell_m,
-y = (r − size/2 + 0.5)·cell_m in the agent's map frame [m], origin at the map centre.
+The map is a ``uint8`` grid on the SLAM map's grid (``m[row, col]``), in the centred cells of
+`protocol.geometry.MapFrame` (the agent's map frame [m], origin at the map centre).
 A value 0 means never seen; k ∈ 1…255 is the coverage time step k = ⌊t/Δt⌋ at which the
 cell was last seen (the paper's landscape of time-stamps, "The camera coverage map").
 
@@ -21,6 +20,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.params import ExplorationParams
+from protocol.geometry import MapFrame, axis_centre, axis_index
+
 BoolGrid = NDArray[np.bool_]
 U8Grid = NDArray[np.uint8]
 FloatArray = NDArray[np.float64]
@@ -29,7 +31,7 @@ K_MIN = 1
 K_MAX = 255
 
 
-def new_coverage_map(size: int = 100) -> U8Grid:
+def new_coverage_map(size: int) -> U8Grid:
     """An all-unseen coverage map of ``size × size`` cells."""
     return np.zeros((size, size), dtype=np.uint8)
 
@@ -46,55 +48,31 @@ def time_step(t_s: float, dt_s: float) -> int:
     return int(min(max(math.floor(t_s / dt_s), K_MIN), K_MAX))
 
 
-def cell_centres(size: int, cell_m: float) -> tuple[FloatArray, FloatArray]:
-    """Centres [m] of the grid's columns (x) and rows (y), each of shape ``(size,)``."""
-    c = (np.arange(size, dtype=np.float64) - size / 2 + 0.5) * cell_m
-    return c, c.copy()
-
-
-def xy_to_cell(xy: Sequence[float] | FloatArray, size: int, cell_m: float) -> tuple[int, int]:
-    """The (row, col) of the cell containing map-frame point ``xy`` [m] (may lie outside)."""
-    col = math.floor(float(xy[0]) / cell_m + size / 2)
-    row = math.floor(float(xy[1]) / cell_m + size / 2)
-    return row, col
-
-
-def cell_to_xy(row: int, col: int, size: int, cell_m: float) -> tuple[float, float]:
-    """Map-frame centre [m] of cell (row, col)."""
-    return ((col - size / 2 + 0.5) * cell_m, (row - size / 2 + 0.5) * cell_m)
-
-
 def footprint_mask(
-    size: int,
-    cell_m: float,
+    frame: MapFrame,
     pose: Sequence[float] | FloatArray,
-    r_c: float,
-    w: float,
-    l: float,  # noqa: E741
-    *,
+    p: ExplorationParams,
     occlusion_grid: U8Grid | None = None,
-    occupied_threshold: int = 90,
 ) -> BoolGrid:
-    """Cells whose centre lies in the camera footprint of ``pose``.
+    """Cells of ``frame`` whose centre lies in the camera footprint of ``pose``.
 
     Args:
-        size: map side [cells]; cell_m: cell side [m].
         pose: (x [m], y [m], θ [rad]) in the map frame.
-        r_c, w, l: camera offset and footprint extents [m] (see module docstring).
+        p: the camera model ``r_c``, ``w``, ``l`` [m] (see module docstring).
         occlusion_grid: optional SLAM grid (0 occupied … 255 free); when given, only cells
             whose straight line from the UAV position (x, y) crosses no cell of value
-            ≤ ``occupied_threshold`` are kept (the target cell itself may be occupied: a wall
-            is seen, not what is behind it).
+            ≤ ``p.occupied_threshold`` are kept (the target cell itself may be occupied: a
+            wall is seen, not what is behind it).
 
     Returns:
         ``(size, size)`` bool grid.
     """
+    size = frame.size
     mask = np.zeros((size, size), dtype=bool)
-    rows, cols, _ = _footprints_cells(size, cell_m, np.asarray([pose], dtype=np.float64), r_c, w, l)
+    rows, cols, _ = _footprints_cells(frame, np.asarray([pose], dtype=np.float64), p)
     if occlusion_grid is not None and rows.size:
-        keep = _visible(
-            occlusion_grid, cell_m, (float(pose[0]), float(pose[1])), rows, cols, occupied_threshold
-        )
+        origin = (float(pose[0]), float(pose[1]))
+        keep = _visible(occlusion_grid, frame.cell_m, origin, rows, cols, p.occupied_threshold)
         rows, cols = rows[keep], cols[keep]
     mask[rows, cols] = True
     return mask
@@ -103,16 +81,14 @@ def footprint_mask(
 def in_footprint(
     point_xy: Sequence[float] | FloatArray,
     pose: Sequence[float] | FloatArray,
-    r_c: float,
-    w: float,
-    l: float,  # noqa: E741
+    p: ExplorationParams,
 ) -> bool:
     """Whether map-frame point ``point_xy`` [m] lies in the camera footprint of ``pose``."""
     th = float(pose[2])
     c, s = math.cos(th), math.sin(th)
-    dx = float(point_xy[0]) - (float(pose[0]) + r_c * c)
-    dy = float(point_xy[1]) - (float(pose[1]) + r_c * s)
-    return abs(dx * c + dy * s) <= 0.5 * w and abs(-dx * s + dy * c) <= 0.5 * l
+    dx = float(point_xy[0]) - (float(pose[0]) + p.r_c * c)
+    dy = float(point_xy[1]) - (float(pose[1]) + p.r_c * s)
+    return abs(dx * c + dy * s) <= 0.5 * p.w and abs(-dx * s + dy * c) <= 0.5 * p.l
 
 
 def visible_cells(
@@ -147,24 +123,20 @@ def _visible(
     occupied_threshold: int,
 ) -> NDArray[np.bool_]:
     """Which of the (non-empty) cells ``(rows, cols)`` `visible_cells` keeps."""
-    ox = np.array([float(origin_xy[0])])
-    oy = np.array([float(origin_xy[1])])
+    origins = np.array([[float(origin_xy[0]), float(origin_xy[1])]])
     owner = np.zeros(rows.size, dtype=np.intp)
-    return _visible_each(grid, cell_m, ox, oy, owner, rows, cols, occupied_threshold)
+    return _visible_each(grid, cell_m, origins, (rows, cols, owner), occupied_threshold)
 
 
 def _visible_each(
     grid: U8Grid,
     cell_m: float,
-    ox: FloatArray,
-    oy: FloatArray,
-    owner: NDArray[np.intp],
-    rows: NDArray[np.intp],
-    cols: NDArray[np.intp],
+    origins: FloatArray,
+    cells: tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]],
     occupied_threshold: int,
 ) -> NDArray[np.bool_]:
-    """Which of the cells ``(rows, cols)`` are in line of sight from the origin
-    ``(ox[owner], oy[owner])`` [m] of each (see `visible_cells`).
+    """Which of the ``cells`` ``(rows, cols, owner)`` are in line of sight from the origin
+    ``origins[owner]`` (x, y) [m] of each (see `visible_cells`).
 
     Each origin's rays are sampled at ``n`` points, ``n`` set by its farthest cell (a quarter
     cell apart at most); the rays of all origins go in one ``(cells, max n)`` array, samples
@@ -172,9 +144,11 @@ def _visible_each(
     ``row * size + col``; a sample outside the map (where flat indices would alias other
     cells) never blocks, and an origin outside the map owns no cell.
     """
+    rows, cols, owner = cells
     size = grid.shape[0]
-    tx = (cols - size / 2 + 0.5) * cell_m
-    ty = (rows - size / 2 + 0.5) * cell_m
+    frame = MapFrame(size, cell_m)
+    ox, oy = origins[:, 0], origins[:, 1]
+    tx, ty = axis_centre(frame, cols), axis_centre(frame, rows)
     o_x, o_y = ox[owner], oy[owner]
     dist = np.hypot(tx - o_x, ty - o_y)
     far = np.zeros(len(ox))
@@ -185,8 +159,8 @@ def _visible_each(
     f = j[None, :] / n_cell[:, None]  # (cells, S) in [0, 1) up to each ray's n
     px = o_x[:, None] + f * (tx - o_x)[:, None]
     py = o_y[:, None] + f * (ty - o_y)[:, None]
-    pc = np.floor(px / cell_m + size / 2).astype(np.intp)
-    pr = np.floor(py / cell_m + size / 2).astype(np.intp)
+    pc = axis_index(frame, px).astype(np.intp)
+    pr = axis_index(frame, py).astype(np.intp)
     # unsigned view: negative indices become huge, so one compare per axis tests both bounds
     inside = (pc.view(np.uintp) < size) & (pr.view(np.uintp) < size)
     flat = pr * size + pc
@@ -195,8 +169,7 @@ def _visible_each(
     occ &= j[None, :] < n_cell[:, None]
     # Samples in the target cell itself or in the origin's cell never block.
     occ &= flat != (rows * size + cols)[:, None]
-    o_r = np.floor(oy / cell_m + size / 2)
-    o_c = np.floor(ox / cell_m + size / 2)
+    o_r, o_c = axis_index(frame, oy), axis_index(frame, ox)
     o_in = (o_r >= 0) & (o_r < size) & (o_c >= 0) & (o_c < size)  # (false for nan)
     o_cell = (np.where(o_in, o_r, 0) * size + np.where(o_in, o_c, 0)).astype(np.intp)
     o_flat = np.where(o_in, o_cell, -1)[owner]  # -1: no cell (outside samples never block)
@@ -205,22 +178,13 @@ def _visible_each(
     return keep
 
 
-def stamp(m: U8Grid, mask: BoolGrid, k: int) -> None:
-    """Write time step ``k`` (1…255) into ``m`` wherever ``mask`` holds (in place)."""
-    m[mask] = np.uint8(min(max(int(k), K_MIN), K_MAX))
-
-
 def stamp_poses(
     m: U8Grid,
     poses: FloatArray,
     k: int,
     cell_m: float,
-    r_c: float,
-    w: float,
-    l: float,  # noqa: E741
-    *,
+    p: ExplorationParams,
     occlusion_grid: U8Grid | None = None,
-    occupied_threshold: int = 90,
 ) -> None:
     """Stamp the footprints of several poses ``(K, 3)`` (x, y, θ), already in this map frame.
 
@@ -230,39 +194,33 @@ def stamp_poses(
     occlusion test in another (each pose's rays sampled as `visible_cells` samples them).
     """
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    size = m.shape[0]
     value = np.uint8(min(max(int(k), K_MIN), K_MAX))
-    rows, cols, owner = _footprints_cells(size, cell_m, poses, r_c, w, l)
+    cells = _footprints_cells(MapFrame(m.shape[0], cell_m), poses, p)
+    rows, cols, _ = cells
     if occlusion_grid is not None and rows.size:
-        keep = _visible_each(
-            occlusion_grid, cell_m, poses[:, 0], poses[:, 1], owner, rows, cols, occupied_threshold
-        )
+        keep = _visible_each(occlusion_grid, cell_m, poses[:, :2], cells, p.occupied_threshold)
         rows, cols = rows[keep], cols[keep]
     m[rows, cols] = value
 
 
 def _footprints_cells(
-    size: int,
-    cell_m: float,
-    poses: FloatArray,
-    r_c: float,
-    w: float,
-    l: float,  # noqa: E741
+    frame: MapFrame, poses: FloatArray, p: ExplorationParams
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
     """The cells whose centre lies in the footprint of each of ``poses`` ``(K, 3)``:
     ``(rows, cols, owner)``, ``owner`` the index of the pose whose footprint holds the cell.
 
     Only each rectangle's bounding box (clipped to the map) is tested, all K boxes in one
     expression on boxes padded to the widest. A pose with a non-finite number has none."""
+    size, w, l = frame.size, p.w, p.l  # noqa: E741
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    xc, yc = poses[:, 0] + r_c * c, poses[:, 1] + r_c * s
+    xc, yc = poses[:, 0] + p.r_c * c, poses[:, 1] + p.r_c * s
     half_diag = 0.5 * math.hypot(w, l)
     box = np.stack(
         [
-            np.floor((xc - half_diag) / cell_m + size / 2),
-            np.floor((xc + half_diag) / cell_m + size / 2) + 1,
-            np.floor((yc - half_diag) / cell_m + size / 2),
-            np.floor((yc + half_diag) / cell_m + size / 2) + 1,
+            axis_index(frame, xc - half_diag),
+            axis_index(frame, xc + half_diag) + 1,
+            axis_index(frame, yc - half_diag),
+            axis_index(frame, yc + half_diag) + 1,
         ]
     )
     # clipped to the map (a box off it is then empty), non-finite ones emptied before the cast
@@ -278,8 +236,8 @@ def _footprints_cells(
     bw, bh = int((c1 - c0).max()), int((r1 - r0).max())
     col = c0[:, None] + np.arange(bw)  # (K, bw)
     row = r0[:, None] + np.arange(bh)  # (K, bh)
-    dx = ((col - size / 2 + 0.5) * cell_m - xc[:, None])[:, None, :]  # (K, 1, bw)
-    dy = ((row - size / 2 + 0.5) * cell_m - yc[:, None])[:, :, None]  # (K, bh, 1)
+    dx = (axis_centre(frame, col) - xc[:, None])[:, None, :]  # (K, 1, bw)
+    dy = (axis_centre(frame, row) - yc[:, None])[:, :, None]  # (K, bh, 1)
     a1 = dx * c + dy * s
     a2 = -dx * s + dy * c
     eps = 1e-9
@@ -287,12 +245,3 @@ def _footprints_cells(
     inside &= (col < c1[:, None])[:, None, :] & (row < r1[:, None])[:, :, None]
     kk, rr, cc = np.nonzero(inside)
     return row[kk, rr], col[kk, cc], idx[kk]
-
-
-def coverage_fraction(m: U8Grid, region: BoolGrid | None = None) -> float:
-    """Share of cells with m > 0 (the paper's coverage), optionally within ``region``."""
-    seen = m > 0
-    if region is None:
-        return float(seen.mean())
-    n = int(region.sum())
-    return float((seen & region).sum() / n) if n else 0.0

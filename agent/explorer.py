@@ -2,8 +2,8 @@
 
 It holds the state the paper's exploration needs between ticks — the camera coverage map m,
 the current desired camera point, the path to it, the scan-turn clock and the points given
-up on — and calls the pure functions of :mod:`agent.coverage`, :mod:`agent.target` and
-:mod:`agent.control` with the numbers of :class:`~agent.params.ExplorationParams`.
+up on — and calls the pure functions of :mod:`agent.coverage`, :mod:`agent.target`,
+:mod:`agent.path` and :mod:`agent.avoidance` with its :class:`~agent.params.ExplorationParams`.
 
 Per tick: stamp the footprints (own, and the others' through the transform chain); re-choose
 the camera point when it entered the footprint or became invalid (every ``CANDIDATE_EVERY``
@@ -19,15 +19,17 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from agent import control as ct
 from agent import coverage as cov
+from agent import path as pa
 from agent import target as tg
+from agent.avoidance import Surroundings, exploration_setpoint
+from agent.control import scan_turn_due
 from agent.params import ExplorationParams
-from agent.window import Window, known_window
+from agent.window import WINDOW_MARGIN, Window, known_window
+from protocol.geometry import MapFrame
 
 CANDIDATE_EVERY = 5  # ticks between map snapshots for planning and target checks
 PLAN_EVERY_S = 1.0
-WINDOW_MARGIN = 4  # cells around the known part of the map kept in the planning window
 STAMP_OWN_EVERY = 2
 STAMP_OTHERS_EVERY = 4
 STUCK_S = 1.5  # commanded to move but no progress for this long [s]: stuck
@@ -46,6 +48,7 @@ class Explorer:
         self.p = params or ExplorationParams()
         self.size = size
         self.cell_m = cell_m
+        self.frame = MapFrame(size, cell_m)
         self.coverage = cov.new_coverage_map(size)
         self.target: tuple[float, float] | None = None
         self._chosen_at = 0.0
@@ -79,7 +82,7 @@ class Explorer:
         self._give_way_until = -math.inf
         self._give_way_mask = np.zeros((size, size), dtype=bool)
         self.gave_way = 0
-        c = (np.arange(size) - size / 2 + 0.5) * cell_m
+        c = self.frame.centres()
         self._gx, self._gy = np.meshgrid(c, c)
         self.targets_chosen = 0
 
@@ -98,15 +101,7 @@ class Explorer:
             return
         k = cov.time_step(t_s, p.dt_stamp_s)
         cov.stamp_poses(
-            self.coverage,
-            poses,
-            k,
-            self.cell_m,
-            p.r_c,
-            p.w,
-            p.l,
-            occlusion_grid=grid if p.occlude_footprint else None,
-            occupied_threshold=p.occupied_threshold,
+            self.coverage, poses, k, self.cell_m, p, grid if p.occlude_footprint else None
         )
 
     def step(
@@ -123,10 +118,8 @@ class Explorer:
         ``others_xy``: ``(K, 2)`` the other agents' positions in this map [m];
         ``right_of_way_xy``: those of them this UAV gives way to (`_give_way`; the agents of
         lower id), ``None``: none."""
-        p = self.p
         self._tick += 1
-        x, y = float(pose[0]), float(pose[1])
-        ft, ot, inflate = p.free_threshold, p.occupied_threshold, p.inflate_m
+        # 1. get unstuck, or give way to a neighbour that has held this UAV up
         if self._escape_until > t_s:
             return self._escape_cmd
         if self._stuck(t_s, pose):
@@ -134,124 +127,84 @@ class Explorer:
         blocker = self._held_by(t_s, pose, right_of_way_xy)
         if blocker is not None:
             self._give_way(t_s, pose, blocker)
+        # 2. the map snapshot planned on, and its known window
         refresh = self._plan_grid is None or self._tick % CANDIDATE_EVERY == 0
         if refresh:
-            # plan on a snapshot of the map, refreshed twice a second: the planners' distance
-            # transforms are then computed once per snapshot (agent.target memoises them);
-            # places where the UAV got stuck stay obstacles
-            self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
-            if p.wall_guard_m > 0.0 or p.wall_release > 0:
-                if self._walls_grid is None:
-                    self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
-                self._walls_grid[grid <= p.wall_memory_threshold] = 0
-                if p.wall_release > 0:
-                    # a remembered wall the map has not since believed clearly free is planned
-                    # around: beams grazing a thin jamb's line grey its last cells out of it
-                    held = (self._walls_grid == 0) & (grid < p.wall_release)
-                    self._plan_grid[held] = np.minimum(self._plan_grid[held], np.uint8(ot))
+            self._snapshot(grid)
         plan = self._plan_grid
         assert plan is not None
-        win = self._window(refresh, (x, y))
-        wgrid = self._win_grid
-        uav_w = win.to_window((x, y))
+        win = self._window(refresh, (float(pose[0]), float(pose[1])))
+        uav_w = win.to_window((float(pose[0]), float(pose[1])))
         pose_w = (float(uav_w[0]), float(uav_w[1]), float(pose[2]))
+        # 3. the camera point: checked with each snapshot, re-chosen when due
         if self.target is None or refresh:
-            cand = tg.candidate_mask(
-                wgrid,
-                self.cell_m,
-                pose_w[:2],
-                free_threshold=ft,
-                occupied_threshold=ot,
-                inflate_m=inflate,
-                snap_m=p.snap_m,
-            )
-            elapsed = t_s - self._chosen_at
-            if tg.needs_retarget(
-                None if self.target is None else win.to_window(self.target),
-                pose_w,
-                wgrid,
-                self.cell_m,
-                r_c=p.r_c,
-                w=p.w,
-                l=p.l,
-                elapsed_s=elapsed,
-                timeout_s=p.retarget_timeout_s,
-                candidates=cand,
-                snap_m=p.snap_m,
-                free_threshold=ft,
-                occupied_threshold=ot,
-                inflate_m=inflate,
-            ):
-                if self._occluded_in_view(pose, plan):
-                    elapsed = math.inf  # `_retarget` excludes it: it cannot be seen from here
-                self._retarget(t_s, pose, win, elapsed)
+            self._check_target(t_s, pose, pose_w, win)
         if self.target is None:
             # nothing known to explore yet: turn in place so the beams sweep the room
-            return 0.0, 0.0, 0.5 * p.s_theta
-        target_w = win.to_window(self.target)
-        if t_s - self._planned_at >= PLAN_EVERY_S:
-            path_w = tg.plan_path(
-                wgrid,
-                pose_w[:2],
-                target_w,
-                self.cell_m,
-                free_threshold=ft,
-                occupied_threshold=ot,
-                inflate_m=inflate,
-                snap_m=p.snap_m,
-                grey_clear_m=p.grey_clear_m,
-                grey_cost=p.grey_cost,
-            )
-            self._path = None if path_w is None else win.to_map(path_w)
-            self._planned_at = t_s
-        steer_w = tg.steer_point(
-            wgrid,
-            self.cell_m,
-            pose_w[:2],
-            target_w,
-            None if self._path is None else win.to_window(self._path),
-            r_c=p.r_c,
-            free_threshold=ft,
-            occupied_threshold=ot,
-            inflate_m=inflate,
-            grey_clear_m=p.grey_clear_m,
-        )
-        sx, sy = win.to_map(steer_w)
-        steer = (float(sx), float(sy))
-        grid = plan
+            return 0.0, 0.0, 0.5 * self.p.s_theta
+        # 4. the path to it, re-planned every PLAN_EVERY_S, and the point to steer at
+        steer = self._steer(t_s, pose_w, win)
+        # 5. the law, the scan turns and avoidance
         self._scan_on_the_way(t_s, pose)
         since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
-        cmd = ct.exploration_setpoint(
-            pose,
-            steer,
-            beams_m,
-            others_xy,
-            since_scan,
-            r_c=p.r_c,
-            k_c=p.k_c,
-            k_s=p.k_s,
-            k_t=p.k_t,
-            k_theta=p.k_theta,
-            s_x=p.s_x,
-            s_theta=p.s_theta,
-            near_guard=p.near_guard,
-            yaw_mode=p.yaw_mode,
-            sweep_rate_rad_s=p.sweep_rate_rad_s,
-            scan_turn_rad=p.scan_turn_rad,
-            scan_turn_rate_rad_s=p.scan_turn_rate_rad_s,
-            lrf_threshold_m=p.lrf_threshold_m,
-            lrf_gain=p.lrf_gain,
-            agent_radius_m=p.agent_radius_m,
-            agent_gain=p.agent_gain,
-            agent_swirl=p.agent_swirl,
-            grid=grid,
-            cell_m=self.cell_m,
-            occupied_threshold=p.occupied_threshold,
-            walls_remembered=self._walls_grid,
-            wall_guard_m=p.wall_guard_m,
-        )
+        around = Surroundings(beams_m, others_xy, self.cell_m, plan, self._walls_grid)
+        cmd = exploration_setpoint(pose, steer, since_scan, around, self.p)
         self._last_cmd = cmd
         return cmd
+
+    def _snapshot(self, grid: NDArray[np.uint8]) -> None:
+        """Take the map snapshot planned on until the next (the planners' masks are then
+        computed once per snapshot, `agent.traversable` memoises them): the map, with the
+        places where the UAV got stuck as obstacles and the walls it remembers held."""
+        p = self.p
+        self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
+        if p.wall_guard_m > 0.0 or p.wall_release > 0:
+            if self._walls_grid is None:
+                self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
+            self._walls_grid[grid <= p.wall_memory_threshold] = 0
+            if p.wall_release > 0:
+                # a remembered wall the map has not since believed clearly free is planned
+                # around: beams grazing a thin jamb's line grey its last cells out of it
+                held = (self._walls_grid == 0) & (grid < p.wall_release)
+                self._plan_grid[held] = np.minimum(
+                    self._plan_grid[held], np.uint8(p.occupied_threshold)
+                )
+
+    def _check_target(
+        self,
+        t_s: float,
+        pose: NDArray[np.float64],
+        pose_w: tuple[float, float, float],
+        win: Window,
+    ) -> None:
+        """Choose a new camera point when `agent.target.needs_retarget` says so; a target
+        hidden in the footprint counts as timed out (`_retarget` then excludes it)."""
+        p = self.p
+        cand = tg.candidate_mask(self._win_grid, self.cell_m, pose_w[:2], p)
+        target_w = None if self.target is None else win.to_window(self.target)
+        elapsed = t_s - self._chosen_at
+        if tg.needs_retarget(target_w, pose_w, cand, self.cell_m, p, elapsed):
+            assert self._plan_grid is not None
+            if self._occluded_in_view(pose, self._plan_grid):
+                elapsed = math.inf  # it cannot be seen from here
+            self._retarget(t_s, pose, win, elapsed)
+
+    def _steer(
+        self, t_s: float, pose_w: tuple[float, float, float], win: Window
+    ) -> tuple[float, float]:
+        """The point (map frame) the law steers at: re-plan the path to the target every
+        ``PLAN_EVERY_S``, then `agent.path.steer_point` along it (on the window)."""
+        assert self.target is not None
+        p, wgrid = self.p, self._win_grid
+        target_w = win.to_window(self.target)
+        if t_s - self._planned_at >= PLAN_EVERY_S:
+            path_w = pa.plan_path(wgrid, self.cell_m, pose_w[:2], target_w, p)
+            self._path = None if path_w is None else win.to_map(path_w)
+            self._planned_at = t_s
+        path_w = None if self._path is None else win.to_window(self._path)
+        steer_w = pa.steer_point(wgrid, self.cell_m, pose_w[:2], target_w, path_w, p)
+        sx, sy = win.to_map(steer_w)
+        return float(sx), float(sy)
 
     def _scan_on_the_way(self, t_s: float, pose: NDArray[np.float64]) -> None:
         """A scan turn on the way when the heading has swept less than ``scan_turn_rad`` over
@@ -287,7 +240,7 @@ class Explorer:
                 keep.append(self.target)
             if self._path is not None:
                 keep.extend((float(a), float(b)) for a, b in self._path)
-            win = known_window(self._plan_grid, self.cell_m, keep, WINDOW_MARGIN)
+            win = known_window(self._plan_grid, self.cell_m, keep)
             self._win = win
             self._win_grid = win.crop(self._plan_grid)
         return win
@@ -302,10 +255,10 @@ class Explorer:
         p = self.p
         if self.target is None or not p.occlude_footprint:
             return False
-        if not cov.in_footprint(self.target, pose, p.r_c, p.w, p.l):
+        if not cov.in_footprint(self.target, pose, p):
             return False
-        row, col = cov.xy_to_cell(self.target, self.size, self.cell_m)
-        if not (0 <= row < self.size and 0 <= col < self.size):
+        row, col = self.frame.cell_of(*self.target)
+        if not self.frame.contains(row, col):
             return False
         seen = cov.visible_cells(
             grid,
@@ -414,26 +367,11 @@ class Explorer:
         the door found at 100 s). Facing a frontier, the front beam maps what lies beyond.
         """
         p = self.p
-        cand = tg.candidate_mask(
-            self._win_grid,
-            self.cell_m,
-            win.to_window(uav_xy),
-            free_threshold=p.free_threshold,
-            occupied_threshold=p.occupied_threshold,
-            inflate_m=p.inflate_m,
-            snap_m=p.snap_m,
-        )
+        cand = tg.candidate_mask(self._win_grid, self.cell_m, win.to_window(uav_xy), p)
         cand &= ~exclude
         if not cand.any() or (cand & (win.crop(self.coverage) == 0)).any():
             return None
-        front = tg.frontier_mask(
-            self._win_grid,
-            cand,
-            free_threshold=p.free_threshold,
-            unexplored_lo=p.frontier_unexplored_lo,
-            unexplored_hi=p.frontier_unexplored_hi,
-            min_unexplored=p.frontier_min_unexplored,
-        )
+        front = tg.frontier_mask(self._win_grid, cand, p)
         front &= ~win.crop(self._frontier_done)
         return front if front.any() else None
 
@@ -460,29 +398,16 @@ class Explorer:
                 exclude = exclude | ~front
                 self._at_frontier = True
                 self.frontier_targets += 1
+        prev = None if self.target is None else win.to_window(self.target)
+        at = tg.Vantage(k, win.to_window((x, y)), cam, prev)
         found = tg.choose_target(
-            win.crop(self.coverage),
-            self._win_grid,
-            self.cell_m,
-            k,
-            cam,
-            None if self.target is None else win.to_window(self.target),
-            win.to_window((x, y)),
-            p.lam,
-            p.sigma1,
-            p.sigma2,
-            free_threshold=p.free_threshold,
-            occupied_threshold=p.occupied_threshold,
-            inflate_m=p.inflate_m,
-            snap_m=p.snap_m,
-            geodesic=p.geodesic,
-            exclude=exclude,
+            win.crop(self.coverage), self._win_grid, self.cell_m, at, p, exclude
         )
         new = None if found is None else win.cell_to_map(found)  # a cell centre, exactly
         if new is not None and new != self.target:
             self._chosen_at = t_s
             self.targets_chosen += 1
-            if ct.scan_turn_due(t_s, self._scan_at, True, p.scan_interval_s):
+            if scan_turn_due(t_s, self._scan_at, True, p.scan_interval_s):
                 self._scan_at = t_s
         self.target = new
         self._path = None

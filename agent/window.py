@@ -7,14 +7,12 @@ cells block. So planning on the window that holds every known cell gives the sam
 planning on the whole map, for a fraction of the cost of its distance transforms, labelling
 and shortest paths (the cost grows with the cells planned on).
 
-The window uses the convention of `agent.target` (cell (r, c) of a ``size``-cell grid has its
-centre at ``((c − size/2 + ½)·cell_m, (r − size/2 + ½)·cell_m)``), so a point moves between
-map and window frames by a constant offset (`to_window`, `to_map`).
+Map and window are both centred grids (`protocol.geometry.MapFrame`), so a point moves
+between map and window frames by a constant offset (`to_window`, `to_map`).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import TypeVar
@@ -22,7 +20,11 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import MapFrame
+
 UNKNOWN = 127
+#: cells around the known part of the map kept in the planning window
+WINDOW_MARGIN = 4
 G = TypeVar("G", bound=np.generic)
 
 
@@ -59,14 +61,13 @@ class Window:
     def cell_to_map(self, xy: Sequence[float] | NDArray[np.float64]) -> tuple[float, float]:
         """The map-frame centre [m] of the cell that holds the window-frame point ``xy``,
         computed from the cell's map index (exactly what the whole map would give)."""
-        r = math.floor(float(xy[1]) / self.cell_m + self.side / 2) + self.r0
-        c = math.floor(float(xy[0]) / self.cell_m + self.side / 2) + self.c0
-        return ((c - self.full / 2 + 0.5) * self.cell_m, (r - self.full / 2 + 0.5) * self.cell_m)
+        r, c = MapFrame(self.side, self.cell_m).cell_of(float(xy[0]), float(xy[1]))
+        return MapFrame(self.full, self.cell_m).centre_of(r + self.r0, c + self.c0)
 
     def holds(self, xy: Sequence[float], margin: int = 0) -> bool:
         """Whether the map-frame point ``xy`` [m] lies ``margin`` cells inside the window."""
-        r = math.floor(float(xy[1]) / self.cell_m + self.full / 2) - self.r0
-        c = math.floor(float(xy[0]) / self.cell_m + self.full / 2) - self.c0
+        r, c = MapFrame(self.full, self.cell_m).cell_of(float(xy[0]), float(xy[1]))
+        r, c = r - self.r0, c - self.c0
         return margin <= r < self.side - margin and margin <= c < self.side - margin
 
 
@@ -74,20 +75,19 @@ def known_window(
     grid: NDArray[np.uint8],
     cell_m: float,
     keep_xy: Iterable[Sequence[float]] = (),
-    margin: int = 3,
-    unknown: int = UNKNOWN,
+    margin: int = WINDOW_MARGIN,
 ) -> Window:
     """The smallest square window holding every known cell of ``grid`` and the cells of
     ``keep_xy`` [m] (map frame), widened by ``margin`` cells and clamped to the map."""
     full = grid.shape[0]
-    known = grid != unknown
+    frame = MapFrame(full, cell_m)
+    known = grid != UNKNOWN
     rows = np.flatnonzero(known.any(axis=1))
     cols = np.flatnonzero(known.any(axis=0))
     r_lo, r_hi = (int(rows[0]), int(rows[-1])) if rows.size else (full // 2, full // 2)
     c_lo, c_hi = (int(cols[0]), int(cols[-1])) if cols.size else (full // 2, full // 2)
     for xy in keep_xy:
-        r = math.floor(float(xy[1]) / cell_m + full / 2)
-        c = math.floor(float(xy[0]) / cell_m + full / 2)
+        r, c = frame.cell_of(float(xy[0]), float(xy[1]))
         r_lo, r_hi = min(r_lo, r), max(r_hi, r)
         c_lo, c_hi = min(c_lo, c), max(c_hi, c)
     side = min(full, max(r_hi - r_lo, c_hi - c_lo) + 1 + 2 * margin)

@@ -7,6 +7,7 @@ calls [ms].
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 
@@ -14,7 +15,9 @@ import numpy as np
 
 from agent.coverage import footprint_mask
 from agent.params import ExplorationParams
-from agent.target import candidate_mask, choose_target, plan_path, steer_point
+from agent.path import plan_path, steer_point
+from agent.target import Vantage, candidate_mask, choose_target
+from protocol.geometry import MapFrame
 
 SIZE, CELL = 100, 0.1
 
@@ -45,38 +48,23 @@ def run() -> dict[str, float]:
     m = rng.integers(0, 120, size=(SIZE, SIZE)).astype(np.uint8)
     uav, cam = (-3.0, -1.0), (-2.5, -1.0)
     goal = (3.0, 1.5)  # in the other room
-    common = {
-        "free_threshold": p.free_threshold,
-        "occupied_threshold": p.occupied_threshold,
-        "inflate_m": p.inflate_m,
-    }
-    path = plan_path(g, uav, goal, CELL, **common)
+    frame = MapFrame(SIZE, CELL)
+    at = Vantage(130, uav, cam, goal)
+    straight = dataclasses.replace(p, geodesic=False)
+    path = plan_path(g, CELL, uav, goal, p)
     return {
-        "footprint_ms_median": _median_ms(
-            lambda: footprint_mask(SIZE, CELL, (0.3, -0.2, 0.7), p.r_c, p.w, p.l), 500
-        ),
+        "footprint_ms_median": _median_ms(lambda: footprint_mask(frame, (0.3, -0.2, 0.7), p), 500),
         "footprint_occluded_ms_median": _median_ms(
-            lambda: footprint_mask(SIZE, CELL, (0.3, -0.2, 0.7), p.r_c, p.w, p.l, occlusion_grid=g),
-            300,
+            lambda: footprint_mask(frame, (0.3, -0.2, 0.7), p, g), 300
         ),
-        "candidate_mask_ms_median": _median_ms(lambda: candidate_mask(g, CELL, uav, **common), 50),
-        "choose_target_ms_median": _median_ms(
-            lambda: choose_target(
-                m, g, CELL, 130, cam, goal, uav, p.lam, p.sigma1, p.sigma2, **common
-            ),
-            50,
-        ),
+        "candidate_mask_ms_median": _median_ms(lambda: candidate_mask(g, CELL, uav, p), 50),
+        "choose_target_ms_median": _median_ms(lambda: choose_target(m, g, CELL, at, straight), 50),
         "choose_target_geodesic_ms_median": _median_ms(
-            lambda: choose_target(
-                m, g, CELL, 130, cam, goal, uav, p.lam, p.sigma1, p.sigma2, geodesic=True, **common
-            ),
-            50,
+            lambda: choose_target(m, g, CELL, at, p), 50
         ),
-        "plan_path_ms_median": _median_ms(lambda: plan_path(g, uav, goal, CELL, **common), 50),
+        "plan_path_ms_median": _median_ms(lambda: plan_path(g, CELL, uav, goal, p), 50),
         "plan_path_waypoints": float(len(path)) if path is not None else float("nan"),
-        "steer_point_ms_median": _median_ms(
-            lambda: steer_point(g, CELL, uav, goal, path, r_c=p.r_c, **common), 100
-        ),
+        "steer_point_ms_median": _median_ms(lambda: steer_point(g, CELL, uav, goal, path, p), 100),
     }
 
 

@@ -167,3 +167,17 @@ class MapFrame:
     def contains(self, row: int, col: int) -> bool:
         """Whether cell ``(row, col)`` lies on the grid."""
         return 0 <= row < self.size and 0 <= col < self.size
+
+
+def axis_index(frame: MapFrame, v: ArrayLike) -> FloatArray:
+    """``floor(v / cell_m + size / 2)`` element-wise, as floats: the row of each y or the
+    column of each x [m] in ``frame``, for arrays of any shape (non-finite values stay so)."""
+    out: FloatArray = np.floor(np.asarray(v, dtype=np.float64) / frame.cell_m + frame.size / 2)
+    return out
+
+
+def axis_centre(frame: MapFrame, index: ArrayLike) -> FloatArray:
+    """``(index − size/2 + ½)·cell_m`` element-wise: the centre [m] of each row (its y) or
+    column (its x) of ``frame``, for index arrays of any shape."""
+    out: FloatArray = (np.asarray(index, dtype=np.float64) - frame.size / 2 + 0.5) * frame.cell_m
+    return out

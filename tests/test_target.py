@@ -11,34 +11,57 @@ import numpy as np
 import pytest
 
 from agent.coverage import (
-    coverage_fraction,
     footprint_mask,
     in_footprint,
     new_coverage_map,
-    stamp,
     stamp_poses,
     time_step,
 )
+from agent.params import ExplorationParams
+from agent.path import line_of_sight, next_waypoint, plan_path, steer_point
 from agent.target import (
-    _wall_ends_and_directions,
+    Vantage,
     candidate_mask,
     choose_target,
-    extend_wall_ends,
     frontier_mask,
     geodesic_distance,
-    line_of_sight,
     needs_retarget,
-    next_waypoint,
-    plan_path,
-    steer_point,
+)
+from agent.traversable import (
+    extend_wall_ends,
     traversable_mask,
-    wall_ends,
+    wall_ends_and_directions,
     within,
 )
 from agent.window import known_window
+from protocol.geometry import MapFrame
+from protocol.messages import TICK_S
 
 SIZE, CELL = 100, 0.1
+FRAME = MapFrame(SIZE, CELL)
 FREE, OCC, UNKNOWN = 255, 0, 127
+P = ExplorationParams()  # the values that fly
+
+
+def _with(**changes: Any) -> ExplorationParams:
+    """The flown parameters with ``changes``."""
+    return dataclasses.replace(P, **changes)
+
+
+def _choose(
+    m: np.ndarray,
+    g: np.ndarray,
+    t_step: int,
+    cam: Any,
+    uav: Any,
+    lam: float,
+    sigma1: float,
+    sigma2: float,
+    **changes: Any,
+) -> tuple[float, float] | None:
+    """`choose_target` with no previous target, and λ, σ1, σ2 (and ``changes``) set."""
+    p = _with(lam=lam, sigma1=sigma1, sigma2=sigma2, **changes)
+    return choose_target(m, g, CELL, Vantage(t_step, uav, cam), p)
 
 
 def _xy(row: int, col: int) -> tuple[float, float]:
@@ -66,20 +89,21 @@ def test_that_time_step_is_floor_and_clipped() -> None:
 
 @pytest.mark.parametrize("theta", [0.0, 0.4, 1.0, math.pi / 2, 2.7])
 def test_that_footprint_mask_area_is_w_times_l(theta: float) -> None:
-    m = footprint_mask(SIZE, CELL, (0.13, -0.21, theta), 0.5, 0.6, 0.8)
-    assert m.sum() * CELL**2 == pytest.approx(0.6 * 0.8, rel=0.15)
+    m = footprint_mask(FRAME, (0.13, -0.21, theta), P)
+    assert m.sum() * CELL**2 == pytest.approx(P.w * P.l, rel=0.15)
 
 
 def test_that_footprint_is_centred_r_c_ahead_along_heading() -> None:
-    m = footprint_mask(SIZE, CELL, (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
+    m = footprint_mask(FRAME, (0.0, 0.0, math.pi / 2), P)
     rows, cols = np.nonzero(m)
     cx = ((cols - SIZE / 2 + 0.5) * CELL).mean()
     cy = ((rows - SIZE / 2 + 0.5) * CELL).mean()
     assert cx == pytest.approx(0.0, abs=0.02) and cy == pytest.approx(0.5, abs=0.02)
     # along the heading (here y) the extent is w = 0.6, across it l = 0.8
+    assert (P.r_c, P.w, P.l) == (0.5, 0.6, 0.8)
     assert np.ptp(rows) + 1 == 6 and np.ptp(cols) + 1 == 8
-    assert in_footprint((0.0, 0.5), (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
-    assert not in_footprint((0.0, -0.5), (0.0, 0.0, math.pi / 2), 0.5, 0.6, 0.8)
+    assert in_footprint((0.0, 0.5), (0.0, 0.0, math.pi / 2), P)
+    assert not in_footprint((0.0, -0.5), (0.0, 0.0, math.pi / 2), P)
 
 
 def test_that_occlusion_hides_cells_behind_a_wall() -> None:
@@ -87,7 +111,7 @@ def test_that_occlusion_hides_cells_behind_a_wall() -> None:
     _, c = _cell(0.3, 0.0)
     g[:, c] = OCC  # a wall across x = 0.3
     pose = (0.0, 0.0, 0.0)
-    m = footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=g)
+    m = footprint_mask(FRAME, pose, P, g)
     cols = np.nonzero(m)[1]
     assert cols.max() <= c  # the wall itself is seen, nothing beyond
     assert m.sum() > 0
@@ -95,11 +119,11 @@ def test_that_occlusion_hides_cells_behind_a_wall() -> None:
 
 def test_that_stamping_self_and_others_marks_their_footprints() -> None:
     m = new_coverage_map(SIZE)
-    stamp(m, footprint_mask(SIZE, CELL, (0.0, 0.0, 0.0), 0.5, 0.6, 0.8), 7)
-    stamp_poses(m, np.array([[-2.0, -2.0, 0.0], [2.0, 2.0, 1.0]]), 9, CELL, 0.5, 0.6, 0.8)
+    stamp_poses(m, np.array([[0.0, 0.0, 0.0]]), 7, CELL, P)
+    stamp_poses(m, np.array([[-2.0, -2.0, 0.0], [2.0, 2.0, 1.0]]), 9, CELL, P)
     assert m[_cell(0.5, 0.0)] == 7
     assert m[_cell(-1.5, -2.0)] == 9
-    assert coverage_fraction(m) == pytest.approx(3 * 48 / SIZE**2, rel=0.2)
+    assert float((m > 0).mean()) == pytest.approx(3 * 48 / SIZE**2, rel=0.2)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -132,11 +156,11 @@ def test_that_stamping_many_poses_at_once_marks_each_ones_visible_footprint(seed
     for occlusion in (g, None):
         expected = np.zeros((SIZE, SIZE), dtype=bool)
         for pose in poses:
-            expected |= footprint_mask(SIZE, CELL, pose, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
+            expected |= footprint_mask(FRAME, pose, P, occlusion)
         if occlusion is None:
             np.testing.assert_array_equal(expected, literal)
         m = new_coverage_map(SIZE)
-        stamp_poses(m, poses, 12, CELL, 0.5, 0.6, 0.8, occlusion_grid=occlusion)
+        stamp_poses(m, poses, 12, CELL, P, occlusion)
         np.testing.assert_array_equal(m > 0, expected)
         assert set(np.unique(m)) <= {0, 12}
     assert expected.sum() > 500  # the footprints are not all off the map
@@ -147,10 +171,8 @@ def test_that_a_pose_with_a_non_finite_number_stamps_nothing() -> None:
     good = np.array([[0.0, 0.0, 0.3]])
     bad = np.array([[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [1e300, 0.0, 0.0], [0.0, 0.0, np.nan]])
     alone, mixed = new_coverage_map(SIZE), new_coverage_map(SIZE)
-    stamp_poses(alone, good, 5, CELL, 0.5, 0.6, 0.8, occlusion_grid=g)
-    stamp_poses(
-        mixed, np.vstack([bad[:2], good, bad[2:]]), 5, CELL, 0.5, 0.6, 0.8, occlusion_grid=g
-    )
+    stamp_poses(alone, good, 5, CELL, P, g)
+    stamp_poses(mixed, np.vstack([bad[:2], good, bad[2:]]), 5, CELL, P, g)
     np.testing.assert_array_equal(mixed, alone)
     assert alone.sum() > 0
 
@@ -161,7 +183,7 @@ def test_that_the_stalest_reachable_cell_wins() -> None:
     m[g != FREE] = 0  # walls and unknown: never seen, but never candidates
     m[40, 60] = 5  # stale cell inside the room
     m[35, 35] = 20  # less stale
-    tgt = choose_target(m, g, CELL, 60, (0.0, 0.0), None, (0.0, 0.0), 1.0, 0.5, 0.5)
+    tgt = _choose(m, g, 60, (0.0, 0.0), (0.0, 0.0), 1.0, 0.5, 0.5)
     assert tgt == pytest.approx(_xy(40, 60))
 
 
@@ -169,7 +191,8 @@ def test_that_proximity_breaks_ties_between_equally_stale_cells() -> None:
     g = _box_room()
     m = np.zeros((SIZE, SIZE), dtype=np.uint8)  # everything equally unseen
     cam = _xy(45, 62)
-    tgt = choose_target(m, g, CELL, 10, cam, None, _xy(50, 50), 0.1, 1.0, 0.0)
+    # the paper's straight distance from the camera centre
+    tgt = _choose(m, g, 10, cam, _xy(50, 50), 0.1, 1.0, 0.0, geodesic=False)
     assert tgt == pytest.approx(cam)
 
 
@@ -183,11 +206,11 @@ def test_that_unreachable_or_occupied_cells_never_win() -> None:
     m[g == OCC] = 0  # so are the walls
     m[g == UNKNOWN] = 0  # and unknown space
     rng = np.random.default_rng(4)
-    cand = candidate_mask(g, CELL, _xy(50, 40))
+    cand = candidate_mask(g, CELL, _xy(50, 40), P)
     for _ in range(20):
         cam = rng.uniform(-2.0, 2.0, 2)
         lam = float(rng.uniform(0.0, 1.0))
-        tgt = choose_target(m, g, CELL, 210, cam, None, _xy(50, 40), lam, 0.5, 0.5)
+        tgt = _choose(m, g, 210, cam, _xy(50, 40), lam, 0.5, 0.5)
         assert tgt is not None
         r, c = _cell(*tgt)
         assert g[r, c] == FREE and 30 <= c < 50 and cand[r, c]
@@ -196,7 +219,7 @@ def test_that_unreachable_or_occupied_cells_never_win() -> None:
 def test_that_no_target_when_nothing_is_reachable() -> None:
     g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
     m = new_coverage_map(SIZE)
-    assert choose_target(m, g, CELL, 3, (0.0, 0.0), None, (0.0, 0.0), 0.5, 1.0, 1.0) is None
+    assert _choose(m, g, 3, (0.0, 0.0), (0.0, 0.0), 0.5, 1.0, 1.0) is None
 
 
 def test_that_lambda_one_with_shared_maps_gives_every_agent_the_same_point() -> None:
@@ -208,7 +231,8 @@ def test_that_lambda_one_with_shared_maps_gives_every_agent_the_same_point() -> 
         uav = np.array(_xy(50, 50)) + rng.uniform(-1.0, 1.0, 2)
         cam = uav + 0.5 * np.array([1.0, 0.0])
         prev = rng.uniform(-1.5, 1.5, 2)
-        points.add(choose_target(m, g, CELL, 120, cam, prev, uav, 1.0, 2.0, 2.0))
+        p = _with(lam=1.0, sigma1=2.0, sigma2=2.0)
+        points.add(choose_target(m, g, CELL, Vantage(120, uav, cam, prev), p))
     assert len(points) == 1
 
 
@@ -222,8 +246,8 @@ def test_that_geodesic_distance_prefers_the_room_you_are_in() -> None:
     m[40, 38] = 0  # equally stale cell in our room, farther in straight line
     uav = _xy(40, 47)
     cam = (uav[0] + 0.5, uav[1])  # facing +x: the camera looks over the wall
-    straight = choose_target(m, g, CELL, 110, cam, None, uav, 0.0, 1.0, 0.0, geodesic=False)
-    geo = choose_target(m, g, CELL, 110, cam, None, uav, 0.0, 1.0, 0.0, geodesic=True)
+    straight = _choose(m, g, 110, cam, uav, 0.0, 1.0, 0.0, geodesic=False)
+    geo = _choose(m, g, 110, cam, uav, 0.0, 1.0, 0.0, geodesic=True)
     assert straight == pytest.approx(_xy(40, 53))  # the paper's straight distance
     assert geo == pytest.approx(_xy(40, 38))  # through free space the door is far
 
@@ -231,8 +255,8 @@ def test_that_geodesic_distance_prefers_the_room_you_are_in() -> None:
 def test_that_cells_along_a_wall_get_the_geodesic_distance_of_the_free_cells_beside_them() -> None:
     g = _box_room(30, 70, 30, 70)
     uav = _xy(50, 50)
-    d = geodesic_distance(g, CELL, uav)
-    trav = traversable_mask(g, CELL)
+    d = geodesic_distance(g, CELL, uav, P)
+    trav = traversable_mask(g, CELL, P)
     # inside the traversable set: the path length; beside it (the wall's margin, where the
     # camera may look): the least of a reachable cell's length plus the straight offset
     assert d[50, 50] == 0.0
@@ -248,40 +272,43 @@ def test_that_cells_along_a_wall_get_the_geodesic_distance_of_the_free_cells_bes
 def test_that_retarget_when_point_enters_footprint_or_becomes_invalid() -> None:
     g = _box_room()
     pose = (0.0, 0.0, 0.0)
-    kw = {"r_c": 0.5, "w": 0.6, "l": 0.8}
-    assert needs_retarget((0.5, 0.1), pose, g, CELL, **kw)  # inside footprint
-    assert not needs_retarget((1.5, 1.0), pose, g, CELL, **kw)  # valid, far
+    cand = candidate_mask(g, CELL, pose[:2], P)
+    assert needs_retarget((0.5, 0.1), pose, cand, CELL, P)  # inside footprint
+    assert not needs_retarget((1.5, 1.0), pose, cand, CELL, P)  # valid, far
     g2 = g.copy()
     g2[_cell(1.5, 1.0)] = OCC
-    assert needs_retarget((1.5, 1.0), pose, g2, CELL, **kw)  # now occupied
-    assert needs_retarget((3.0, 3.0), pose, g, CELL, **kw)  # outside the known room
-    assert needs_retarget((1.5, 1.0), pose, g, CELL, elapsed_s=30.0, timeout_s=25.0, **kw)
-    assert needs_retarget(None, pose, g, CELL, **kw)
+    cand2 = candidate_mask(g2, CELL, pose[:2], P)
+    assert needs_retarget((1.5, 1.0), pose, cand2, CELL, P)  # now occupied
+    assert needs_retarget((3.0, 3.0), pose, cand, CELL, P)  # outside the known room
+    assert P.retarget_timeout_s == 25.0
+    assert not needs_retarget((1.5, 1.0), pose, cand, CELL, P, elapsed_s=20.0)
+    assert needs_retarget((1.5, 1.0), pose, cand, CELL, P, elapsed_s=30.0)  # timed out
+    assert needs_retarget(None, pose, cand, CELL, P)
 
 
 def test_that_path_goes_around_a_wall_through_the_gap() -> None:
     g = _box_room()
     g[30:62, 50] = OCC  # wall from the bottom, gap at rows 62…69 (top)
     start, goal = _xy(40, 40), _xy(40, 60)
-    assert not line_of_sight(traversable_mask(g, CELL), CELL, start, goal)
-    path = plan_path(g, start, goal, CELL)
+    assert not line_of_sight(traversable_mask(g, CELL, P), CELL, start, goal)
+    path = plan_path(g, CELL, start, goal, P)
     assert path is not None
     np.testing.assert_allclose(path[0], start)
     np.testing.assert_allclose(path[-1], goal)
-    trav = traversable_mask(g, CELL)
+    trav = traversable_mask(g, CELL, P)
     for a, b in itertools.pairwise(path[1:-1]):
         assert line_of_sight(trav, CELL, a, b)
-    # it must pass the wall's end (row ≥ 62, i.e. y ≥ 1.2 m) ...
-    assert path[:, 1].max() >= _xy(62, 0)[1]
-    # ... and be about as short as the way around: 2·hypot(1.0, 2.2…2.4) ≈ 4.9 m
+    # it must pass the wall's end, whose wider clearance leaves the gap's rows 65-67 ...
+    assert path[:, 1].max() >= _xy(64, 0)[1]
+    # ... and be about as short as the way around: 2·hypot(1.0, 2.5) ≈ 5.4 m
     length = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
-    assert 4.4 < length < 5.6
+    assert 5.0 < length < 6.0
 
 
 def test_that_no_path_into_a_sealed_room() -> None:
     g = _box_room()
     g[30:70, 50] = OCC
-    assert plan_path(g, _xy(40, 40), _xy(40, 60), CELL) is None
+    assert plan_path(g, CELL, _xy(40, 40), _xy(40, 60), P) is None
 
 
 GREY = 160  # neither free nor occupied: a thin jamb's cells brightened by grazing beams
@@ -305,15 +332,16 @@ def test_that_a_grey_clearance_keeps_the_path_off_a_grey_jamb_end() -> None:
     g[30:56, 50] = GREY  # a jamb from the bottom wall, its end at row 55; 1.4 m gap above
     start, goal = _xy(40, 40), _xy(40, 60)
     grey = np.argwhere(g == GREY)
-    plain = plan_path(g, start, goal, CELL)
-    soft = plan_path(g, start, goal, CELL, grey_clear_m=0.2, grey_cost=5.0)
+    plain = plan_path(g, CELL, start, goal, _with(grey_clear_m=0.0))
+    soft = plan_path(g, CELL, start, goal, _with(grey_cost=5.0))
+    assert P.grey_clear_m == 0.2
     assert plain is not None and soft is not None
     # without a clearance the path hugs the end of the grey line (a cell's side from it) ...
     assert _distance_to_cells(_path_samples(plain[1:-1]), grey).min() < 0.15
     # ... with one it keeps the clearance, the start and goal legs aside
     assert _distance_to_cells(_path_samples(soft[1:-1]), grey).min() >= 0.2 - 1e-9
     # the sight lines to the target keep it too: hidden behind the jamb, it is not steered at
-    sp = steer_point(g, CELL, start, goal, soft, r_c=0.3, grey_clear_m=0.2)
+    sp = steer_point(g, CELL, start, goal, soft, _with(r_c=0.3))
     assert sp != pytest.approx(goal)
     assert sp[1] > _xy(55, 0)[1]  # up past the jamb's end
 
@@ -324,9 +352,10 @@ def test_that_a_grey_clearance_stops_steering_straight_past_a_grey_jamb_end() ->
     # the straight line crosses the jamb's column 0.15 m above its end cell's centre: no
     # grey cell on it, so without a clearance the UAV is steered straight at the target
     uav, goal = _xy(54, 40), _xy(59, 60)
-    path = plan_path(g, uav, goal, CELL, grey_clear_m=0.2, grey_cost=2.0)
-    assert steer_point(g, CELL, uav, goal, path, r_c=0.3) == pytest.approx(goal)
-    sp = steer_point(g, CELL, uav, goal, path, r_c=0.3, grey_clear_m=0.2)
+    path = plan_path(g, CELL, uav, goal, P)
+    blind = _with(r_c=0.3, grey_clear_m=0.0)
+    assert steer_point(g, CELL, uav, goal, path, blind) == pytest.approx(goal)
+    sp = steer_point(g, CELL, uav, goal, path, _with(r_c=0.3))
     assert sp != pytest.approx(goal)
     # it follows the path instead, whose legs keep the clearance
     grey = np.argwhere(g == GREY)
@@ -339,7 +368,7 @@ def test_that_a_grey_clearance_still_lets_the_path_through_a_narrow_door() -> No
     g[30:47, 50] = GREY
     g[51:70, 50] = GREY  # a door of rows 47-50 (0.4 m): every cell in it within 0.2 m of grey
     start, goal = _xy(48, 40), _xy(48, 60)
-    soft = plan_path(g, start, goal, CELL, grey_clear_m=0.2, grey_cost=5.0)
+    soft = plan_path(g, CELL, start, goal, _with(grey_cost=5.0))
     assert soft is not None
     crossing = _path_samples(soft)
     at_door = crossing[np.abs(crossing[:, 0] - _xy(0, 50)[0]) < 0.05]
@@ -349,7 +378,7 @@ def test_that_a_grey_clearance_still_lets_the_path_through_a_narrow_door() -> No
     length = float(np.linalg.norm(np.diff(soft, axis=0), axis=1).sum())
     assert length < 2.3
     # steered along it from before the door, the UAV heads into the door, not aside
-    sp = steer_point(g, CELL, start, goal, soft, r_c=0.3, grey_clear_m=0.2)
+    sp = steer_point(g, CELL, start, goal, soft, _with(r_c=0.3))
     assert sp[0] > start[0] + 0.2
     assert _xy(46, 0)[1] < sp[1] < _xy(51, 0)[1]
 
@@ -358,12 +387,12 @@ def test_that_steer_point_follows_the_path_when_target_is_hidden() -> None:
     g = _box_room()
     g[30:62, 50] = OCC
     uav, goal = _xy(40, 40), _xy(40, 60)
-    path = plan_path(g, uav, goal, CELL)
-    sp = steer_point(g, CELL, uav, goal, path, r_c=0.5)
+    path = plan_path(g, CELL, uav, goal, P)
+    sp = steer_point(g, CELL, uav, goal, path, P)
     assert sp != pytest.approx(goal)
     assert sp[1] > uav[1] + 0.5  # heads up towards the gap
     g_open = _box_room()
-    assert steer_point(g_open, CELL, uav, goal, None, r_c=0.5) == pytest.approx(goal)
+    assert steer_point(g_open, CELL, uav, goal, None, P) == pytest.approx(goal)
 
 
 def test_that_a_waypoint_the_uav_is_already_at_is_passed() -> None:
@@ -371,8 +400,8 @@ def test_that_a_waypoint_the_uav_is_already_at_is_passed() -> None:
     # first vertex (the snapped start) is 2 cm away: its bearing would be noise
     g = _box_room()
     g[30:62, 50] = OCC
-    trav = traversable_mask(g, CELL)
-    uav = np.array(_xy(45, 48))  # 0.2 m inflation: cols 48-52 are out
+    trav = traversable_mask(g, CELL, P)
+    uav = np.array(_xy(45, 48))  # 0.25 m inflation: cols 48-52 are out
     path = np.array([uav, uav + np.array([0.0, 0.02]), _xy(64, 46), _xy(64, 54), _xy(45, 60)])
     assert not trav[_cell(*uav)]
     wp = next_waypoint(path, trav, CELL, uav)
@@ -390,7 +419,7 @@ def test_that_a_target_hidden_behind_a_wall_in_the_footprint_is_given_up() -> No
     ex = Explorer(SIZE, CELL)
     pose = np.array([*_xy(50, 51), 0.0])  # camera centre 0.5 m ahead: col 56, behind it
     hidden = _xy(50, 56)
-    assert in_footprint(hidden, pose, ex.p.r_c, ex.p.w, ex.p.l)
+    assert in_footprint(hidden, pose, ex.p)
     ex.target = hidden
     assert ex._occluded_in_view(pose, g)
     g_open = _box_room()
@@ -404,10 +433,10 @@ def test_that_a_target_hidden_behind_a_wall_in_the_footprint_is_given_up() -> No
 def test_that_wall_ends_are_found_at_the_ends_of_a_wall_and_not_along_it() -> None:
     occ = np.zeros((40, 40), dtype=bool)
     occ[20, 5:30] = True  # a wall of one cell, columns 5..29
-    ends = wall_ends(occ)
-    assert ends[20, 5] and ends[20, 29]
-    assert not ends[20, 10:25].any()
-    assert not ends[~occ].any()
+    (rows, cols), ahead = wall_ends_and_directions(occ)
+    assert sorted(zip(rows.tolist(), cols.tolist(), strict=True)) == [(20, 5), (20, 29)]
+    # each pointing away from the wall's body
+    np.testing.assert_allclose(ahead[np.argsort(cols)], [[0.0, -1.0], [0.0, 1.0]], atol=1e-12)
 
 
 def test_that_a_jamb_mapped_short_is_continued_through_grey_cells_up_to_the_door() -> None:
@@ -416,23 +445,22 @@ def test_that_a_jamb_mapped_short_is_continued_through_grey_cells_up_to_the_door
     g = np.full((40, 40), 255, dtype=np.uint8)
     g[20, 5:27] = 0
     g[20, 27:30] = 140
-    occ = g <= 90
-    ends = tuple(np.nonzero(wall_ends(occ)))
-    assert sorted(zip(*ends, strict=True)) == [(20, 5), (20, 26)]
-    cells, ahead = _wall_ends_and_directions(occ)
-    ext = extend_wall_ends(g, cells, ahead, free_threshold=180, max_cells=5)
+    occ = g <= P.occupied_threshold
+    cells, ahead = wall_ends_and_directions(occ)
+    assert sorted(zip(*cells, strict=True)) == [(20, 5), (20, 26)]
+    ext = extend_wall_ends(g, cells, ahead, free_threshold=P.free_threshold, max_cells=5)
     # continued exactly over the grey cells, not into the free door, not off the other end
     assert sorted(zip(*np.nonzero(ext), strict=True)) == [(20, 27), (20, 28), (20, 29)]
     # planning keeps its clearance from the true end: a free cell 0.1 m past it and 0.1 m to
     # the side is no longer traversable
-    trav = traversable_mask(g, 0.1, inflate_m=0.2)
+    trav = traversable_mask(g, 0.1, P)
     assert not trav[21, 29] and not trav[19, 30]
     assert trav[21, 33]  # 0.4 m past the true end: open
     # a wall ending in free space is not continued
     g2 = np.full((40, 40), 255, dtype=np.uint8)
     g2[20, 5:27] = 0
-    cells2, ahead2 = _wall_ends_and_directions(g2 <= 90)
-    assert not extend_wall_ends(g2, cells2, ahead2, 180, 5).any()
+    cells2, ahead2 = wall_ends_and_directions(g2 <= P.occupied_threshold)
+    assert not extend_wall_ends(g2, cells2, ahead2, P.free_threshold, 5).any()
 
 
 def test_that_within_is_the_distance_transform_thresholded() -> None:
@@ -463,20 +491,20 @@ def test_that_planning_on_the_known_window_gives_the_whole_maps_result() -> None
     wg = win.crop(g)
     # the same candidate cells, the same path, the same target
     np.testing.assert_array_equal(
-        win.crop(candidate_mask(g, CELL, uav)), candidate_mask(wg, CELL, win.to_window(uav))
+        win.crop(candidate_mask(g, CELL, uav, P)), candidate_mask(wg, CELL, win.to_window(uav), P)
     )
     outside = np.ones_like(g, dtype=bool)
     outside[win.r0 : win.r0 + win.side, win.c0 : win.c0 + win.side] = False
-    assert not candidate_mask(g, CELL, uav)[outside].any()
-    full = plan_path(g, uav, goal, CELL)
-    part = plan_path(wg, win.to_window(uav), win.to_window(goal), CELL)
+    assert not candidate_mask(g, CELL, uav, P)[outside].any()
+    full = plan_path(g, CELL, uav, goal, P)
+    part = plan_path(wg, CELL, win.to_window(uav), win.to_window(goal), P)
     assert full is not None and part is not None
     np.testing.assert_allclose(win.to_map(part), full, atol=1e-9)
     cov = np.zeros_like(g)
     cov[20:30, 60:70] = 5  # seen at step 5; the rest never
-    args = (7, win.to_window(uav), None, win.to_window(uav), 0.5, 0.4, 0.4)
-    t_full = choose_target(cov, g, CELL, 7, uav, None, uav, 0.5, 0.4, 0.4)
-    t_win = choose_target(win.crop(cov), wg, CELL, *args)
+    t_full = choose_target(cov, g, CELL, Vantage(7, uav, uav), P)
+    uav_w = win.to_window(uav)
+    t_win = choose_target(win.crop(cov), wg, CELL, Vantage(7, uav_w, uav_w), P)
     assert t_full is not None and t_win is not None
     assert win.cell_to_map(t_win) == t_full  # the exact cell centre
 
@@ -502,15 +530,15 @@ def test_that_the_explorer_remembers_a_wall_the_map_later_erases() -> None:
     g[40:50, 60] = OCC  # a jamb whose end cell (49, 60) grazing beams will erase
     ex = Explorer(SIZE, CELL)
     pose = np.array([*_xy(45, 50), 0.0])
-    ex.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    ex.step(TICK_S, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
     erased = g.copy()
     erased[49, 60] = 255
     for k in range(2, 12):  # past a map snapshot refresh
-        ex.step(0.1 * k, pose, np.full(4, 2.0), erased, np.zeros((0, 2)))
+        ex.step(TICK_S * k, pose, np.full(4, 2.0), erased, np.zeros((0, 2)))
     assert ex._walls_grid is not None
     assert ex._walls_grid[49, 60] == 0 and ex._walls_grid[45, 50] == 255
     ex_off = Explorer(SIZE, CELL, dataclasses.replace(ex.p, wall_guard_m=0.0, wall_release=0))
-    ex_off.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    ex_off.step(TICK_S, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
     assert ex_off._walls_grid is None
 
 
@@ -521,25 +549,16 @@ def test_that_a_remembered_jamb_end_greyed_out_of_the_map_is_still_planned_aroun
     g[40:50, 60] = OCC  # a jamb; beams grazing its line grey its last 0.5 m out of the map
     ex = Explorer(SIZE, CELL)
     pose = np.array([*_xy(56, 57), 0.0])
-    ex.step(0.1, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    ex.step(TICK_S, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
     greyed = g.copy()
     greyed[45:50, 60] = 190  # above free_threshold: the map now believes them free
     for k in range(2, 12):  # past a map snapshot refresh
-        ex.step(0.1 * k, pose, np.full(4, 2.0), greyed, np.zeros((0, 2)))
+        ex.step(TICK_S * k, pose, np.full(4, 2.0), greyed, np.zeros((0, 2)))
     end = np.array(_xy(49, 60))
     p = ex.p
 
     def clearance(grid: np.ndarray) -> float:
-        path = plan_path(
-            grid,
-            _xy(56, 57),
-            _xy(43, 63),
-            CELL,
-            free_threshold=p.free_threshold,
-            occupied_threshold=p.occupied_threshold,
-            inflate_m=p.inflate_m,
-            simplify=False,
-        )
+        path = plan_path(grid, CELL, _xy(56, 57), _xy(43, 63), p, simplify=False)
         assert path is not None
         return float(np.hypot(*(path - end).T).min())
 
@@ -550,11 +569,11 @@ def test_that_a_remembered_jamb_end_greyed_out_of_the_map_is_still_planned_aroun
     cleared = g.copy()
     cleared[45:50, 60] = 249
     for k in range(12, 22):
-        ex.step(0.1 * k, pose, np.full(4, 2.0), cleared, np.zeros((0, 2)))
+        ex.step(TICK_S * k, pose, np.full(4, 2.0), cleared, np.zeros((0, 2)))
     assert ex._plan_grid is not None and ex._plan_grid[49, 60] == 249
     off = Explorer(SIZE, CELL, dataclasses.replace(p, wall_release=0))
     for k in range(1, 12):
-        off.step(0.1 * k, pose, np.full(4, 2.0), g if k == 1 else greyed, np.zeros((0, 2)))
+        off.step(TICK_S * k, pose, np.full(4, 2.0), g if k == 1 else greyed, np.zeros((0, 2)))
     assert off._plan_grid is not None and clearance(off._plan_grid) < 0.15
 
 
@@ -570,14 +589,14 @@ def test_that_frontier_cells_are_at_the_door_not_along_walls_or_at_stray_cells()
     g[40, 40] = UNKNOWN  # a stray unswept cell inside the room
     g[60, 69] = 140  # a wall cell half erased: one unexplored cell against the wall
     uav = _xy(50, 50)
-    cand = candidate_mask(g, CELL, uav)
-    front = frontier_mask(g, cand)
+    cand = candidate_mask(g, CELL, uav, P)
+    front = frontier_mask(g, cand, P)
     rows, cols = np.nonzero(front)
     assert front.any()
     assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
     assert not front[38:43, 38:43].any() and not front[57:63, 66:70].any()
     closed = _box_room()
-    assert not frontier_mask(closed, candidate_mask(closed, CELL, uav)).any()
+    assert not frontier_mask(closed, candidate_mask(closed, CELL, uav, P), P).any()
 
 
 def test_that_a_fully_seen_room_sends_the_explorer_to_its_door() -> None:
@@ -595,7 +614,7 @@ def test_that_a_fully_seen_room_sends_the_explorer_to_its_door() -> None:
     first = ex.target
     at_door = np.array([first[0] - 0.5, first[1], 0.0])
     for k in range(1, 1 + 5):  # the target is checked with each map snapshot (5 ticks)
-        ex.step(60.0 + 0.1 * k, at_door, np.full(4, 2.0), g, np.zeros((0, 2)))
+        ex.step(60.0 + TICK_S * k, at_door, np.full(4, 2.0), g, np.zeros((0, 2)))
     assert ex._frontier_done[_cell(*first)]
     assert ex.target != first
     # with a never-seen candidate left, the paper's rule chooses as before
@@ -624,7 +643,7 @@ def _held_in_place(right_of_way: bool) -> tuple[Any, tuple[float, float], float,
     pose = np.array([*_xy(50, 30), 0.0])
     other = np.array([[pose[0] + 1.0, pose[1]]])
     first = None
-    dt = 0.1
+    dt = TICK_S
     east = -math.inf
     for k in range(150):
         t = 160.0 + dt * k
@@ -670,13 +689,13 @@ def _scan_turns_along_a_corridor(scan_distance_m: float) -> list[float]:
     starts: list[float] = []
     turning = False
     for k in range(450):
-        vx, vy, wz = ex.step(160.0 + 0.1 * k, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+        vx, vy, wz = ex.step(160.0 + TICK_S * k, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
         now = math.hypot(vx, vy) < 0.1 and wz == p.scan_turn_rate_rad_s
         if now and not turning:
             starts.append(float(pose[0]))
         turning = now
         c, s = math.cos(pose[2]), math.sin(pose[2])
-        pose = pose + 0.1 * np.array([c * vx - s * vy, s * vx + c * vy, wz])
+        pose = pose + TICK_S * np.array([c * vx - s * vy, s * vx + c * vy, wz])
     assert pose[0] > _xy(50, 70)[0]  # it got there
     assert starts and starts[0] < _xy(50, 19)[0]  # the turn at the start
     return starts[1:]

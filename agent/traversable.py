@@ -1,0 +1,297 @@
+"""Where the planner lets the UAV fly on a SLAM map: the traversable set and its clearances.
+
+Grids are the SLAM map's ``uint8`` ``grid[row, col]`` (0 occupied, 255 free, 127 unknown) in
+the centred cell convention of `protocol.geometry.MapFrame`; points are (x, y) [m] in the
+agent's map frame. The thresholds and margins are those of `agent.params.ExplorationParams`.
+
+The UAV flies in the *traversable* set: cells the map believes free (value ≥
+``free_threshold``) farther than ``inflate_m`` from any cell it believes occupied (value ≤
+``occupied_threshold``). A thin wall seen edge-on (a door jamb) maps badly — four beams
+seldom meet its end, so its last decimetres map grey or even free — and gets two extra
+margins: a mapped wall is continued through non-free cells beyond its end
+(`extend_wall_ends`) and its ends keep ``END_EXTRA_M`` more clearance; and the traversable
+cells near a *thin* line of grey cells form a soft clearance (`near_grey`) that paths and
+sight lines avoid where they can.
+
+The planners evaluate these masks on one map snapshot several times a tick: the results are
+memoised on the map's bytes (`memo_get`, `memo_put`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.params import ExplorationParams
+from protocol.geometry import MapFrame, axis_centre
+
+BoolGrid = NDArray[np.bool_]
+U8Grid = NDArray[np.uint8]
+FloatArray = NDArray[np.float64]
+XY = Sequence[float] | FloatArray
+
+#: extra inflation [m] around the ends of mapped walls (`wall_ends_and_directions`): the
+#: door jambs, where the contacts happened without it
+END_EXTRA_M = 0.05
+
+#: cells a mapped wall is continued beyond its end through cells the map does not believe
+#: free (`extend_wall_ends`): a jamb's true end, which maps short
+END_EXTEND_CELLS = 3
+
+#: a grey cell counts as thin with at most this many grey cells in its 3 × 3 square (itself
+#: included): a line one cell wide, or its end
+THIN_GREY_MAX = 3
+
+
+# --------------------------------------------------------------------------- memo
+
+_TRAV_CACHE: dict[tuple[object, ...], BoolGrid] = {}
+_MEMO: dict[tuple[object, ...], object] = {}
+_MEMO_SIZE = 16
+
+
+def grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
+    """A key for memoising on a map's content (bytes hash and shape)."""
+    return (hash(grid.tobytes()), grid.shape, grid.dtype.str)
+
+
+def memo_get(key: tuple[object, ...]) -> object | None:
+    """A result `memo_put` kept under ``key``, or ``None``."""
+    return _MEMO.get(key)
+
+
+def memo_put(key: tuple[object, ...], value: object) -> None:
+    """Keep the last ``_MEMO_SIZE`` results (planners reuse one map snapshot for a tick)."""
+    if len(_MEMO) >= _MEMO_SIZE:
+        _MEMO.pop(next(iter(_MEMO)))
+    _MEMO[key] = value
+
+
+# --------------------------------------------------------------------------- traversable
+
+
+def traversable_mask(grid: U8Grid, cell_m: float, p: ExplorationParams) -> BoolGrid:
+    """Cells believed free and farther than ``p.inflate_m`` [m] from any believed-occupied
+    cell (centre to centre), with the wall-end margins of the module docstring.
+
+    The result is memoised on the map's bytes and is read-only.
+    """
+    ft, ot, inflate = p.free_threshold, p.occupied_threshold, p.inflate_m
+    key = (hash(grid.tobytes()), grid.shape, cell_m, ft, ot, inflate)
+    hit = _TRAV_CACHE.get(key)
+    if hit is not None:
+        return hit
+    trav = _traversable(grid, cell_m, ft, ot, inflate)
+    trav.setflags(write=False)
+    if len(_TRAV_CACHE) >= 8:
+        _TRAV_CACHE.pop(next(iter(_TRAV_CACHE)))
+    _TRAV_CACHE[key] = trav
+    return trav
+
+
+def _traversable(
+    grid: U8Grid, cell_m: float, free_threshold: int, occupied_threshold: int, inflate_m: float
+) -> BoolGrid:
+    free = grid >= free_threshold
+    occ = grid <= occupied_threshold
+    if not occ.any():
+        return free
+    ends, ahead = wall_ends_and_directions(occ)
+    if END_EXTEND_CELLS > 0 and len(ends[0]):
+        occ = occ | extend_wall_ends(grid, ends, ahead, free_threshold, END_EXTEND_CELLS)
+    trav: BoolGrid = free & ~within(occ, inflate_m + 1e-9, cell_m)
+    if END_EXTRA_M > 0.0 and len(ends[0]):
+        end_mask = np.zeros_like(occ)
+        end_mask[ends] = True
+        trav &= ~within(end_mask, inflate_m + END_EXTRA_M + 1e-9, cell_m)
+    return trav
+
+
+def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
+    """Cells whose centre lies within ``radius_m`` [m] of the centre of a ``mask`` cell.
+
+    The same cells as ``distance_transform_edt(~mask) * cell_m <= radius_m`` (an offset
+    (dr, dc) counts when ``sqrt(dr² + dc²) · cell_m <= radius_m``, the transform's own
+    arithmetic), by dilation with that disk: one shifted OR per row run of the disk, a few
+    microseconds each, instead of a whole transform when only a threshold is wanted.
+    """
+    reach = max(int(radius_m / cell_m) + 1, 0)
+    rows, cols = mask.shape
+    padded = pad(np.asarray(mask, dtype=bool), reach)
+    half = _disk_rows(radius_m, cell_m, reach)
+    # horizontal dilations by 0 … max half-width, built up one shift at a time
+    wide = [padded]
+    for w in range(1, max(half.values(), default=0) + 1):
+        cur = wide[-1].copy()
+        cur[:, w:] |= padded[:, :-w]
+        cur[:, :-w] |= padded[:, w:]
+        wide.append(cur)
+    out: BoolGrid = np.zeros(mask.shape, dtype=bool)
+    for dr, w in half.items():
+        out |= wide[w][reach - dr : reach - dr + rows, reach : reach + cols]
+    return out
+
+
+def _disk_rows(radius_m: float, cell_m: float, reach: int) -> dict[int, int]:
+    """The rows of `within`'s disk: half-width w(dr) = the largest dc with the offset inside."""
+    key = (radius_m, cell_m, reach)
+    half = _DISK_ROWS.get(key)
+    if half is None:
+        half = {}
+        for dr in range(-reach, reach + 1):
+            ws = [
+                dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m
+            ]
+            if ws:
+                half[dr] = max(ws)
+        if len(_DISK_ROWS) >= 64:
+            _DISK_ROWS.clear()
+        _DISK_ROWS[key] = half
+    return half
+
+
+_DISK_ROWS: dict[tuple[float, float, int], dict[int, int]] = {}
+
+
+def pad(mask: BoolGrid, n: int) -> BoolGrid:
+    """``np.pad(mask, n)`` (a border of ``n`` False cells), without np.pad's overhead."""
+    out: BoolGrid = np.zeros((mask.shape[0] + 2 * n, mask.shape[1] + 2 * n), dtype=mask.dtype)
+    out[n : n + mask.shape[0], n : n + mask.shape[1]] = mask
+    return out
+
+
+def box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
+    """For every cell, how many ``mask`` cells lie in the (2·radius + 1)² square around it
+    (outside the grid counts as not set): one summed-area table, four lookups a cell."""
+    n = 2 * radius + 1
+    table = np.zeros((mask.shape[0] + n, mask.shape[1] + n), dtype=np.int32)
+    table[1:, 1:] = pad(mask, radius).astype(np.int32).cumsum(0).cumsum(1)
+    out: NDArray[np.int32] = table[n:, n:] - table[:-n, n:] - table[n:, :-n] + table[:-n, :-n]
+    return out
+
+
+# --------------------------------------------------------------------------- wall ends
+
+
+def wall_ends_and_directions(
+    occ: BoolGrid, radius: int = 3
+) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
+    """The occupied cells at the end of a mapped wall, as ``(rows, cols)``, and per end the
+    unit ``(drow, dcol)`` pointing away from the wall's body.
+
+    An end is an occupied cell whose occupied neighbours within ``radius`` cells lie mostly
+    to one side: their centroid is more than a cell away; the direction runs from that
+    centroid through the end.
+    """
+    # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
+    dr, dc = _disk_offsets(radius)
+    rows, cols = np.nonzero(occ)
+    padded = pad(occ, radius)
+    win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
+    cnt = win.sum(axis=1)
+    vec = np.stack([win @ dr, win @ dc], axis=1) / cnt[:, None]  # the centroid; cnt >= 1
+    off = np.hypot(vec[:, 0], vec[:, 1])
+    end = (cnt >= 3) & (off > 1.0)
+    ahead: FloatArray = -vec[end] / off[end, None]
+    return (rows[end], cols[end]), ahead
+
+
+def _disk_offsets(radius: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The ``(drow, dcol)`` offsets of the cells within ``radius`` cells (row-major order)."""
+    hit = _DISKS.get(radius)
+    if hit is None:
+        r = np.arange(-radius, radius + 1)
+        dr, dc = np.meshgrid(r, r, indexing="ij")
+        disk = dr * dr + dc * dc <= radius * radius
+        hit = (dr[disk], dc[disk])
+        for a in hit:
+            a.setflags(write=False)  # shared by every call
+        _DISKS[radius] = hit
+    return hit
+
+
+_DISKS: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+
+
+def extend_wall_ends(
+    grid: U8Grid,
+    ends: tuple[NDArray[np.intp], NDArray[np.intp]],
+    ahead: FloatArray,
+    free_threshold: int,
+    max_cells: int,
+) -> BoolGrid:
+    """Cells continuing each wall end straight ahead, up to ``max_cells``, while the map does
+    not believe them free (below ``free_threshold``): a wall seen edge-on (a door jamb) maps
+    short, its last decimetres grey, and the path through the door otherwise grazes its
+    true end. A continuation stops at the first free cell (the door itself) or the map's
+    edge. ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
+    """
+    out: BoolGrid = np.zeros(grid.shape, dtype=bool)
+    rows, cols = ends
+    going = np.ones(len(rows), dtype=bool)
+    for k in range(1, max_cells + 1):
+        r = np.rint(rows + k * ahead[:, 0]).astype(np.intp)
+        c = np.rint(cols + k * ahead[:, 1]).astype(np.intp)
+        inside = (r >= 0) & (r < grid.shape[0]) & (c >= 0) & (c < grid.shape[1])
+        going &= inside
+        going[going] &= grid[r[going], c[going]] < free_threshold
+        if not going.any():
+            break
+        out[r[going], c[going]] = True
+    return out
+
+
+# --------------------------------------------------------------------------- grey lines
+
+
+def near_grey(grid: U8Grid, trav: BoolGrid, cell_m: float, p: ExplorationParams) -> BoolGrid:
+    """Traversable cells within ``p.grey_clear_m`` [m] (centre to centre) of a *thin* grey
+    cell: one the map holds neither free nor occupied with at most ``THIN_GREY_MAX`` grey
+    cells in its 3 × 3 square.
+
+    That is what a thin wall seen edge-on leaves: no beam meets a door jamb's end head-on,
+    and beams grazing its line brighten its cells to grey. A wide grey area (the unknown
+    space beyond a frontier) is left out: a clearance from it would narrow every frontier
+    and door. Cells outside the grid count as not grey, so a wide grey area cut to one row
+    by a window's edge counts as thin there. The band around the thin grey cells is memoised
+    on the map (``trav`` is applied afresh: it depends on the inflation).
+    """
+    clear_m = p.grey_clear_m
+    if clear_m <= 0.0:
+        return np.zeros_like(trav)
+    ft, ot = p.free_threshold, p.occupied_threshold
+    key = ("grey", grid_key(grid), cell_m, clear_m, ft, ot, THIN_GREY_MAX)
+    band = memo_get(key)
+    if not isinstance(band, np.ndarray):
+        grey = (grid > ot) & (grid < ft)
+        grey &= box_count(grey, 1) <= THIN_GREY_MAX
+        band = within(grey, clear_m + 1e-9, cell_m)
+        band.setflags(write=False)
+        memo_put(key, band)
+    out: BoolGrid = trav & band
+    return out
+
+
+# --------------------------------------------------------------------------- snapping
+
+
+def snap_to_mask(mask: BoolGrid, xy: XY, cell_m: float, snap_m: float) -> tuple[int, int] | None:
+    """The (row, col) of the ``mask`` cell nearest ``xy`` [m], if within ``snap_m`` [m]."""
+    frame = MapFrame(mask.shape[0], cell_m)
+    r, c = frame.cell_of(float(xy[0]), float(xy[1]))
+    if frame.contains(r, c) and mask[r, c]:
+        return r, c
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return None
+    px, py = axis_centre(frame, cols), axis_centre(frame, rows)
+    # rounded to a nanometre: equidistant cells tie exactly, and the first in row-major order
+    # wins whatever the float noise of the query point (the same cell in any window)
+    d = np.round(np.hypot(px - float(xy[0]), py - float(xy[1])), 9)
+    i = int(np.argmin(d))
+    if d[i] > snap_m:
+        return None
+    return int(rows[i]), int(cols[i])
