@@ -14,7 +14,6 @@ has been seen (`Explorer._frontier`); re-plan the path every second; steer.
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,7 +37,6 @@ HELD_S = 5.0  # no progress this long [s] beside a neighbour with the right of w
 HELD_MOVE_M = 0.1  # progress: moved this far [m]
 GIVE_WAY_S = 10.0  # then targets beyond that neighbour are left alone this long [s]
 GIVE_WAY_HALF_ANGLE = math.radians(60.0)  # "beyond": within this angle of its direction
-TRACK_MAX = 400  # ticks of heading history kept for the scan turn on the way
 
 
 class Explorer:
@@ -55,11 +53,6 @@ class Explorer:
         self._path: NDArray[np.float64] | None = None
         self._planned_at = -math.inf
         self._scan_at: float | None = None
-        self._flown_m = 0.0  # flown in all [m]
-        self._heading_u = 0.0  # heading, unwrapped [rad]
-        # (flown [m], unwrapped heading [rad]) over the last scan_distance_m flown
-        self._track: deque[tuple[float, float]] = deque(maxlen=TRACK_MAX)
-        self._last_pose: tuple[float, float, float] | None = None
         self._exclude = np.zeros((size, size), dtype=bool)
         self._frontier_done = np.zeros((size, size), dtype=bool)
         self._at_frontier = False  # the current target was chosen among frontier cells
@@ -144,8 +137,7 @@ class Explorer:
             return 0.0, 0.0, 0.5 * self.p.s_theta
         # 4. the path to it, re-planned every PLAN_EVERY_S, and the point to steer at
         steer = self._steer(t_s, pose_w, win)
-        # 5. the law, the scan turns and avoidance
-        self._scan_on_the_way(t_s, pose)
+        # 5. the law, the scan turn and avoidance
         since_scan = math.inf if self._scan_at is None else t_s - self._scan_at
         around = Surroundings(beams_m, others_xy, self.cell_m, plan, self._walls_grid)
         cmd = exploration_setpoint(pose, steer, since_scan, around, self.p)
@@ -206,29 +198,6 @@ class Explorer:
         sx, sy = win.to_map(steer_w)
         return float(sx), float(sy)
 
-    def _scan_on_the_way(self, t_s: float, pose: NDArray[np.float64]) -> None:
-        """A scan turn on the way when the heading has swept less than ``scan_turn_rad`` over
-        the last ``scan_distance_m`` flown (and no scan turn began within it): flying
-        straight, SLAM follows the flow deck (see `agent.slam.FourBeamSlam`, ROTATION)."""
-        p = self.p
-        now = (float(pose[0]), float(pose[1]), float(pose[2]))
-        last, self._last_pose = self._last_pose, now
-        if p.scan_distance_m <= 0.0 or last is None:
-            return
-        self._flown_m += math.hypot(now[0] - last[0], now[1] - last[1])
-        self._heading_u += math.remainder(now[2] - last[2], 2.0 * math.pi)
-        d, h, track = self._flown_m, self._heading_u, self._track
-        track.append((d, h))
-        while len(track) > 1 and d - track[1][0] >= p.scan_distance_m:
-            track.popleft()
-        if d - track[0][0] < p.scan_distance_m:
-            return
-        headings = [a for _, a in track]
-        if max(headings) - min(headings) < p.scan_turn_rad:
-            self._scan_at = t_s
-            track.clear()
-            track.append((d, h))
-
     def _window(self, refresh: bool, uav_xy: tuple[float, float]) -> Window:
         """The known part of the plan snapshot (`agent.window`), re-cut with each snapshot or
         when the UAV nears its edge; planning on it gives the whole map's result."""
@@ -251,7 +220,7 @@ class Explorer:
         Such a cell is never stamped seen, so it stays the stalest and nearest and would be
         chosen again and again, the UAV facing the wall until the timeout: a cell behind a
         door jamb, counted reachable because the free space on both sides joins through the
-        door (two_rooms with 10 cm walls, seed 1: one UAV held for 130 s)."""
+        door."""
         p = self.p
         if self.target is None or not p.occlude_footprint:
             return False
@@ -292,9 +261,9 @@ class Explorer:
 
         Two UAVs bound for each other's side of a door (or of a narrow passage) meet in it;
         the inter-agent push and the laws' pull balance, and both hover face to face, each
-        waiting for the other, until a camera point's timeout (25 s: two_rooms seed 8, where
-        the waiting UAV's SLAM, turning no more, drifted 4 -> 19 cm meanwhile). The swirl
-        cannot turn them round each other between walls."""
+        waiting for the other, until a camera point's timeout, while the SLAM of the waiting
+        UAV, turning no more, drifts. The swirl cannot turn them round each other between
+        walls."""
         p = self.p
         xy = (float(pose[0]), float(pose[1]))
         near = None
@@ -363,8 +332,8 @@ class Explorer:
 
         The paper's staleness alone keeps a UAV re-covering the room it has mapped: beyond a
         door its map stays unknown, so nothing there is a candidate, and the beams sweep
-        through the door too seldom to map it (two_rooms, seed 32: room one seen by 60 s,
-        the door found at 100 s). Facing a frontier, the front beam maps what lies beyond.
+        through the door too seldom to map it. Facing a frontier, the front beam maps what
+        lies beyond.
         """
         p = self.p
         cand = tg.candidate_mask(self._win_grid, self.cell_m, win.to_window(uav_xy), p)
@@ -415,10 +384,8 @@ class Explorer:
 
     def state_bytes(self) -> int:
         """Bytes on the UAV: the coverage map, excluded, bumped, remembered-wall,
-        looked-at-frontier and given-way cells (bits), target state, and the heading track of
-        the scan turn on the way (float32 pairs, when on)."""
-        track = TRACK_MAX * 8 if self.p.scan_distance_m > 0.0 else 0
-        return int(self.coverage.nbytes + 5 * (self._exclude.size // 8) + 64 + track)
+        looked-at-frontier and given-way cells (bits), and target state."""
+        return int(self.coverage.nbytes + 5 * (self._exclude.size // 8) + 64)
 
 
 def _one_cell(size: int, row: int, col: int) -> NDArray[np.bool_]:

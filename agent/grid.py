@@ -17,9 +17,9 @@ The planner's two graph algorithms (`agent.target`), on ``[row, col]`` masks:
   cell (≥ 1: the rule holds) and stops once a goal is settled. `descend` walks back from a
   goal along the neighbours its length came through.
 
-The agent used SciPy's ``ndimage.label`` and ``csgraph.dijkstra`` for these; the results
-are the same (the tests compare them), and an agent process no longer imports SciPy, which
-was 36 MB of its ~65 MB resident memory. No I/O; all functions are pure.
+The results are those of SciPy's ``ndimage.label`` and ``csgraph.dijkstra`` (the tests
+compare them), without the memory SciPy would add to every agent process. No I/O; all
+functions are pure.
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def _neighbours(pad: BoolGrid) -> NDArray[np.intp]:
     """``(8, cells)``: the flat index the step `STEPS`[k] leads to from each cell of the
     padded mask, or 0 (a border cell, never in the mask) where the step leaves the mask or
     is a diagonal cutting past a cell off it. 64 bytes a cell while a search runs (a 100²
-    map 0.7 MB, a 1024² one 67 MB; int32 was measured: the gathers ran ~40 % slower)."""
+    map 0.7 MB, a 1024² one 67 MB); ``intp`` indices keep the gathers fast."""
     rows, cols = pad.shape[0] - 2, pad.shape[1] - 2
     inner = pad[1:-1, 1:-1]
     index = np.arange(pad.size).reshape(pad.shape)
@@ -135,6 +135,7 @@ def path_lengths(
     the search ends once it is settled. Every cell shorter than it then holds its length,
     the others an upper bound or ``inf``; `descend` from it walks the same cells.
     """
+    # 1. the mask padded by a border of blocked cells, its steps, start and goal as flat indices
     m = np.asarray(mask, dtype=bool)
     rows, cols = m.shape
     r0, c0 = start
@@ -155,13 +156,8 @@ def path_lengths(
     if stop_at is not None and 0 <= stop_at[0] < rows and 0 <= stop_at[1] < cols:
         goal = (stop_at[0] + 1) * (cols + 2) + stop_at[1] + 1
     step = _LENGTHS[:, None]
-    cost: FloatArray | None = None
-    if weights is not None:
-        w = np.asarray(weights, dtype=np.float64)
-        if w.shape != m.shape or not bool((w >= 1.0).all()):
-            raise ValueError("weights must match the mask's shape and be at least 1")
-        cost = np.ones(pad.size)
-        cost.reshape(rows + 2, cols + 2)[1:-1, 1:-1] = w
+    cost = None if weights is None else _padded_cost(weights, m.shape)
+    # 2. settle a wavefront at a time; its cells relax their neighbours, the new ones open
     while frontier.size:
         d = dist[frontier]
         final = d < d.min() + (1.0 - 1e-9)  # below the least open length + the shortest step
@@ -181,6 +177,17 @@ def path_lengths(
         is_open[fresh] = True
         frontier = np.concatenate([frontier, fresh])
     out: FloatArray = dist.reshape(rows + 2, cols + 2)[1:-1, 1:-1].copy()
+    return out
+
+
+def _padded_cost(weights: FloatArray, shape: tuple[int, int]) -> FloatArray:
+    """The flat cost of entering each cell of the padded mask (1 on the border)."""
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != shape or not bool((w >= 1.0).all()):
+        raise ValueError("weights must match the mask's shape and be at least 1")
+    cost = np.ones((shape[0] + 2, shape[1] + 2))
+    cost[1:-1, 1:-1] = w
+    out: FloatArray = cost.reshape(-1)
     return out
 
 

@@ -3,8 +3,9 @@
 `ExplorationParams` is a frozen dataclass; each field carries its paper symbol, unit and
 meaning as ``dataclasses.field`` metadata, and `params_table_markdown` renders the README
 table of defaults from that metadata (so the table cannot drift from the code). The
-algorithm modules (`agent.coverage`, `agent.target`, `agent.control`) never see this object:
-the agent's process shell unpacks it into keyword arguments.
+exploration modules (`agent.coverage`, `agent.traversable`, `agent.target`, `agent.path`,
+`agent.control`, `agent.avoidance`) take it whole and read the fields they need: each
+default is stated here only.
 
 Frames: lengths in metres in the agent's SLAM map frame, angles in radians (CCW), times in
 seconds of mission time.
@@ -96,12 +97,6 @@ class ExplorationParams:
     scan_interval_s: float = _p(
         20.0, "—", "s", "a new target starts a scan turn if the last began this long ago"
     )
-    scan_distance_m: float = _p(
-        0.0,
-        "—",
-        "m",
-        "a scan turn on the way after this far flown, heading within scan_turn_rad (0: off)",
-    )
     # --- collision avoidance (paper, section "Collision avoidance") ---
     lrf_threshold_m: float = _p(0.35, "—", "m", "move away from an LRF return closer than this")
     lrf_gain: float = _p(1.5, "—", "1/s", "LRF push speed per metre of intrusion")
@@ -118,7 +113,7 @@ class ExplorationParams:
         0.15,
         "—",
         "m",
-        "a remembered wall closer than this acts as a beam (0: off; see agent.control)",
+        "a remembered wall closer than this acts as a beam (0: off; see agent.avoidance)",
     )
     agent_radius_m: float = _p(0.8, "—", "m", "inter-agent potential field radius")
     agent_gain: float = _p(1.0, "—", "1/s", "inter-agent push speed per metre of intrusion")

@@ -672,25 +672,24 @@ def test_that_a_uav_with_the_right_of_way_keeps_its_target_when_held() -> None:
     assert end > east - 0.05  # still in the corridor, waiting
 
 
-def _scan_turns_along_a_corridor(scan_distance_m: float) -> list[float]:
-    """Where along a 6 m corridor (x [m]) an explorer flying east in closed loop for 45 s
-    began an in-place turn at the scan rate, after its first one at the start."""
+def test_that_only_a_new_target_starts_a_scan_turn_at_most_once_per_interval() -> None:
+    # an explorer flying east along a 6 m corridor in closed loop for 45 s turns in place at
+    # the scan rate at its first target, then only at a later one, scan_interval_s after
     from agent.explorer import Explorer
-    from agent.params import ExplorationParams
 
     g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
     g[45:55, 15:85] = OCC
     g[46:54, 16:84] = FREE
-    p = dataclasses.replace(ExplorationParams(), scan_distance_m=scan_distance_m)
-    ex = Explorer(SIZE, CELL, p)
+    ex = Explorer(SIZE, CELL)
     ex.coverage[:] = 150
     ex.coverage[46:54, 78:84] = 1  # the east end: stalest by far
-    pose = np.array([*_xy(50, 18), 0.0])
+    x0 = _xy(50, 18)[0]
+    pose = np.array([x0, _xy(50, 18)[1], 0.0])
     starts: list[float] = []
     turning = False
     for k in range(450):
         vx, vy, wz = ex.step(160.0 + TICK_S * k, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
-        now = math.hypot(vx, vy) < 0.1 and wz == p.scan_turn_rate_rad_s
+        now = math.hypot(vx, vy) < 0.1 and wz == P.scan_turn_rate_rad_s
         if now and not turning:
             starts.append(float(pose[0]))
         turning = now
@@ -698,15 +697,6 @@ def _scan_turns_along_a_corridor(scan_distance_m: float) -> list[float]:
         pose = pose + TICK_S * np.array([c * vx - s * vy, s * vx + c * vy, wz])
     assert pose[0] > _xy(50, 70)[0]  # it got there
     assert starts and starts[0] < _xy(50, 19)[0]  # the turn at the start
-    return starts[1:]
-
-
-def test_that_a_long_straight_flight_is_broken_by_scan_turns_every_scan_distance() -> None:
-    x0 = _xy(50, 18)[0]
-    turns = _scan_turns_along_a_corridor(1.5)
-    assert len(turns) >= 2
-    gaps = np.diff([x0, *turns])
-    assert np.all(gaps >= 1.4) and np.all(gaps <= 1.9)  # flown between turns, with the turn's drift
-    # off: only a new target starts one, once per scan_interval_s (20 s)
-    off = _scan_turns_along_a_corridor(0.0)
-    assert len(off) <= 1 and all(x > x0 + 4.5 for x in off)
+    assert P.scan_interval_s == 20.0
+    later = starts[1:]
+    assert len(later) <= 1 and all(x > x0 + 4.5 for x in later)
