@@ -1,6 +1,6 @@
 """Connected components and shortest path lengths on a bool grid, in numpy.
 
-The planner's two graph algorithms (`agent.target`), on ``[row, col]`` masks:
+The planner's two graph algorithms (`agent.target`, `agent.path`), on ``[row, col]`` masks:
 
 - `label`: the 4- or 8-connected components of a mask, numbered 1, 2, … in the raster order
   of their first cell (the numbering of ``scipy.ndimage.label``). It works on row runs, not

@@ -1,9 +1,9 @@
 """The known part of a map: a square window that holds every cell the map has seen.
 
 A SLAM map starts unknown (127) everywhere except around the UAV, and in a large world most
-of it stays unknown for long. Planning (`agent.target`) only ever uses known cells: the
-traversable and candidate sets are free cells, the obstacles occupied ones, and unknown
-cells block. So planning on the window that holds every known cell gives the same result as
+of it stays unknown for long. Planning (`agent.target`, `agent.path`) only ever uses known
+cells: the traversable and candidate sets are free cells, the obstacles occupied ones, and
+unknown cells block. So planning on the window that holds every known cell gives the same result as
 planning on the whole map, for a fraction of the cost of its distance transforms, labelling
 and shortest paths (the cost grows with the cells planned on).
 
