@@ -193,4 +193,17 @@ def apply_points_f(pose: tuple[float, float, float], points: FloatArray) -> Floa
     out = np.empty_like(points, dtype=np.float64)
     out[:, 0] = pose[0] + c * points[:, 0] - s * points[:, 1]
     out[:, 1] = pose[1] + s * points[:, 0] + c * points[:, 1]
+
+
+def axis_index(frame: MapFrame, v: ArrayLike) -> FloatArray:
+    """``floor(v / cell_m + size / 2)`` element-wise, as floats: the row of each y or the
+    column of each x [m] in ``frame``, for arrays of any shape (non-finite values stay so)."""
+    out: FloatArray = np.floor(np.asarray(v, dtype=np.float64) / frame.cell_m + frame.size / 2)
+    return out
+
+
+def axis_centre(frame: MapFrame, index: ArrayLike) -> FloatArray:
+    """``(index − size/2 + ½)·cell_m`` element-wise: the centre [m] of each row (its y) or
+    column (its x) of ``frame``, for index arrays of any shape."""
+    out: FloatArray = (np.asarray(index, dtype=np.float64) - frame.size / 2 + 0.5) * frame.cell_m
     return out
