@@ -193,6 +193,7 @@ def apply_points_f(pose: tuple[float, float, float], points: FloatArray) -> Floa
     out = np.empty_like(points, dtype=np.float64)
     out[:, 0] = pose[0] + c * points[:, 0] - s * points[:, 1]
     out[:, 1] = pose[1] + s * points[:, 0] + c * points[:, 1]
+    return out
 
 
 def axis_index(frame: MapFrame, v: ArrayLike) -> FloatArray:
