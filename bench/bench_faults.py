@@ -1,4 +1,4 @@
-"""Faults benchmark: the issue's targets, each a real mission through the CLI.
+"""Faults benchmark: the mission under each kind of fault, each a real mission through the CLI.
 
 * 30 % random loss: coverage against the loss-free run's, ICP pair errors;
 * kill one of three agents at 60 s with a 5 s freeze of another and burst loss: coverage at

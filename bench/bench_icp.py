@@ -27,7 +27,7 @@ from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = Path(__file__).resolve().parents[1] / "tests" / "data"
 SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, 0.35, 48
 TRANS_TOL_M, ROT_TOL_RAD = 0.10, np.deg2rad(2.0)  # the mission's per-pair bound
 

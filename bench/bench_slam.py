@@ -12,7 +12,7 @@ from agent.slam import FourBeamSlam
 from deploy.slam_log import read_log, slam_log
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = ROOT.parent / "shared" / "data"
+DATA = ROOT / "tests" / "data"
 
 
 def run() -> dict[str, float]:

@@ -1,13 +1,18 @@
 """``make bench``: run every benchmark and write ``bench/results.json``.
 
-Each benchmark module has ``run() -> dict[str, float]``; the mission benchmark runs the real
-CLI (start-up included) and reads the summary it writes.
+Each benchmark module has ``run() -> dict[str, float]``; the mission benchmarks run the real
+CLI (start-up included) and read the summaries it writes. ``results.json`` also records the
+machine (CPU model, cores, OS, Python), which ``bench.render`` states beside every table.
+``--only NAME ...`` runs some of the parts (module names such as ``bench.substrate``, or
+``missions``) and keeps the other parts of an existing ``results.json``.
 """
 
 from __future__ import annotations
 
+import argparse
 import importlib
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -100,31 +105,44 @@ def mission(
     }
 
 
-def main() -> int:
-    results: dict[str, Any] = {
-        "machine": {
-            "python": platform.python_version(),
-            "cpus": __import__("os").cpu_count(),
-            "platform": platform.platform(),
-        },
-        "when": time.strftime("%Y-%m-%dT%H:%M:%S"),
+def _field(path: str, keys: tuple[str, ...], sep: str) -> str | None:
+    """The value of the first ``KEY<sep>value`` line of ``path`` whose key is one of
+    ``keys`` (quotes stripped), or None."""
+    try:
+        lines = Path(path).read_text().splitlines()
+    except OSError:
+        return None
+    for line in lines:
+        key, found, value = line.partition(sep)
+        if found and key.strip() in keys:
+            return value.strip().strip('"')
+    return None
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on: CPU model, cores, OS, kernel, Python."""
+    cpu = _field("/proc/cpuinfo", ("model name", "Model", "Hardware"), ":")
+    return {
+        "cpu": cpu or platform.processor() or platform.machine(),
+        "arch": platform.machine(),
+        "cpus": os.cpu_count(),
+        "os": _field("/etc/os-release", ("PRETTY_NAME",), "=") or platform.system(),
+        "kernel": platform.release(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
     }
-    for name in MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ImportError:
-            continue
-        t0 = time.monotonic()
-        print(f"bench: {name} ...", file=sys.stderr, flush=True)
-        results[name.split(".")[-1]] = module.run()
-        print(f"bench: {name} done in {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+
+
+def missions() -> dict[str, Any]:
+    """The mission benchmarks: the paper's, its variants and the other plans."""
+    results: dict[str, Any] = {}
     print(
         "bench: paper mission (3 agents, two_rooms, 180 s, lockstep) ...",
         file=sys.stderr,
         flush=True,
     )
     results["mission_two_rooms_3_agents_180s"] = mission(seeds=tuple(range(10)))
-    # the regime the SLAM issue names: the flow deck alone off by 25 cm and more
+    # the flow deck alone 25 cm off and more: where the SLAM has to do better than it
     print("bench: paper mission, flow-deck errors doubled ...", file=sys.stderr, flush=True)
     results["mission_two_rooms_3_agents_180s_flow_drift_2"] = mission(
         seeds=tuple(range(5)), flow_drift=2.0
@@ -141,10 +159,38 @@ def main() -> int:
         name = Path(world).stem
         print(f"bench: {name} (4 agents, 240 s) ...", file=sys.stderr, flush=True)
         results[f"mission_{name}_4_agents_240s"] = mission(world, 4, 240.0, seeds=(0,))
-    out = HERE / "results.json"
-    out.write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.run", description=__doc__)
+    ap.add_argument("--only", nargs="+", metavar="NAME", help="run only these parts")
+    ap.add_argument("--out", type=Path, default=HERE / "results.json")
+    a = ap.parse_args(argv)
+    parts = [*MODULES, "missions"]
+    unknown = sorted(set(a.only or ()) - set(parts))
+    if unknown:
+        ap.error(f"unknown part(s) {', '.join(unknown)}; the parts: {', '.join(parts)}")
+    results: dict[str, Any] = {}
+    if a.only and a.out.exists():
+        results = json.loads(a.out.read_text())
+    results["machine"] = machine()
+    results["when"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    for name in a.only or parts:
+        if name == "missions":
+            results.update(missions())
+            continue
+        try:
+            module = importlib.import_module(name)
+        except ImportError:
+            continue
+        t0 = time.monotonic()
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        results[name.split(".")[-1]] = module.run()
+        print(f"bench: {name} done in {time.monotonic() - t0:.1f} s", file=sys.stderr, flush=True)
+    a.out.write_text(json.dumps(results, indent=2) + "\n")
     print(json.dumps(results, indent=2))
-    print(f"bench: wrote {out}", file=sys.stderr)
+    print(f"bench: wrote {a.out}", file=sys.stderr)
     return 0
 
 

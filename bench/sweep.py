@@ -28,15 +28,14 @@ from pathlib import Path
 from typing import Any
 
 HERE = Path(__file__).resolve().parent
-SHARED_PLANS = HERE.parent.parent / "shared" / "worlds" / "houseexpo"
-#: the other office-like plans of the exploration issue, besides the built-in ``office``
+PLANS = HERE.parent / "tests" / "data" / "worlds" / "houseexpo"
+#: the office-like HouseExpo plans flown besides the built-in ``office``
 OTHER_PLANS = ("4debe413", "604846b5", "f841045c")
 
 
 def other_plans() -> list[str]:
-    """``office`` and those of the HouseExpo plans present (a user's clone has none)."""
-    plans = [SHARED_PLANS / f"houseexpo_{h}.json" for h in OTHER_PLANS]
-    return ["office"] + [str(p) for p in plans if p.exists()]
+    """``office`` and the three HouseExpo plans: the worlds of the ``others`` preset."""
+    return ["office"] + [str(PLANS / f"houseexpo_{h}.json") for h in OTHER_PLANS]
 
 
 def _value(text: str) -> Any:

@@ -1,4 +1,4 @@
-"""Shared fixtures: paths to ../shared (absent on a user's clone) and a clean environment."""
+"""Fixtures and helpers for every test: the data folder, a clean environment, child processes."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ from typing import IO
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+#: recorded laser logs and floor plans (described in its README.md)
+DATA = REPO / "tests" / "data"
 
 
 @pytest.fixture(autouse=True)
@@ -28,14 +29,6 @@ def _keep_home_clean(
     for var in ("XDG_CACHE_HOME", "XDG_DATA_HOME", "XDG_CONFIG_HOME", "MPLCONFIGDIR"):
         monkeypatch.setenv(var, str(home / var.lower()))
     monkeypatch.setenv("RUST_LOG", "warn")
-
-
-def shared_path(*parts: str) -> Path:
-    """A path under ../shared, or skip the test when it is absent."""
-    p = SHARED.joinpath(*parts)
-    if not p.exists():
-        pytest.skip(f"{p} is absent (only the developers' machine has ../shared)")
-    return p
 
 
 def nanoswarm_cmd() -> list[str]:

@@ -244,11 +244,9 @@ def test_that_radio_windows_lose_packets_and_the_agents_keep_flying(
     assert windows["blackout"]["lost"] > 0
     assert windows["partition"]["lost"] > 0
     assert windows["burst"]["lost"] > 0
-    # The freeze, kill and restart act on wall-clock time, so this run is not bit-reproducible:
-    # in about one run in ten (16 traced) the restarted agent, its map 20 s old, crosses the door
-    # 5 cm from the upper jamb's end at (3.6, 2.5) -- the jamb-end contact of the paper mission
-    # (issue 5), not a fault's doing. More than one contact would be.
-    assert process_faults_mission["safety"]["wall_contacts"] <= 1
+    # the freeze, kill and restart act on wall-clock time, so the run is not reproducible; a
+    # wall contact in any of them is a failure (none in 20 runs of this schedule)
+    assert process_faults_mission["safety"]["wall_contacts"] == 0
     assert [w["agent"] for w in process_faults_mission["faults"]["observed"]["world_transitions"]]
 
 

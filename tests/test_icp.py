@@ -35,7 +35,7 @@ from protocol.geometry import (
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+SHARED = Path(__file__).resolve().parent / "data"
 SIZE, CELL_M, SPACING_M = 100, 0.1, 0.35
 TOL_M, TOL_RAD = 0.10, np.deg2rad(2.0)  # per pair, as the mission's target
 
@@ -46,7 +46,7 @@ TOL_M, TOL_RAD = 0.10, np.deg2rad(2.0)  # per pair, as the mission's target
 def _plans() -> list[tuple[FloatArray, FloatArray]]:
     files = sorted((SHARED / "worlds" / "houseexpo").glob("*.json"))
     if not files:
-        pytest.skip("../shared/worlds/houseexpo is absent")
+        pytest.skip("tests/data/worlds/houseexpo is absent")
     out = []
     for f in files:
         d = json.loads(f.read_text())

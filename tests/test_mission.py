@@ -201,4 +201,10 @@ def test_that_every_agent_hears_the_others_and_places_them(mission_60s: Any) -> 
         assert a["radio_packets_sent"] > 500
         assert a["radio_packets_received"] > 500
     assert s["radio"]["packets_delivered"] > 0
-    assert len(s["icp"]["pairs"]) >= 4
+    # every ordered pair, each within the mission's per-pair bound (3.1 cm and 0.7 deg at most
+    # on this seed)
+    pairs = {(p["i"], p["j"]): p for p in s["icp"]["pairs"]}
+    assert set(pairs) == {(i, j) for i in range(3) for j in range(3) if i != j}
+    for p in pairs.values():
+        assert p["trans_err_m"] <= 0.10, p
+        assert p["rot_err_deg"] <= 2.0, p

@@ -102,14 +102,20 @@ def test_that_corrupted_messages_never_raise_anything_but_message_error(
 
 
 def test_that_every_config_disables_multicast_and_stays_on_loopback() -> None:
+    import json
+
     for cfg in (
         make_config("router", listen=["tcp/127.0.0.1:7447"]),
         make_config("client", connect=["tcp/127.0.0.1:7447"]),
+        make_config("peer", connect=["tcp/127.0.0.1:7447"], listen=["tcp/127.0.0.1:0"]),
     ):
-        text = str(cfg)
-        assert '"multicast"' in text or "multicast" in text
         assert cfg.get_json("scouting/multicast/enabled") == "false"
-        assert "127.0.0.1" in (cfg.get_json("listen/endpoints") + cfg.get_json("connect/endpoints"))
+        endpoints = json.loads(cfg.get_json("listen/endpoints")) + json.loads(
+            cfg.get_json("connect/endpoints")
+        )
+        assert endpoints
+        for endpoint in endpoints:
+            assert endpoint.startswith("tcp/127.0.0.1:"), endpoint
         assert cfg.get_json("transport/link/tx/lease") == "1000"
 
 

@@ -22,7 +22,7 @@ from deploy.slam_log import (
     scan_points,
 )
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def _log(name: str) -> Path:

@@ -85,9 +85,17 @@ def _dead_reckon(
 
 
 def test_that_dead_reckoning_drifts_a_few_decimetres_in_three_minutes() -> None:
+    from world.estimator import EstimatorParams
+
     drifts = np.array([_dead_reckon(s) for s in range(40)])
     assert 0.25 <= np.median(drifts[:, 0]) <= 0.6
-    assert 0.5 <= np.median(drifts[:, 1]) <= 8.0
+    # The yaw error after T is the gyro bias times T plus the sum of the per-tick rate noise:
+    # normal, sigma = hypot(bias * T, noise * dt * sqrt(T / dt)), so |error| has the median
+    # 0.6745 sigma (2.6 deg with the defaults). The median of 40 flights has a standard error
+    # of about 18 % of that: allow 35 %.
+    p, seconds, dt = EstimatorParams(), 180.0, 0.1
+    sigma = math.hypot(p.gyro_bias_dps * seconds, p.gyro_noise_dps * dt * math.sqrt(seconds / dt))
+    assert np.median(drifts[:, 1]) == pytest.approx(0.6745 * sigma, rel=0.35)
 
 
 def test_that_flow_drift_scales_the_dead_reckoning_drift_in_proportion() -> None:

@@ -1,0 +1,149 @@
+"""bench.render: the benchmark tables come from results.json, figure for figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from agent.params import params_table_markdown
+from bench.render import (
+    DASH,
+    PARAMS_BEGIN,
+    PARAMS_END,
+    RESULTS_BEGIN,
+    RESULTS_END,
+    main,
+    replace_between,
+)
+
+
+def _run(seed: int, coverage: float, ate: float, speed: float) -> dict[str, Any]:
+    return {
+        "seed": seed,
+        "realtime_factor": speed,
+        "wall_phases": {"startup_s": 0.61, "mission_s": 11.0, "shutdown_s": 0.72},
+        "coverage": coverage,
+        "t90_s": 120.0 + seed,
+        "ate_rmse_m_max": ate + 0.004,
+        "ate_rmse_m_median": ate,
+        "odometry_ate_rmse_m_median": 0.21,
+        "icp_trans_err_m_median": 0.033,
+        "wall_contacts": seed,
+        "uav_contacts": 0,
+        "uav_min_distance_m": 0.38 - 0.01 * seed,
+        "max_bytes_per_s_per_agent": 320.0,
+    }
+
+
+def _results() -> dict[str, Any]:
+    """A small results.json: two paper missions, one other plan, some per-step figures, two
+    swarm sizes, a part of the faults; no ICP, parallel or recording figures at all."""
+    return {
+        "machine": {
+            "cpu": "Test CPU 9000",
+            "arch": "x86_64",
+            "cpus": 2,
+            "os": "Debian GNU/Linux 12 (bookworm)",
+            "python": "3.11.7",
+        },
+        "when": "2030-01-02T03:04:05",
+        "mission_two_rooms_3_agents_180s": {
+            "runs": [_run(0, 0.9891, 0.0173, 16.24), _run(1, 0.9902, 0.0211, 17.4)]
+        },
+        "mission_houseexpo_4debe413_4_agents_240s": {"runs": [_run(0, 0.838, 0.071, 6.5)]},
+        "mission_office_4_agents_240s": {"runs": [{"seed": 0, "error": "it crashed"}]},
+        "bench_slam": {"slam_tick_ms_median": 0.25, "slam_log_exp2_scans_per_s": 286.4},
+        "bench_faults": {"loss30_coverage": 0.9892, "loss0_coverage": 0.9895},
+        "scale": {
+            "warehouse_30s": [
+                {"agents": 3, "realtime_factor": 9.71, "agent_rss_mb_max": 47.2},
+                {"agents": 64, "realtime_factor": 0.696, "agent_rss_mb_max": float("nan")},
+            ]
+        },
+    }
+
+
+@pytest.fixture
+def rendered(tmp_path: Path) -> tuple[str, str]:
+    results = tmp_path / "results.json"
+    results.write_text(json.dumps(_results()))
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        f"# x\n\nbefore\n{RESULTS_BEGIN}\nold results\n{RESULTS_END}\nbetween\n"
+        f"{PARAMS_BEGIN}\nold parameters\n{PARAMS_END}\nafter\n"
+    )
+    docs = tmp_path / "benchmarks.md"
+    args = ["--results", str(results), "--docs", str(docs), "--readme", str(readme)]
+    assert main(args) == 0
+    return docs.read_text(), readme.read_text()
+
+
+def test_that_the_benchmark_tables_hold_the_figures_of_results_json(
+    rendered: tuple[str, str],
+) -> None:
+    docs, _ = rendered
+    machine = "Test CPU 9000 (x86_64), 2 cores, Debian GNU/Linux 12 (bookworm), Python 3.11.7"
+    assert f"{machine}, on 2030-01-02T03:04:05" in docs
+    # the paper mission over its two seeds: ranges, totals, extremes
+    assert "| the paper's: 3 UAVs, `two_rooms`, 180 s | 0–1 | 98.9–99.0 % | 120–121 s |" in docs
+    assert "| 1.7–2.1 cm | 2.5 cm | 21 cm | 3.3 cm | 1 / 0 | 0.37 m | 16.2–17.4× |" in docs
+    # seed by seed
+    assert (
+        "| 1 | 99.0 % | 121 s | 2.1 / 2.5 cm | 21 cm | 3.3 cm | 1 / 0 | 0.37 m | 320 B/s |" in docs
+    )
+    assert "0.61 s / 11.00 s / 0.72 s | 16.2× |" in docs
+    # the other plans by name; a failed mission says so
+    assert "| `houseexpo_4debe413`, 4 UAVs, 240 s | 0 | 83.8 % |" in docs
+    assert "| `office`, 4 UAVs, 240 s | 0 (1 failed) | — |" in docs
+    assert "| SLAM tick, four beams: median | 0.25 ms |" in docs
+    assert "| tinySLAM on `exp2.dat` | 286 scans/s |" in docs
+    assert "| real-time factor | 9.71× | 0.70× |" in docs
+    assert "coverage 98.9 % (99.0 % without)" in docs
+
+
+def test_that_a_figure_results_json_lacks_shows_as_a_dash(rendered: tuple[str, str]) -> None:
+    docs, readme = rendered
+    assert "| a full alignment | — |" in docs  # no bench_icp at all
+    assert "| in one process | — |" in docs  # no parallel
+    assert "| agent memory, max RSS | 47 MB | — |" in docs  # NaN
+    assert "the kill seen in — s" not in docs and "the kill seen in —, the freeze in —" in docs
+    # the flow-drift and thick-wall missions were not run
+    assert f"| the same, walls 10 cm thick | {DASH} | {DASH} |" in docs
+    assert "| the same, walls 10 cm thick | coverage —; SLAM ATE — (run medians)" in readme
+
+
+def test_that_the_readme_tables_are_replaced_between_their_markers(
+    rendered: tuple[str, str],
+) -> None:
+    _, readme = rendered
+    assert "old results" not in readme and "old parameters" not in readme
+    assert readme.startswith("# x\n\nbefore\n" + RESULTS_BEGIN + "\n| benchmark | measured |")
+    assert "\n" + RESULTS_END + "\nbetween\n" + PARAMS_BEGIN + "\n" in readme
+    assert params_table_markdown() + PARAMS_END + "\nafter\n" in readme
+    assert "the paper's mission, seeds 0–1" in readme
+    assert "SLAM ATE 1.7–2.1 cm (run medians), worst agent 2.5 cm" in readme
+    assert "coverage `office` —, `4debe413` 83.8 %; contacts wall / UAV 0 / 0" in readme
+    assert "real-time factor 9.71× / 0.70×" in readme
+    assert "Measured on Test CPU 9000 (x86_64), 2 cores" in readme
+
+
+def test_that_rendering_twice_gives_the_same_readme(tmp_path: Path) -> None:
+    body = "| a | b |"
+    once = replace_between(
+        f"x\n{RESULTS_BEGIN}\nold\n{RESULTS_END}\ny\n", RESULTS_BEGIN, RESULTS_END, body
+    )
+    assert replace_between(once, RESULTS_BEGIN, RESULTS_END, body) == once
+    assert once == f"x\n{RESULTS_BEGIN}\n{body}\n{RESULTS_END}\ny\n"
+
+
+def test_that_a_readme_without_the_markers_is_refused(tmp_path: Path) -> None:
+    results = tmp_path / "results.json"
+    results.write_text("{}")
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers\n")
+    args = ["--results", str(results), "--docs", str(tmp_path / "b.md"), "--readme", str(readme)]
+    assert main(args) == 2
+    assert readme.read_text() == "# no markers\n"
