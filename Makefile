@@ -31,8 +31,10 @@ test: pyc
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
+# Every benchmark into bench/results.json, then its tables into docs/benchmarks.md and the README.
 bench: pyc
 	$(BIN)/python -m bench.run
+	$(BIN)/python -m bench.render
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

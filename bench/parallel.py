@@ -12,8 +12,7 @@ A run through the CLI adds Zenoh, the router, the recording and the report to th
 When the third is no faster than the second, the machine's second core does not help this
 workload, whatever the transport; when the agents' CPU over pipes exceeds their CPU in one
 process, most of the difference is the price of their processes taking turns (pickling a
-tick's frame and answer costs about 3 % of its CPU). Session 23 measured both on this
-project's 2-core machine (docs/results.md).
+tick's frame and answer costs about 3 % of its CPU); docs/design.md gives both figures.
 """
 
 from __future__ import annotations

@@ -388,7 +388,7 @@ def _plans_seed_0(results: dict[str, Any]) -> str:
         uavs.append(dig(runs, 0, "uav_contacts"))
     if not parts:
         return DASH
-    return f"coverage {', '.join(parts)}; contacts wall / UAV {total(walls)} / {total(uavs)}"
+    return f"coverage {', '.join(parts)}; contacts {total(walls)} / {total(uavs)}"
 
 
 def _slam_cell(runs: list[dict[str, Any]]) -> str:
@@ -397,9 +397,9 @@ def _slam_cell(runs: list[dict[str, Any]]) -> str:
 
     return (
         f"coverage {span(col('coverage'), '{:.1f}', 100, ' %')}; SLAM ATE "
-        f"{span(col('ate_rmse_m_median'), '{:.1f}', 100, ' cm')} (run medians), worst agent "
+        f"{span(col('ate_rmse_m_median'), '{:.1f}', 100, ' cm')}, worst agent "
         f"{fmt(extreme(col('ate_rmse_m_max'), max), '{:.1f} cm', 100)}; flow deck alone "
-        f"{span(col('odometry_ate_rmse_m_median'), '{:.0f}', 100, ' cm')}; contacts wall / UAV "
+        f"{span(col('odometry_ate_rmse_m_median'), '{:.0f}', 100, ' cm')}; contacts "
         f"{total(col('wall_contacts'))} / {total(col('uav_contacts'))}"
     )
 
@@ -409,9 +409,9 @@ def _per_step_cell(results: dict[str, Any]) -> str:
         return fmt(dig(results, *path.split(".")), spec)
 
     return (
-        f"SLAM tick {g('bench_slam.slam_tick_ms_median', '{:.2f} ms')}; tinySLAM on `exp2.dat` "
-        f"{g('bench_slam.slam_log_exp2_scans_per_s', '{:.0f} scans/s')}; ICP refinement "
-        f"{g('bench_icp.icp_48pts_ms_median', '{:.1f} ms')}, a full alignment "
+        f"SLAM tick {g('bench_slam.slam_tick_ms_median', '{:.2f} ms')}; `exp2.dat` "
+        f"{g('bench_slam.slam_log_exp2_scans_per_s', '{:.0f} scans/s')}; ICP "
+        f"{g('bench_icp.icp_48pts_ms_median', '{:.1f} ms')}, full alignment "
         f"{g('bench_icp.icp_align_ms_median', '{:.1f} ms')}"
     )
 
@@ -425,20 +425,19 @@ def readme_table(results: dict[str, Any]) -> str:
     counts = " / ".join(fmt(r.get("agents"), "{:.0f}") for r in scale) or DASH
     factors = " / ".join(fmt(r.get("realtime_factor"), "{:.2f}×") for r in scale) or DASH
     rows = [
-        [f"the paper's mission, seeds {seeds_of(results, PAPER)}",
+        [f"the paper's, seeds {seeds_of(results, PAPER)}",
          f"{_slam_cell(paper)}; t90 {t90}; speed {speed}"],
-        ["the same, the flow deck's errors doubled", _slam_cell(drift)],
-        ["the same, walls 10 cm thick", _slam_cell(thick)],
+        ["flow deck's errors doubled", _slam_cell(drift)],
+        ["walls 10 cm thick", _slam_cell(thick)],
         ["other plans, 4 UAVs, 240 s, seed 0", _plans_seed_0(results)],
         ["30 % radio loss", fault_rows(results)[0][1]],
         [f"{counts} UAVs, `warehouse`, 30 s", f"real-time factor {factors}"],
         ["per step", _per_step_cell(results)],
     ]  # fmt: skip
     lines = [
-        *table(["benchmark", "measured"], rows),
+        *table(["mission", "measured"], rows),
         "",
-        f"Measured on {machine_line(results)}. Every table: "
-        "[docs/benchmarks.md](docs/benchmarks.md).",
+        f"ATE: run medians; contacts: with walls / between UAVs. On {machine_line(results)}.",
     ]
     return "\n".join(lines)
 

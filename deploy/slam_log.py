@@ -1,6 +1,6 @@
 """``nanoswarm slam-log``: the agents' tinySLAM core on a recorded CoreSLAM/BreezySLAM laser log.
 
-The log format is described in ``tests/data/README.md``: one scan per line, 707 tokens;
+The log format is described in ``../shared/data/README.md``: one scan per line, 707 tokens;
 token 0 the timestamp [us], tokens 2 and 3 the left and right wheel encoder counts, tokens
 24..705 682 ranges [mm] over 240 degrees (0 and 1..20 = no return). The robot's odometry
 from the count changes ``dl, dr`` between two scans: forward ``77 pi (dl + dr) / 2000`` mm,

@@ -112,7 +112,7 @@ def test_that_a_figure_results_json_lacks_shows_as_a_dash(rendered: tuple[str, s
     assert "the kill seen in — s" not in docs and "the kill seen in —, the freeze in —" in docs
     # the flow-drift and thick-wall missions were not run
     assert f"| the same, walls 10 cm thick | {DASH} | {DASH} |" in docs
-    assert "| the same, walls 10 cm thick | coverage —; SLAM ATE — (run medians)" in readme
+    assert "| walls 10 cm thick | coverage —; SLAM ATE —, worst agent —" in readme
 
 
 def test_that_the_readme_tables_are_replaced_between_their_markers(
@@ -120,14 +120,14 @@ def test_that_the_readme_tables_are_replaced_between_their_markers(
 ) -> None:
     _, readme = rendered
     assert "old results" not in readme and "old parameters" not in readme
-    assert readme.startswith("# x\n\nbefore\n" + RESULTS_BEGIN + "\n| benchmark | measured |")
+    assert readme.startswith("# x\n\nbefore\n" + RESULTS_BEGIN + "\n| mission | measured |")
     assert "\n" + RESULTS_END + "\nbetween\n" + PARAMS_BEGIN + "\n" in readme
     assert params_table_markdown() + PARAMS_END + "\nafter\n" in readme
-    assert "the paper's mission, seeds 0–1" in readme
-    assert "SLAM ATE 1.7–2.1 cm (run medians), worst agent 2.5 cm" in readme
-    assert "coverage `office` —, `4debe413` 83.8 %; contacts wall / UAV 0 / 0" in readme
+    assert "the paper's, seeds 0–1" in readme
+    assert "SLAM ATE 1.7–2.1 cm, worst agent 2.5 cm" in readme
+    assert "coverage `office` —, `4debe413` 83.8 %; contacts 0 / 0" in readme
     assert "real-time factor 9.71× / 0.70×" in readme
-    assert "Measured on Test CPU 9000 (x86_64), 2 cores" in readme
+    assert "On Test CPU 9000 (x86_64), 2 cores" in readme
 
 
 def test_that_rendering_twice_gives_the_same_readme(tmp_path: Path) -> None:

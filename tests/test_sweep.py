@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from bench.sweep import _overrides, _seeds, summarise
+from bench.sweep import _overrides, _seeds, other_plans, summarise
 
 
 def test_that_seed_lists_expand_ranges_and_singles() -> None:
@@ -64,3 +64,13 @@ def test_that_a_summary_of_missions_that_never_reached_90_percent_has_no_t90() -
     s = summarise([run])
     assert s["t90_s_median"] is None
     assert s["t90_not_reached"] == 1
+
+
+def test_that_the_other_plans_are_office_and_three_houseexpo_plans_in_the_repository() -> None:
+    from world.worldfile import load_world
+
+    plans = other_plans()
+    assert plans[0] == "office" and len(plans) == 4
+    for plan in plans:
+        world = load_world(plan)
+        assert len(world.starts) >= 4  # the preset flies four UAVs
