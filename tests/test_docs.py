@@ -6,6 +6,7 @@ import re
 from pathlib import Path
 
 from agent.params import params_table_markdown
+from bench.render import PARAMS_BEGIN, PARAMS_END, RESULTS_BEGIN, RESULTS_END
 from tests.conftest import DATA, REPO
 
 README_MAX_BYTES = 12 * 1024
@@ -39,6 +40,12 @@ def _text_files() -> list[Path]:
 
 def test_that_the_readme_shows_the_current_exploration_defaults() -> None:
     assert params_table_markdown() in (REPO / "README.md").read_text()
+
+
+def test_that_the_readme_holds_the_markers_of_the_rendered_tables_in_order() -> None:
+    text = (REPO / "README.md").read_text()
+    marks = [text.index(m) for m in (PARAMS_BEGIN, PARAMS_END, RESULTS_BEGIN, RESULTS_END)]
+    assert marks == sorted(marks)
 
 
 def test_that_the_readme_shows_both_commands_and_its_picture() -> None:
