@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from protocol.messages import Telemetry, Truth, decode
+from protocol.messages import RadioCounters, Telemetry, Truth, decode
 from world.sim import Simulation
 from world.worldfile import World, build_world
 
@@ -38,7 +38,9 @@ def decode_us(n: int, reps: int = 2000) -> dict[str, float]:
     """Mean decode time [µs] of the monitor's per-tick messages with ``n`` UAVs:
     a `Truth` and one agent's `Telemetry` (two 100 × 100 maps, ``n - 1`` others and transforms)."""
     poses = tuple((1.0 * i, 2.0, 0.3) for i in range(n))
-    truth = Truth(5, 0.5, poses, poses, (True,) * n, 0, 0, (1,) * 8, False, (100,) * n)
+    truth = Truth(
+        5, 0.5, poses, poses, (True,) * n, 0, 0, RadioCounters(*(1,) * 7), False, (100,) * n
+    )
     rows = tuple((float(i), 1.0, 2.0, 0.3) for i in range(n - 1))
     tel = Telemetry(5, 0, (1.0, 2.0, 0.1), rows, bytes(10_000), bytes(10_000), 100, 0.1, 0, rows)
     out = {}

@@ -1,7 +1,7 @@
 """A whole mission in one process, without Zenoh: for tests, benchmarks and algorithm work.
 
 The same world simulation (:class:`world.sim.Simulation`), the same onboard software
-(:class:`agent.onboard.Onboard`) and the same scoring (:class:`deploy.monitor.Scorer`) as a
+(:class:`agent.onboard.Onboard`) and the same scoring (:class:`deploy.scoring.Scorer`) as a
 real run, stepped in lockstep in one loop, with the same messages between them. What it
 leaves out is the transport: processes, the router, liveliness. A real run with the same seed
 gives the same poses as long as every agent answers every tick.
@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from agent.onboard import AgentParams, Onboard
-from deploy.monitor import Scorer
+from deploy.scoring import Mission, Scorer
+from deploy.summary import to_json
 from protocol.messages import SensorFrame, Setpoint, Telemetry
 from world.process import truth_message
 from world.sim import SimParams, Simulation
@@ -23,7 +24,8 @@ from world.worldfile import World
 
 @dataclass
 class LocalRun:
-    """The result of :func:`fly_local`: the summary and the objects, for inspection."""
+    """The result of :func:`fly_local`: the summary (as summary.json holds it) and the
+    objects, for inspection."""
 
     summary: dict[str, Any]
     sim: Simulation
@@ -66,7 +68,7 @@ def fly_lockstep(
     """The lockstep loop of `fly_local` with the agents wherever ``answer`` keeps them (in
     this process, or in processes of their own: `bench.parallel`)."""
     sim = Simulation(world, n_agents, seed, sim_params)
-    scorer = Scorer(world, n_agents, seed)
+    scorer = Scorer(Mission(world, n_agents, seed))
     for a in scorer.agents:
         a.alive = True
     n_ticks = round(duration_s / sim.p.dt)
@@ -91,4 +93,4 @@ def fly_lockstep(
             sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
         if not final:
             sim.step()
-    return scorer.summary(wall_seconds=0.0), sim, scorer
+    return to_json(scorer.summary(wall_seconds=0.0)), sim, scorer

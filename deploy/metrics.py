@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import in_frame
 from world.camera import L_M, R_C_M, W_M
 from world.geometry import distance_to_walls, segments_cross
 from world.worldfile import World
@@ -24,9 +25,7 @@ BATCH_TICKS = 10  # CoverageTruth: ticks of poses stamped together
 def to_frame(start: FloatArray, poses: FloatArray) -> FloatArray:
     """World poses ``(T, 3)`` (or points ``(T, 2)``) expressed in the frame of pose ``start``."""
     poses = np.asarray(poses, dtype=np.float64)
-    c, s = math.cos(start[2]), math.sin(start[2])
-    d = poses[:, :2] - start[:2]
-    out = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    out = in_frame(start, poses[:, :2])
     if poses.shape[1] >= 3:
         yaw = np.arctan2(np.sin(poses[:, 2] - start[2]), np.cos(poses[:, 2] - start[2]))
         out = np.concatenate([out, yaw[:, None]], axis=1)
@@ -236,10 +235,3 @@ def true_transform(start_i: FloatArray, start_j: FloatArray) -> FloatArray:
     """The SE(2) transform (x, y, θ) mapping agent j's map frame into agent i's."""
     p = to_frame(start_i, np.asarray(start_j, dtype=np.float64)[None, :])[0]
     return p
-
-
-def transform_error(est: FloatArray, truth: FloatArray) -> tuple[float, float]:
-    """(translation error [m], rotation error [deg]) between two (x, y, θ) transforms."""
-    dt = float(math.hypot(est[0] - truth[0], est[1] - truth[1]))
-    dr = math.degrees(abs(math.atan2(math.sin(est[2] - truth[2]), math.cos(est[2] - truth[2]))))
-    return dt, dr

@@ -3,8 +3,7 @@
 Layout (``ncols = 1 + min(N, 4)`` columns, two rows per group of four agents):
 
 - left column, top: the world (true walls, every UAV's true path, start ● and end ■);
-- left column, bottom: coverage against time, one curve per agent in its colour, plus the
-  ground-truth union when given (figure 4, bottom right);
+- left column, bottom: the ground-truth coverage against time (figure 4, bottom right);
 - per agent, top: its SLAM map n_i as a grey heatmap (0 occupied = black, 127 unknown = grey,
   255 free = white) in its map frame [m], with its estimated path, black circle at the start
   and black square at the end (figure 3), and the true walls expressed in its map frame
@@ -14,18 +13,21 @@ Layout (``ncols = 1 + min(N, 4)`` columns, two rows per group of four agents):
 Grids are ``uint8[row, col]``; cell (r, c) has its centre at x = (c − size/2 + 0.5)·cell_m,
 y = (r − size/2 + 0.5)·cell_m in the agent's map frame, so the image is drawn with
 ``origin="lower"`` (row index grows with y). matplotlib is imported inside `write_report`
-so importing this module (e.g. for `AGENT_COLOURS`) stays cheap.
+so importing this module (e.g. for `agent_colour`) stays cheap.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from protocol.geometry import in_frame
 
 FloatArray = NDArray[np.float64]
 
@@ -63,22 +65,12 @@ def report_size_px(n_agents: int) -> tuple[int, int]:
     return round(ncols * PANEL_IN * DPI), round(nrows * PANEL_IN * DPI)
 
 
-def world_to_map(points_xy: FloatArray, start: FloatArray) -> FloatArray:
-    """Express world points ``(..., 2)`` [m] in the map frame of an agent started at ``start``.
-
-    The map frame has its origin at the start pose (x, y, yaw [rad]) and its x axis along the
-    start heading: p_map = R(−yaw) (p_world − (x, y)).
-    """
-    x0, y0, yaw = float(start[0]), float(start[1]), float(start[2])
-    c, s = math.cos(yaw), math.sin(yaw)
-    d = np.asarray(points_xy, dtype=np.float64) - np.array([x0, y0])
-    return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
-
-def walls_in_map_frame(walls: FloatArray, start: FloatArray) -> FloatArray:
-    """True walls ``(M, 4)`` [m] expressed in the map frame of an agent started at ``start``."""
+def walls_in_map_frame(walls: FloatArray, origin: FloatArray) -> FloatArray:
+    """True walls ``(M, 4)`` [m] expressed in a map frame whose origin is the world pose
+    ``origin`` (x, y [m], yaw [rad])."""
     w = np.asarray(walls, dtype=np.float64).reshape(-1, 2, 2)
-    return world_to_map(w, start).reshape(-1, 4)
+    out: FloatArray = in_frame(origin, w).reshape(-1, 4)
+    return out
 
 
 def _grid_shape(n_agents: int) -> tuple[int, int]:
@@ -129,100 +121,45 @@ def _rgb(i: int) -> tuple[float, float, float]:
     return r / 255.0, g / 255.0, b / 255.0
 
 
-def write_report(
-    path: Path,
-    *,
-    world_name: str,
-    seed: int,
-    walls: FloatArray,
-    starts: FloatArray,
-    agents: Sequence[Mapping[str, Any]],
-    map_size: int = 100,
-    cell_m: float = 0.1,
-    coverage_truth: Sequence[Sequence[float]] | None = None,
-    metrics: Mapping[str, Any] | None = None,
-) -> None:
-    """Draw the run's figures 3 and 4 into ``path`` (PNG).
+@dataclass(frozen=True)
+class AgentPanel:
+    """One agent's maps and paths, as its two panels draw them."""
 
-    Args:
-        path: output file (``report.png``).
-        world_name, seed: shown in the title.
-        walls: ``(M, 4)`` true wall segments [m], world frame.
-        starts: ``(N, 3)`` start poses (x [m], y [m], yaw [rad]), world frame.
-        agents: one mapping per agent with keys ``id``, ``slam_map`` (uint8 grid or None),
-            ``coverage_map`` (uint8 grid or None), ``path_map`` ((T, 3) estimated poses in its
-            map frame, may be empty), ``path_true`` ((T, 3) true world poses),
-            ``coverage_series`` ([[t_s, fraction], ...]) and optionally ``metrics``.
-        map_size, cell_m: grid shape and cell side [m] (extent of the map images).
-        coverage_truth: optional ground-truth union coverage series [[t_s, fraction], ...].
-        metrics: key figures for the title (None values shown as "–").
-    """
+    id: int
+    slam_map: NDArray[np.uint8] | None  # uint8 grid, or None before its first map
+    coverage_map: NDArray[np.uint8] | None
+    path_map: FloatArray  # (T, 3) estimated poses in its map frame, may be empty
+    path_true: FloatArray  # (T, 3) true poses, world frame, may be empty
+
+
+@dataclass(frozen=True)
+class ReportData:
+    """Everything `write_report` draws."""
+
+    world_name: str  # in the title, with the seed
+    seed: int
+    walls: FloatArray  # (M, 4) true wall segments [m], world frame
+    map_origins: FloatArray  # (N, 3) each map frame's origin (x, y [m], yaw [rad]), world
+    agents: Sequence[AgentPanel]
+    map_size: int = 100  # cells of a map's side
+    cell_m: float = 0.1  # side of a map cell [m]
+    coverage_truth: Sequence[Sequence[float]] = ()  # ground-truth [[t_s, fraction], ...]
+    metrics: Mapping[str, Any] = field(default_factory=dict)  # key figures for the title
+
+
+def write_report(path: Path, data: ReportData) -> None:
+    """Draw the run's figures 3 and 4 into ``path`` (PNG)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
 
-    walls = np.asarray(walls, dtype=np.float64).reshape(-1, 4)
-    starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
-    n = len(agents)
+    n = len(data.agents)
     ncols, nrows = _grid_shape(n)
-    per_row = ncols - 1
     fig = Figure(figsize=(ncols * PANEL_IN, nrows * PANEL_IN), dpi=DPI)
     FigureCanvasAgg(fig)
     gs = fig.add_gridspec(nrows, ncols, left=0.04, right=0.94, bottom=0.06, top=0.86)
-    fig.suptitle(_title(world_name, seed, metrics or {}), fontsize=11)
-    half = map_size * cell_m / 2.0
-    extent = (-half, half, -half, half)
-
-    # 1. The world: true walls and true paths.
-    ax_w = fig.add_subplot(gs[0 : nrows // 2, 0])
-    ax_w.plot(*_polyline(walls), color="black", lw=1.0)
-    paths: list[FloatArray] = []
-    colours: list[tuple[float, float, float]] = []
-    for a in agents:
-        i = int(a["id"])
-        p = np.asarray(a.get("path_true", ()), dtype=np.float64).reshape(-1, 3)
-        if len(p) == 0 and i < len(starts):
-            p = starts[i : i + 1]
-        if len(p):
-            if n <= MAX_AGENT_PANELS:  # one line each, for the legend
-                ax_w.plot(p[:, 0], p[:, 1], color=_rgb(i), lw=1.2, label=f"UAV {i}")
-            paths.append(p[:, :2])
-            colours.append(_rgb(i))
-    if paths:
-        if n > MAX_AGENT_PANELS:  # one artist for the whole swarm
-            from matplotlib.collections import LineCollection
-
-            ax_w.add_collection(LineCollection(paths, colors=colours, linewidths=1.2))
-            ax_w.autoscale_view()
-        ends = np.array([[q[0], q[-1]] for q in paths])  # (K, 2 ends, 2)
-        ax_w.plot(ends[:, 0, 0], ends[:, 0, 1], "o", color="black", ms=5, ls="none")
-        ax_w.plot(ends[:, 1, 0], ends[:, 1, 1], "s", color="black", ms=5, ls="none")
-    ax_w.set_aspect("equal")
-    ax_w.set_title("truth (world frame)", fontsize=9)
-    ax_w.tick_params(labelsize=7)
-    if 0 < n <= MAX_AGENT_PANELS:
-        ax_w.legend(fontsize=7, loc="best")
-
-    # 2. Coverage against time.
-    ax_c = fig.add_subplot(gs[nrows // 2 :, 0])
-    for a in agents:
-        s = np.asarray(a.get("coverage_series", ()), dtype=np.float64).reshape(-1, 2)
-        if len(s):
-            ax_c.plot(s[:, 0], 100.0 * s[:, 1], color=_rgb(int(a["id"])), lw=1.2)
-    if coverage_truth is not None and len(coverage_truth):
-        s = np.asarray(coverage_truth, dtype=np.float64).reshape(-1, 2)
-        ax_c.plot(s[:, 0], 100.0 * s[:, 1], color="black", lw=1.5, ls="--", label="truth")
-        ax_c.legend(fontsize=7, loc="lower right")
-    ax_c.set_xlabel("time [s]", fontsize=8)
-    ax_c.set_ylabel("coverage [%]", fontsize=8)
-    ax_c.set_ylim(0.0, 100.0)
-    ax_c.grid(alpha=0.3)
-    ax_c.tick_params(labelsize=7)
-    ax_c.set_title("coverage", fontsize=9)
-
-    # 3. Per agent: SLAM map with path (figure 3) and coverage map (figure 4).
-    map_im: Any = None
-    cov_im: Any = None
+    fig.suptitle(_title(data.world_name, data.seed, data.metrics), fontsize=11)
+    _draw_world(fig.add_subplot(gs[0 : nrows // 2, 0]), data)
+    _draw_coverage(fig.add_subplot(gs[nrows // 2 :, 0]), data.coverage_truth)
     if n > MAX_AGENT_PANELS:
         fig.text(
             0.5,
@@ -231,47 +168,118 @@ def write_report(
             ha="center",
             fontsize=8,
         )
-    for k, a in enumerate(agents[:MAX_AGENT_PANELS]):
-        i = int(a["id"])
+    map_im: Any = None
+    cov_im: Any = None
+    per_row = ncols - 1
+    for k, a in enumerate(data.agents[:MAX_AGENT_PANELS]):
         row, col = 2 * (k // per_row), 1 + k % per_row
-        ax_m = fig.add_subplot(gs[row, col])
-        ax_v = fig.add_subplot(gs[row + 1, col])
-        true_walls = walls_in_map_frame(walls, starts[i]) if i < len(starts) else walls[:0]
-        slam = a.get("slam_map")
-        if slam is not None:
-            map_im = ax_m.imshow(
-                np.asarray(slam), cmap="gray", vmin=0, vmax=255, origin="lower", extent=extent
-            )
-        else:
-            ax_m.text(0.5, 0.5, "no SLAM map", ha="center", va="center", transform=ax_m.transAxes)
-        cov = a.get("coverage_map")
-        if cov is not None:
-            c = np.ma.masked_equal(np.asarray(cov), 0)
-            cov_im = ax_v.imshow(c, cmap="viridis", vmin=1, vmax=255, origin="lower", extent=extent)
-        else:
-            ax_v.text(
-                0.5, 0.5, "no coverage map", ha="center", va="center", transform=ax_v.transAxes
-            )
-        p = np.asarray(a.get("path_map", ()), dtype=np.float64).reshape(-1, 3)
-        for ax in (ax_m, ax_v):
-            if len(true_walls):
-                ax.plot(*_polyline(true_walls), color="tab:cyan", lw=0.6, alpha=0.5)
-            if len(p):
-                ax.plot(p[:, 0], p[:, 1], color=_rgb(i), lw=1.2)
-                ax.plot(p[0, 0], p[0, 1], "o", color="black", ms=5)
-                ax.plot(p[-1, 0], p[-1, 1], "s", color="black", ms=5)
-            ax.set_xlim(-half, half)
-            ax.set_ylim(-half, half)
-            ax.set_aspect("equal")
-            ax.tick_params(labelsize=7)
-            # three ticks an axis: matplotlib builds every tick as four artists, and the map
-            # panels' ticks were a third of the drawing (0.43 -> 0.37 s for three UAVs)
-            ax.xaxis.set_major_locator(MaxNLocator(3))
-            ax.yaxis.set_major_locator(MaxNLocator(3))
-        ax_m.set_title(f"UAV {i}: SLAM map (map frame)", fontsize=9, color=_rgb(i))
-        ax_v.set_title(f"UAV {i}: coverage map", fontsize=9, color=_rgb(i))
+        m, c = _draw_agent(
+            fig.add_subplot(gs[row, col]), fig.add_subplot(gs[row + 1, col]), a, data
+        )
+        map_im = m if m is not None else map_im
+        cov_im = c if c is not None else cov_im
+    _draw_colour_bars(fig, nrows, map_im, cov_im)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    # zlib level 1: a fifth of the default's encoding time
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
 
-    # 4. Colour scales, at the right edge of the first map row and coverage row.
+
+def _draw_world(ax: Any, data: ReportData) -> None:
+    """The world: true walls and every UAV's true path, start ● and end ■."""
+    n = len(data.agents)
+    walls = np.asarray(data.walls, dtype=np.float64).reshape(-1, 4)
+    origins = np.asarray(data.map_origins, dtype=np.float64).reshape(-1, 3)
+    ax.plot(*_polyline(walls), color="black", lw=1.0)
+    paths: list[FloatArray] = []
+    colours: list[tuple[float, float, float]] = []
+    for a in data.agents:
+        p = np.asarray(a.path_true, dtype=np.float64).reshape(-1, 3)
+        if len(p) == 0 and a.id < len(origins):
+            p = origins[a.id : a.id + 1]
+        if len(p):
+            if n <= MAX_AGENT_PANELS:  # one line each, for the legend
+                ax.plot(p[:, 0], p[:, 1], color=_rgb(a.id), lw=1.2, label=f"UAV {a.id}")
+            paths.append(p[:, :2])
+            colours.append(_rgb(a.id))
+    if paths:
+        if n > MAX_AGENT_PANELS:  # one artist for the whole swarm
+            from matplotlib.collections import LineCollection
+
+            ax.add_collection(LineCollection(paths, colors=colours, linewidths=1.2))
+            ax.autoscale_view()
+        ends = np.array([[q[0], q[-1]] for q in paths])  # (K, 2 ends, 2)
+        ax.plot(ends[:, 0, 0], ends[:, 0, 1], "o", color="black", ms=5, ls="none")
+        ax.plot(ends[:, 1, 0], ends[:, 1, 1], "s", color="black", ms=5, ls="none")
+    ax.set_aspect("equal")
+    ax.set_title("truth (world frame)", fontsize=9)
+    ax.tick_params(labelsize=7)
+    if 0 < n <= MAX_AGENT_PANELS:
+        ax.legend(fontsize=7, loc="best")
+
+
+def _draw_coverage(ax: Any, coverage_truth: Sequence[Sequence[float]]) -> None:
+    """The ground-truth coverage against time."""
+    if len(coverage_truth):
+        s = np.asarray(coverage_truth, dtype=np.float64).reshape(-1, 2)
+        ax.plot(s[:, 0], 100.0 * s[:, 1], color="black", lw=1.5, ls="--", label="truth")
+        ax.legend(fontsize=7, loc="lower right")
+    ax.set_xlabel("time [s]", fontsize=8)
+    ax.set_ylabel("coverage [%]", fontsize=8)
+    ax.set_ylim(0.0, 100.0)
+    ax.grid(alpha=0.3)
+    ax.tick_params(labelsize=7)
+    ax.set_title("coverage", fontsize=9)
+
+
+def _draw_agent(ax_m: Any, ax_v: Any, a: AgentPanel, data: ReportData) -> tuple[Any, Any]:
+    """Agent ``a``'s SLAM map with its path (figure 3) and its coverage map (figure 4), the
+    true walls faint in its map frame; returns the two images (None where no map)."""
+    half = data.map_size * data.cell_m / 2.0
+    extent = (-half, half, -half, half)
+    map_im = cov_im = None
+    if a.slam_map is not None:
+        map_im = ax_m.imshow(
+            np.asarray(a.slam_map), cmap="gray", vmin=0, vmax=255, origin="lower", extent=extent
+        )
+    else:
+        ax_m.text(0.5, 0.5, "no SLAM map", ha="center", va="center", transform=ax_m.transAxes)
+    if a.coverage_map is not None:
+        c = np.ma.masked_equal(np.asarray(a.coverage_map), 0)
+        cov_im = ax_v.imshow(c, cmap="viridis", vmin=1, vmax=255, origin="lower", extent=extent)
+    else:
+        ax_v.text(0.5, 0.5, "no coverage map", ha="center", va="center", transform=ax_v.transAxes)
+    walls = np.asarray(data.walls, dtype=np.float64).reshape(-1, 4)
+    origins = np.asarray(data.map_origins, dtype=np.float64).reshape(-1, 3)
+    true_walls = walls_in_map_frame(walls, origins[a.id]) if a.id < len(origins) else walls[:0]
+    p = np.asarray(a.path_map, dtype=np.float64).reshape(-1, 3)
+    for ax in (ax_m, ax_v):
+        if len(true_walls):
+            ax.plot(*_polyline(true_walls), color="tab:cyan", lw=0.6, alpha=0.5)
+        if len(p):
+            ax.plot(p[:, 0], p[:, 1], color=_rgb(a.id), lw=1.2)
+            ax.plot(p[0, 0], p[0, 1], "o", color="black", ms=5)
+            ax.plot(p[-1, 0], p[-1, 1], "s", color="black", ms=5)
+        _map_axes(ax, half)
+    ax_m.set_title(f"UAV {a.id}: SLAM map (map frame)", fontsize=9, color=_rgb(a.id))
+    ax_v.set_title(f"UAV {a.id}: coverage map", fontsize=9, color=_rgb(a.id))
+    return map_im, cov_im
+
+
+def _map_axes(ax: Any, half: float) -> None:
+    """A map panel's square extent and its ticks (three an axis: each tick is four artists)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_xlim(-half, half)
+    ax.set_ylim(-half, half)
+    ax.set_aspect("equal")
+    ax.tick_params(labelsize=7)
+    ax.xaxis.set_major_locator(MaxNLocator(3))
+    ax.yaxis.set_major_locator(MaxNLocator(3))
+
+
+def _draw_colour_bars(fig: Any, nrows: int, map_im: Any, cov_im: Any) -> None:
+    """Colour scales at the right edge of the first map row and the first coverage row."""
     h = (0.86 - 0.06) / nrows
     for im, row, label in (
         (map_im, 0, "SLAM cell: 0 occupied · 127 unknown · 255 free"),
@@ -282,8 +290,3 @@ def write_report(
             bar = fig.colorbar(im, cax=cax)
             bar.set_label(label, fontsize=7)
             bar.ax.tick_params(labelsize=6)
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # zlib level 1: a fifth of the default's encoding time (~0.1 s of the run's shut-down)
-    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})

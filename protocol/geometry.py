@@ -167,3 +167,16 @@ class MapFrame:
     def contains(self, row: int, col: int) -> bool:
         """Whether cell ``(row, col)`` lies on the grid."""
         return 0 <= row < self.size and 0 <= col < self.size
+
+
+def in_frame(pose: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Points ``(..., 2)`` [m] expressed in the frame of ``pose``: ``R(−theta) (p − (x, y))``.
+
+    It subtracts first, then rotates (``apply_points(invert(pose), p)`` rotates first: the
+    same points but for the last bits).
+    """
+    t = np.asarray(pose, dtype=np.float64).reshape(3)
+    c, s = math.cos(t[2]), math.sin(t[2])
+    d = np.asarray(points, dtype=np.float64) - t[:2]
+    out: FloatArray = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+    return out

@@ -17,11 +17,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, TypeVar
+from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import msgpack
 
-VERSION = 1
+VERSION = 2
 #: one tick of the whole system [s]: the Multi-ranger's 10 Hz; every process counts in ticks
 TICK_S = 0.1
 _INF = math.inf
@@ -103,6 +103,16 @@ def _rows(width: int, max_len: int) -> Validator:
                 return tuple(map(tuple, v))
         out: tuple[tuple[float, ...], ...] = slow(v)
         return out
+
+    return check
+
+
+def _counters(cls: type[RadioCounters]) -> Validator:
+    """Exactly one non-negative integer per field of ``cls``, as a ``cls``."""
+    items = _list(_int(0, 2**62), len(cls._fields), exact=len(cls._fields))
+
+    def check(v: Any) -> RadioCounters:
+        return cls(*items(v))
 
     return check
 
@@ -235,15 +245,33 @@ class Telemetry(Message):
     )
 
 
+class RadioCounters(NamedTuple):
+    """The radio medium's cumulative packet counts (on the wire: a list, in this order).
+
+    ``delivered`` and ``lost`` count (packet, receiver) pairs; the others count packets.
+    """
+
+    sent: int = 0  # handed to the radio by the agents
+    delivered: int = 0  # reached a receiver
+    dropped: int = 0  # oversize + budget + collided + lost
+    oversize: int = 0  # longer than the radio's MTU
+    budget: int = 0  # over the sender's rate budget
+    collided: int = 0  # over the channel's capacity in their tick
+    lost: int = 0  # missed a receiver (link loss, injected faults)
+
+
+NO_RADIO_COUNTS = RadioCounters()
+
+
 @dataclass(frozen=True)
 class Truth(Message):
     """World → observers, once per tick. Never sent to agents.
 
     ``poses``: true (x, y, yaw) of each UAV, world frame. ``est``: the flow-deck estimate of
     each UAV in its start frame. ``alive``: whether each agent answers. ``radio``: the
-    medium's counters ``[sent, delivered, dropped, oversize_dropped]``. ``final``: last tick.
-    ``missed_setpoints``: per UAV, the ticks so far at which it was alive but the world
-    stepped without its answer (lockstep: a run no longer the seed's).
+    medium's counters. ``final``: last tick. ``missed_setpoints``: per UAV, the ticks so far
+    at which it was alive but the world stepped without its answer (lockstep: a run no
+    longer the seed's). ``rejected_messages``: malformed messages the world dropped so far.
     """
 
     KIND: ClassVar[int] = 4
@@ -254,10 +282,11 @@ class Truth(Message):
     alive: tuple[bool, ...]
     wall_contacts: int
     uav_contacts: int
-    radio: tuple[int, ...] = (0, 0, 0, 0)
+    radio: RadioCounters = NO_RADIO_COUNTS
     final: bool = False
     radio_bytes_by_uav: tuple[int, ...] = field(default=())
     missed_setpoints: tuple[int, ...] = field(default=())
+    rejected_messages: int = 0
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _float,
@@ -266,10 +295,11 @@ class Truth(Message):
         _list(_bool, MAX_UAVS),
         _int(0, 2**40),
         _int(0, 2**40),
-        _list(_int(0, 2**62), 16),
+        _counters(RadioCounters),
         _bool,
         _list(_int(0, 2**62), MAX_UAVS),
         _list(_int(0, 2**40), MAX_UAVS),
+        _int(0, 2**40),
     )
 
 

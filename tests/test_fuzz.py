@@ -21,6 +21,7 @@ from protocol import keys
 from protocol.messages import (
     MAX_MESSAGE_BYTES,
     MessageError,
+    RadioCounters,
     SensorFrame,
     Setpoint,
     Telemetry,
@@ -58,7 +59,7 @@ VALID = [
     SensorFrame(3, 0.3, 1, (100, 200, 32767, 400, 500, 300), (0.1, 0.2, 0.3), (b"x" * 10,)),
     Setpoint(3, 1, 0.2, -0.1, 0.5, (b"abc",)),
     Telemetry(3, 1, (0.0, 1.0, 2.0), ((2.0, 0.5, 0.5, 0.0),), b"\x00" * 100, None, 10),
-    Truth(3, 0.3, ((0.0, 0.0, 0.0),), ((0.0, 0.0, 0.0),), (True,), 0, 0, (1, 2, 3)),
+    Truth(3, 0.3, ((0.0, 0.0, 0.0),), ((0.0, 0.0, 0.0),), (True,), 0, 0, RadioCounters(1, 2, 3)),
 ]
 
 

@@ -368,6 +368,8 @@ def truth_message(
     sim: Simulation, tick: int, final: bool, est: np.ndarray, rejected: int = 0
 ) -> Truth:
     """The state at which the sensor frames of ``tick`` were taken."""
+    from protocol.messages import RadioCounters
+
     m = sim.motion
     return Truth(
         tick=tick,
@@ -377,10 +379,11 @@ def truth_message(
         alive=tuple(bool(a) for a in sim.alive),
         wall_contacts=m.wall_contacts,
         uav_contacts=m.uav_contacts,
-        radio=(*sim.medium.counters(), int(rejected)),
+        radio=RadioCounters(*sim.medium.counters()),
         final=final,
         radio_bytes_by_uav=tuple(int(b) for b in sim.medium.bytes_by_uav),
         missed_setpoints=tuple(int(m) for m in sim.missed_setpoints),
+        rejected_messages=int(rejected),
     )
 
 

@@ -1,0 +1,136 @@
+"""The monitor's picture files: the Rerun recording, fed as messages arrive, and report.png,
+drawn at the end."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from deploy.metrics import CoverageTruth
+from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Scorer
+from deploy.summary import Summary
+from protocol.messages import Telemetry, Truth
+from world.worldfile import World
+
+TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording (5 Hz is plenty to watch)
+
+
+class Outputs:
+    """The recording (always) and the report picture of one run in ``out``."""
+
+    def __init__(self, world: World, n_agents: int, out: Path, viewer_url: str | None) -> None:
+        from deploy.recording import Recorder  # rerun is slow to import: only here
+        from deploy.recording_scene import Scene
+
+        # matplotlib is slow to import too: import it while the mission runs, not after it
+        self._warm = threading.Thread(target=_import_report, name="import-report", daemon=True)
+        self._warm.start()
+
+        self.world = world
+        self.out = out
+        self.offsets: dict[int, tuple[float, ...]] = {}  # the map offsets logged, per agent
+        scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents)
+        self.rec = Recorder(out / "recording.rrd", scene, viewer_url=viewer_url)
+
+    def truth(self, msg: Truth, coverage: CoverageTruth) -> None:
+        if msg.tick % TRUTH_LOG_EVERY == 0 or msg.final:
+            poses = np.asarray(msg.poses, dtype=np.float64)
+            self.rec.log_truth(msg.tick, msg.t_s, poses, np.asarray(msg.alive, dtype=bool))
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 or msg.final:
+            self.rec.log_scalars(
+                msg.tick,
+                msg.t_s,
+                {
+                    "coverage/truth": coverage.fraction,
+                    "radio/sent": float(msg.radio.sent),
+                    "radio/delivered": float(msg.radio.delivered),
+                    "radio/dropped": float(msg.radio.dropped),
+                    "safety/wall_contacts": float(msg.wall_contacts),
+                    "safety/uav_contacts": float(msg.uav_contacts),
+                },
+            )
+
+    def telemetry(self, msg: Telemetry, t_s: float, track: AgentTrack) -> None:
+        if self.offsets.get(msg.uav) != msg.map_offset:
+            self.offsets[msg.uav] = msg.map_offset
+            self.rec.log_map_offset(msg.uav, msg.map_offset)
+        if msg.tick % TRUTH_LOG_EVERY == 0:
+            others = {int(o[0]): (o[1], o[2], o[3]) for o in msg.others}
+            self.rec.log_agent_pose(msg.tick, t_s, msg.uav, np.asarray(msg.pose), others)
+        if msg.slam_map is not None or msg.coverage_map is not None:
+            self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
+            if track.coverage_map is not None:
+                frac = float(np.count_nonzero(track.coverage_map)) / track.coverage_map.size
+                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": frac})
+
+    def close(self, scorer: Scorer, summary: Summary) -> None:
+        """Finish the recording and draw the report, at once: the recording's last columns
+        go out (much of it in rerun's own threads) while the report is drawn."""
+        failed: list[BaseException] = []
+
+        def close_recording() -> None:
+            try:
+                self.rec.close()
+            except Exception as exc:  # raised below, in the caller's thread
+                failed.append(exc)
+
+        closer = threading.Thread(target=close_recording, name="close-recording")
+        closer.start()
+        try:
+            self._report(scorer, summary)
+        finally:
+            closer.join(timeout=self.rec.config.close_timeout_s + 30.0)
+        if failed:
+            raise failed[0]
+
+    def _report(self, scorer: Scorer, summary: Summary) -> None:
+        self._warm.join(timeout=30.0)
+        from deploy.report import AgentPanel, ReportData, write_report
+
+        ticks = sorted(scorer.truth_poses)
+        panels = [
+            AgentPanel(
+                id=i,
+                slam_map=a.slam_map,
+                coverage_map=a.coverage_map,
+                path_map=np.array([a.poses[t] for t in sorted(a.poses)]).reshape(-1, 3),
+                path_true=np.array([scorer.truth_poses[t][i] for t in ticks]).reshape(-1, 3),
+            )
+            for i, a in enumerate(scorer.agents)
+        ]
+        cell = next((a.last.cell_m for a in scorer.agents if a.last is not None), 0.1)
+        size = next((a.slam_map.shape[0] for a in scorer.agents if a.slam_map is not None), 100)
+        data = ReportData(
+            world_name=self.world.name,
+            seed=scorer.mission.seed,
+            walls=self.world.walls,
+            # each map frame's origin (its start, less the map offset): walls drawn in it
+            map_origins=np.array([scorer.faults.origin_at(i, 0) for i in range(scorer.n)]),
+            agents=panels,
+            map_size=size,
+            cell_m=cell,
+            coverage_truth=summary.coverage.series,
+            metrics=_key_metrics(summary),
+        )
+        write_report(self.out / "report.png", data)
+
+
+def _import_report() -> None:
+    """Import what the report needs at the run's end (its shut-down is the critical path)."""
+    import matplotlib.backends.backend_agg
+    import matplotlib.figure  # noqa: F401
+
+
+def _key_metrics(summary: Summary) -> dict[str, float | int | None]:
+    """The report title's figures."""
+    ates = [a.ate_rmse_m for a in summary.per_agent if a.ate_rmse_m is not None]
+    return {
+        "coverage": summary.coverage.final,
+        "t90_s": summary.coverage.t90_s,
+        "ATE median [m]": float(np.median(ates)) if ates else None,
+        "ICP median [m]": summary.icp.trans_err_m_median,
+        "wall contacts": summary.safety.wall_contacts,
+        "UAV contacts": summary.safety.uav_contacts,
+    }

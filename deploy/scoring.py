@@ -1,0 +1,323 @@
+"""The mission scored against truth: the monitor's (and `deploy.local`'s) :class:`Scorer`.
+
+It keeps the ground-truth coverage, the trajectories and the agents' latest maps, message by
+message, and builds the :class:`~deploy.summary.Summary`, section by section. Malformed
+messages are the caller's to count (``Scorer.rejected``); the summary's
+``rejected_messages`` adds the monitor's, the world's (``Truth.rejected_messages``) and
+every agent incarnation's (their telemetry). No I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from deploy.fault_observer import FaultObserver
+from deploy.metrics import CoverageTruth, map_scores, rmse, to_frame, true_transform, wall_samples
+from deploy.summary import (
+    AgentSummary,
+    CoverageSummary,
+    IcpPair,
+    IcpSummary,
+    RadioSummary,
+    RejectedBy,
+    SafetySummary,
+    Summary,
+)
+from protocol.geometry import transform_error_m_rad
+from protocol.messages import RadioCounters, Telemetry, Truth
+from world.faults import FaultSchedule
+from world.worldfile import World
+
+#: over CRTP an agent's ticks follow its Crazyflie's log clock (the bridge numbers frames by
+#: it, a tick off at times), not the world's: its last pose may come a couple of ticks short
+CRTP_TICK_SLACK = 2
+COVERAGE_EVERY_TICKS = 10
+
+
+@dataclass(frozen=True)
+class Mission:
+    """What is scored: the world, the swarm's size, the seed, the faults and the link."""
+
+    world: World
+    n_agents: int
+    seed: int
+    faults: FaultSchedule | None = None
+    link: str = "direct"  # how agents reach their UAVs: "direct" or "crtp"
+
+
+@dataclass
+class AgentTrack:
+    """What the monitor knows of one agent."""
+
+    poses: dict[int, tuple[float, float, float]] = field(default_factory=dict)
+    last: Telemetry | None = None
+    slam_map: np.ndarray | None = None
+    coverage_map: np.ndarray | None = None
+    alive: bool = False
+
+
+class Scorer:
+    """Accumulates truth and telemetry; builds the summary."""
+
+    def __init__(self, mission: Mission) -> None:
+        self.mission = mission
+        self.world = mission.world
+        self.n = mission.n_agents
+        self.starts = mission.world.starts[: self.n]
+        self.coverage = CoverageTruth(mission.world)
+        self.truth_poses: dict[int, np.ndarray] = {}
+        self.truth_est: dict[int, np.ndarray] = {}
+        self.last_truth: Truth | None = None
+        self.series: list[list[float]] = []
+        self.agents = [AgentTrack() for _ in range(self.n)]
+        self.bytes_hist: list[tuple[float, np.ndarray]] = []
+        self.min_dist = math.inf
+        self.rejected = 0
+        self.world_rejected = 0
+        self.final = False
+        self.faults = FaultObserver(mission.faults or FaultSchedule(), self.starts)
+
+    def on_truth(self, msg: Truth) -> None:
+        if len(msg.poses) != self.n or len(msg.est) != self.n or len(msg.alive) != self.n:
+            self.rejected += 1
+            return
+        poses = np.asarray(msg.poses, dtype=np.float64)
+        alive = np.asarray(msg.alive, dtype=bool)
+        self.truth_poses[msg.tick] = poses
+        self.truth_est[msg.tick] = np.asarray(msg.est, dtype=np.float64)
+        self.last_truth = msg
+        self.world_rejected = msg.rejected_messages
+        self.faults.on_truth(msg)
+        self.coverage.update(poses, alive)
+        if self.n >= 2:
+            d = np.hypot(*(poses[:, None, :2] - poses[None, :, :2]).transpose(2, 0, 1))
+            np.fill_diagonal(d, np.inf)
+            self.min_dist = min(self.min_dist, float(d.min()))
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 or msg.final:
+            self.series.append([round(msg.t_s, 3), round(self.coverage.fraction, 5)])
+        if msg.tick % COVERAGE_EVERY_TICKS == 0 and len(msg.radio_bytes_by_uav) == self.n:
+            self.bytes_hist.append((msg.t_s, np.asarray(msg.radio_bytes_by_uav, dtype=np.float64)))
+        self.final = self.final or msg.final
+
+    def on_telemetry(self, msg: Telemetry) -> None:
+        if msg.uav >= self.n:
+            self.rejected += 1
+            return
+        a = self.agents[msg.uav]
+        if a.last is not None and self.faults.is_restart(msg.uav, a.last, msg):
+            self.faults.begin_incarnation(
+                msg.uav, msg.tick, self._truth_pose(msg.uav, msg.tick), a.last
+            )
+        self.faults.set_map_offset(msg.uav, msg.tick, msg.map_offset)
+        a.poses[msg.tick] = msg.pose
+        a.last = msg
+        self.faults.check_alignment(msg)
+        if self.mission.faults is not None:
+            self.faults.check_others(msg, self.truth_poses.get(msg.tick))
+        size = msg.map_size
+        if msg.slam_map is not None and size > 0 and len(msg.slam_map) == size * size:
+            a.slam_map = np.frombuffer(msg.slam_map, dtype=np.uint8).reshape(size, size)
+        if msg.coverage_map is not None and size > 0 and len(msg.coverage_map) == size * size:
+            a.coverage_map = np.frombuffer(msg.coverage_map, dtype=np.uint8).reshape(size, size)
+
+    def _truth_pose(self, i: int, tick: int) -> np.ndarray:
+        """Agent ``i``'s true pose at ``tick`` (or the latest before it, else its start)."""
+        if tick in self.truth_poses:
+            return self.truth_poses[tick][i]
+        before = [t for t in self.truth_poses if t <= tick]
+        return self.truth_poses[max(before)][i] if before else self.starts[i]
+
+    def telemetry_caught_up(self) -> bool:
+        """Whether every live agent's telemetry has reached the last truth tick."""
+        return not self.telemetry_behind()
+
+    def telemetry_behind(self) -> dict[int, int | None]:
+        """``{agent: its last telemetry tick}`` of the live agents not at the last truth tick."""
+        if self.last_truth is None:
+            return {}
+        out: dict[int, int | None] = {}
+        for i, a in enumerate(self.agents):
+            # the world's word on who is alive: an agent's liveliness token may vanish before
+            # its last telemetry arrives (they travel separately)
+            # (pose telemetry comes on even ticks: the last even tick is the one to wait for)
+            due = self.last_truth.tick - self.last_truth.tick % 2
+            if self.mission.link == "crtp":
+                due -= CRTP_TICK_SLACK
+            if self.last_truth.alive[i] and (a.last is None or a.last.tick < due):
+                out[i] = None if a.last is None else a.last.tick
+        return out
+
+    # -- the summary, section by section ------------------------------------------------------
+
+    def summary(self, wall_seconds: float) -> Summary:
+        lt = self.last_truth
+        sim_seconds = lt.t_s if lt is not None else 0.0
+        per_agent = self._per_agent()
+        agents_rejected = [a.rejected_messages for a in per_agent]
+        return Summary(
+            world=self.world.name,
+            agents=self.n,
+            seed=self.mission.seed,
+            sim_seconds=round(sim_seconds, 3),
+            wall_seconds=round(wall_seconds, 3),
+            realtime_factor=round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
+            coverage=self._coverage(),
+            per_agent=per_agent,
+            icp=self._icp(),
+            radio=self._radio(),
+            safety=self._safety(),
+            rejected_messages=self.rejected + self.world_rejected + sum(agents_rejected),
+            rejected_by=RejectedBy(self.rejected, self.world_rejected, agents_rejected),
+            faults=self.faults.summary(
+                self.truth_poses, self.series, lt.tick if lt is not None else 0
+            )
+            if self.mission.faults is not None
+            else None,
+            link=self.mission.link,
+        )
+
+    def _coverage(self) -> CoverageSummary:
+        return CoverageSummary(
+            final=round(self.coverage.fraction, 5),
+            t50_s=self._time_to(0.5),
+            t90_s=self._time_to(0.9),
+            series=self.series,
+        )
+
+    def _time_to(self, threshold: float) -> float | None:
+        """The first time [s] of the coverage series at or above ``threshold``."""
+        for t, f in self.series:
+            if f >= threshold:
+                return t
+        return None
+
+    def _per_agent(self) -> list[AgentSummary]:
+        samples = None  # the world's wall samples, the same for every map scored
+        out = []
+        for i, a in enumerate(self.agents):
+            precision = wall_cov = None
+            if a.slam_map is not None and a.last is not None:
+                if samples is None:
+                    samples = wall_samples(self.world)
+                origin = self.faults.origin_at(i, a.last.tick)
+                precision, wall_cov = map_scores(
+                    self.world, a.slam_map, a.last.cell_m, origin, samples
+                )
+            out.append(self._agent(i, precision, wall_cov))
+        return out
+
+    def _agent(self, i: int, precision: float | None, wall_cov: float | None) -> AgentSummary:
+        a, lt = self.agents[i], self.last_truth
+        last = a.last
+        ate, ate_odo = self._ate(i)
+        return AgentSummary(
+            id=i,
+            alive_at_end=bool(lt.alive[i]) if lt is not None else False,
+            distance_m=round(self._distance(i), 3),
+            ate_rmse_m=ate,
+            odometry_ate_rmse_m=ate_odo,
+            map_precision=precision,
+            map_wall_coverage=wall_cov,
+            radio_packets_sent=last.radio_packets_sent if last else 0,
+            radio_bytes_sent=last.radio_bytes_sent if last else 0,
+            radio_packets_received=last.radio_packets_received if last else 0,
+            state_bytes=last.state_bytes if last else 0,
+            rejected_messages=(last.rejected_messages if last else 0)
+            + int(self.faults.earlier_rejected[i]),
+            # lockstep: ticks the world stepped without this agent's answer while it was
+            # alive (non-zero: the run is no longer the seed's alone)
+            missed_setpoints=int(lt.missed_setpoints[i])
+            if lt is not None and len(lt.missed_setpoints) == self.n
+            else 0,
+            pose_samples=sum(1 for t in a.poses if t in self.truth_poses),
+        )
+
+    def _icp(self) -> IcpSummary:
+        """Each agent's last transforms against the true ones between the map frames."""
+        pairs = []
+        for i, a in enumerate(self.agents):
+            last = a.last
+            if last is None:
+                continue
+            for j, x, y, th in last.transforms:
+                j = int(j)
+                if 0 <= j < self.n and j != i:
+                    truth = true_transform(
+                        self.faults.origin_at(i, last.tick), self.faults.origin_at(j, last.tick)
+                    )
+                    te, re = transform_error_m_rad(np.array([x, y, th]), truth)
+                    pairs.append(IcpPair(i, j, round(te, 4), round(math.degrees(re), 3)))
+        return IcpSummary(
+            pairs=pairs,
+            trans_err_m_median=_median([p.trans_err_m for p in pairs]),
+            rot_err_deg_median=_median([p.rot_err_deg for p in pairs]),
+        )
+
+    def _radio(self) -> RadioSummary:
+        r = self.last_truth.radio if self.last_truth is not None else RadioCounters()
+        return RadioSummary(
+            packets_sent=r.sent,
+            packets_delivered=r.delivered,
+            packets_dropped=r.dropped,
+            oversize_dropped=r.oversize,
+            budget_dropped=r.budget,
+            collided=r.collided,
+            lost=r.lost,
+            max_bytes_per_s_per_agent=self._max_rate(),
+        )
+
+    def _safety(self) -> SafetySummary:
+        lt = self.last_truth
+        return SafetySummary(
+            wall_contacts=lt.wall_contacts if lt is not None else 0,
+            uav_contacts=lt.uav_contacts if lt is not None else 0,
+            uav_min_distance_m=round(self.min_dist, 4) if math.isfinite(self.min_dist) else None,
+        )
+
+    def _distance(self, i: int) -> float:
+        ticks = sorted(self.truth_poses)
+        if len(ticks) < 2:
+            return 0.0
+        xy = np.array([self.truth_poses[t][i, :2] for t in ticks])
+        return float(np.hypot(*np.diff(xy, axis=0).T).sum())
+
+    def _ate(self, i: int) -> tuple[float | None, float | None]:
+        """RMSE [m] of the agent's SLAM and flow-deck positions in its map frame(s)."""
+        a = self.agents[i]
+        ticks = sorted(t for t in a.poses if t in self.truth_poses)
+        if not ticks:
+            return None, None
+        world = np.array([self.truth_poses[t][i, :2] for t in ticks])
+        origins = [self.faults.origin_at(i, t) for t in ticks]
+        true = np.empty_like(world)
+        k = 0
+        while k < len(ticks):  # one transform per incarnation (its map origin), not per tick
+            j = k + 1
+            while j < len(ticks) and origins[j] is origins[k]:
+                j += 1
+            true[k:j] = to_frame(origins[k], world[k:j])
+            k = j
+        est_slam = np.array([a.poses[t] for t in ticks])
+        # the flow deck's pose is in the start frame: into the map frame, by the map offset
+        est_odo = np.array([self.truth_est[t][i] for t in ticks])[:, :2]
+        est_odo = est_odo + np.array([self.faults.offset_at(i, t)[:2] for t in ticks])
+        r1 = rmse(est_slam[:, :2] - true[:, :2])
+        r2 = rmse(est_odo[:, :2] - true[:, :2])
+        return (round(r1, 4) if r1 is not None else None, round(r2, 4) if r2 is not None else None)
+
+    def _max_rate(self) -> float:
+        """The largest byte rate [B/s] one agent put on the air between coverage samples."""
+        if len(self.bytes_hist) < 2:
+            return 0.0
+        best = 0.0
+        for (t0, b0), (t1, b1) in zip(self.bytes_hist, self.bytes_hist[1:], strict=False):
+            if t1 > t0:
+                best = max(best, float(np.max(b1 - b0)) / (t1 - t0))
+        return round(best, 2)
+
+
+def _median(values: list[float]) -> float | None:
+    return float(np.median(values)) if values else None
