@@ -12,6 +12,7 @@ import numpy as np
 
 def _mission(n_agents: int, ticks: int, out: Path) -> dict[str, float]:
     from deploy.recording import Recorder
+    from deploy.recording_scene import Scene
 
     rng = np.random.default_rng(0)
     walls = np.array([[0, 0, 10, 0], [10, 0, 10, 6], [10, 6, 0, 6], [0, 6, 0, 0]], float)
@@ -22,7 +23,7 @@ def _mission(n_agents: int, ticks: int, out: Path) -> dict[str, float]:
     t_truth = t_pose = t_maps = 0.0
     n_maps = 0
     t0 = time.perf_counter()
-    with Recorder(out, world_name="bench", walls=walls, starts=starts, n_agents=n_agents) as rec:
+    with Recorder(out, Scene("bench", walls, starts, n_agents)) as rec:
         t_open = time.perf_counter() - t0
         for k in range(ticks):
             t = 0.1 * k

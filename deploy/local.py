@@ -69,8 +69,6 @@ def fly_lockstep(
     this process, or in processes of their own: `bench.parallel`)."""
     sim = Simulation(world, n_agents, seed, sim_params)
     scorer = Scorer(Mission(world, n_agents, seed))
-    for a in scorer.agents:
-        a.alive = True
     n_ticks = round(duration_s / sim.p.dt)
     for tick in range(n_ticks + 1):
         reading = sim.sense()

@@ -72,7 +72,7 @@ class CoverageTruth:
 
         The poses of up to ``BATCH_TICKS`` calls are stamped together, when the batch is full
         or `seen` or `fraction` is read: the cells seen are a union, so stamping them later
-        gives the same cells (the paper mission: 0.23 -> 0.05 s of the monitor's CPU).
+        gives the same cells, for a fraction of the CPU.
         """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(active, dtype=bool)]
         if len(p):
@@ -92,7 +92,7 @@ class CoverageTruth:
 
         All poses at once: each one's cells not yet seen within its footprint's bounding box,
         gathered from one ``(K, B, B)`` window stack, tested for the footprint and for line of
-        sight in one expression each (64 UAVs: 0.36 ms a tick; a loop over them took 0.84).
+        sight in one expression each (a loop over the poses takes twice as long).
         """
         free = self.world.free
         h, wdt = free.mask.shape
@@ -193,9 +193,7 @@ def near_any(points: FloatArray, queries: FloatArray, radius: float) -> NDArray[
 
     The points are binned in square buckets of side just over ``radius``, so a query's
     neighbours lie in its own bucket or the eight around it: each query meets only those few
-    points (all pairs at once, as flat index arrays). This replaces a SciPy k-d tree, the
-    monitor's one use of SciPy, whose import cost the monitor 0.26 s of CPU while the agents
-    fly (the same answers on 300 random sets, ties at the radius included).
+    points (all pairs at once, as flat index arrays); it spares the monitor SciPy's import.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     qs = np.asarray(queries, dtype=np.float64).reshape(-1, 2)

@@ -110,8 +110,8 @@ class Monitor:
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         parsed = keys.parse_alive(str(sample.key_expr))
-        if parsed is not None:
-            self.queue.put(("alive", (parsed[0], parsed[1], sample.kind == zenoh.SampleKind.PUT)))
+        if parsed is not None and parsed[0] == "world":
+            self.queue.put(("world", sample.kind == zenoh.SampleKind.PUT))
 
     # -- the loop --------------------------------------------------------------------------------
 
@@ -131,8 +131,8 @@ class Monitor:
                 kind, item = self.queue.get(timeout=QUEUE_GET_S)
             except queue.Empty:
                 continue
-            if kind == "alive":
-                self._alive(*item)
+            if kind == "world":
+                self._world_alive(item)
                 continue
             try:
                 self._message(kind, item, now)
@@ -163,14 +163,12 @@ class Monitor:
             self.final_at = now
         return now - self.last_truth_wall > NO_TRUTH_TIMEOUT_S
 
-    def _alive(self, role: str, ident: str, up: bool) -> None:
-        if role == "world":
-            if up:
-                self.world_seen.set()
-            elif self.world_seen.is_set():
-                self.world_gone.set()
-        elif role == "agent" and ident.isdigit() and int(ident) < self.scorer.n:
-            self.scorer.agents[int(ident)].alive = up
+    def _world_alive(self, up: bool) -> None:
+        """The world's liveliness token came or went: its going ends the mission."""
+        if up:
+            self.world_seen.set()
+        elif self.world_seen.is_set():
+            self.world_gone.set()
 
     def _message(self, kind: str, item: bytes, now: float) -> None:
         """Decode and score one message; raise `MessageError` for a malformed one."""

@@ -281,7 +281,7 @@ class Recorder:
                 indexes=idx,
                 columns=rr.Points2D.columns(positions=p[:, :2], colors=colours.astype(np.uint8)),
             )
-            # A (K, 5, 2) array is K one-strip rows (3× faster than a list of K arrays).
+            # A (K, 5, 2) array is K one-strip rows (rerun's numpy path, not a list of arrays).
             fp: Any = camera_footprints(p, r_c, w, l_across)
             rec.send_columns(
                 f"world/uav/{i}/footprint",

@@ -59,12 +59,6 @@ def agent_colour(i: int) -> tuple[int, int, int]:
     return AGENT_COLOURS[i % len(AGENT_COLOURS)]
 
 
-def report_size_px(n_agents: int) -> tuple[int, int]:
-    """(width, height) in pixels of the report for ``n_agents`` agents."""
-    ncols, nrows = _grid_shape(n_agents)
-    return round(ncols * PANEL_IN * DPI), round(nrows * PANEL_IN * DPI)
-
-
 def walls_in_map_frame(walls: FloatArray, origin: FloatArray) -> FloatArray:
     """True walls ``(M, 4)`` [m] expressed in a map frame whose origin is the world pose
     ``origin`` (x, y [m], yaw [rad])."""
@@ -73,7 +67,8 @@ def walls_in_map_frame(walls: FloatArray, origin: FloatArray) -> FloatArray:
     return out
 
 
-def _grid_shape(n_agents: int) -> tuple[int, int]:
+def grid_shape(n_agents: int) -> tuple[int, int]:
+    """(columns, rows) of panels of the report for ``n_agents`` agents."""
     n_agents = min(n_agents, MAX_AGENT_PANELS)
     per_row = max(1, min(n_agents, MAX_AGENTS_PER_ROW))
     groups = max(1, math.ceil(n_agents / per_row))
@@ -106,8 +101,7 @@ def _title(world_name: str, seed: int, metrics: Mapping[str, Any]) -> str:
 
 def _polyline(segments: FloatArray) -> tuple[FloatArray, FloatArray]:
     """``(M, 4)`` segments as one line's x and y, NaN between segments: one artist for all
-    walls in a panel (``warehouse``'s 59 walls in 17 panels were ~1,000 artists: 0.3 s of a
-    64-UAV report's 1.5 s)."""
+    walls in a panel (an artist costs drawing time)."""
     seg = np.asarray(segments, dtype=np.float64).reshape(-1, 4)
     xs = np.full((len(seg), 3), np.nan)
     ys = np.full((len(seg), 3), np.nan)
@@ -153,7 +147,7 @@ def write_report(path: Path, data: ReportData) -> None:
     from matplotlib.figure import Figure
 
     n = len(data.agents)
-    ncols, nrows = _grid_shape(n)
+    ncols, nrows = grid_shape(n)
     fig = Figure(figsize=(ncols * PANEL_IN, nrows * PANEL_IN), dpi=DPI)
     FigureCanvasAgg(fig)
     gs = fig.add_gridspec(nrows, ncols, left=0.04, right=0.94, bottom=0.06, top=0.86)

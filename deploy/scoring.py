@@ -56,7 +56,6 @@ class AgentTrack:
     last: Telemetry | None = None
     slam_map: np.ndarray | None = None
     coverage_map: np.ndarray | None = None
-    alive: bool = False
 
 
 class Scorer:
@@ -77,7 +76,6 @@ class Scorer:
         self.min_dist = math.inf
         self.rejected = 0
         self.world_rejected = 0
-        self.final = False
         self.faults = FaultObserver(mission.faults or FaultSchedule(), self.starts)
 
     def on_truth(self, msg: Truth) -> None:
@@ -100,7 +98,6 @@ class Scorer:
             self.series.append([round(msg.t_s, 3), round(self.coverage.fraction, 5)])
         if msg.tick % COVERAGE_EVERY_TICKS == 0 and len(msg.radio_bytes_by_uav) == self.n:
             self.bytes_hist.append((msg.t_s, np.asarray(msg.radio_bytes_by_uav, dtype=np.float64)))
-        self.final = self.final or msg.final
 
     def on_telemetry(self, msg: Telemetry) -> None:
         if msg.uav >= self.n:

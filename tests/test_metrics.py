@@ -75,7 +75,7 @@ def test_that_the_map_offset_moves_the_slam_score_s_frame_and_not_the_flow_deck_
     """An agent reporting its exact pose in a map frame shifted by ``map_offset`` scores zero
     SLAM error; not reporting the shift costs exactly it; the flow deck's score is the same."""
     from deploy.metrics import to_frame
-    from deploy.monitor import Scorer
+    from deploy.scoring import Mission, Scorer
     from protocol.messages import Telemetry
     from world.process import truth_message
     from world.sim import Simulation
@@ -85,8 +85,7 @@ def test_that_the_map_offset_moves_the_slam_score_s_frame_and_not_the_flow_deck_
     scores = []
     for reported in (offset, (0.0, 0.0)):
         sim = Simulation(w, 1, 5)
-        scorer = Scorer(w, 1, 5)
-        scorer.agents[0].alive = True
+        scorer = Scorer(Mission(w, 1, 5))
         for tick in range(40):
             reading = sim.sense()
             scorer.on_truth(truth_message(sim, tick, tick == 39, reading.est))
@@ -95,8 +94,8 @@ def test_that_the_map_offset_moves_the_slam_score_s_frame_and_not_the_flow_deck_
             scorer.on_telemetry(Telemetry(tick=tick, uav=0, pose=pose, map_offset=reported))
             sim.command(0, 0.3, 0.1, 0.2, ())
             sim.step()
-        a = scorer.summary(0.0)["per_agent"][0]
-        scores.append((a["ate_rmse_m"], a["odometry_ate_rmse_m"]))
+        a = scorer.summary(0.0).per_agent[0]
+        scores.append((a.ate_rmse_m, a.odometry_ate_rmse_m))
     (ate, odo), (ate_unshifted, odo_unshifted) = scores
     assert ate == 0.0
     assert ate_unshifted == np.round(np.hypot(*offset), 4)
@@ -136,7 +135,7 @@ def test_that_the_monitor_waits_for_the_final_pose_but_a_crtp_agent_may_end_two_
     """The last truth tick is 20: a directly linked agent whose last pose is tick 18 is still
     behind (its pose of tick 20 is due); over CRTP, whose ticks follow the Crazyflie's clock,
     18 is the end, and 16 is still behind."""
-    from deploy.monitor import Scorer
+    from deploy.scoring import Mission, Scorer
     from protocol.messages import Telemetry
     from world.process import truth_message
     from world.sim import Simulation
@@ -145,7 +144,7 @@ def test_that_the_monitor_waits_for_the_final_pose_but_a_crtp_agent_may_end_two_
     behind = {}
     for link, last in (("direct", 18), ("direct", 20), ("crtp", 18), ("crtp", 16)):
         sim = Simulation(w, 1, 5)
-        scorer = Scorer(w, 1, 5, link=link)
+        scorer = Scorer(Mission(w, 1, 5, link=link))
         scorer.on_truth(truth_message(sim, 20, True, sim.sense().est))
         scorer.on_telemetry(Telemetry(tick=last, uav=0, pose=(0.0, 0.0, 0.0)))
         behind[link, last] = scorer.telemetry_behind()

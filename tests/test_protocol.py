@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+from dataclasses import fields
 from pathlib import Path
 
 import msgpack
@@ -15,6 +16,7 @@ from protocol.messages import (
     MAX_MESSAGE_BYTES,
     VERSION,
     MessageError,
+    RadioCounters,
     SensorFrame,
     Setpoint,
     Telemetry,
@@ -39,7 +41,17 @@ SAMPLES = [
         transforms=((0.0, 0.1, 0.2, 0.01),),
         target=(1.0, 2.0),
     ),
-    Truth(5, 0.5, ((1.0, 2.0, 0.0),), ((0.0, 0.0, 0.0),), (True,), 0, 0, (1, 2, 3, 4, 5, 6, 7)),
+    Truth(
+        5,
+        0.5,
+        ((1.0, 2.0, 0.0),),
+        ((0.0, 0.0, 0.0),),
+        (True,),
+        0,
+        0,
+        RadioCounters(7, 12, 4, 1, 0, 1, 2),
+        rejected_messages=3,
+    ),
 ]
 
 
@@ -123,7 +135,7 @@ def test_that_key_segments_cannot_escape_the_run() -> None:
 
 
 def test_that_telemetry_carries_the_maps_of_a_large_world() -> None:
-    # the warehouse's agents map 400 x 400 cells; a 256-cell limit once dropped all of it
+    # the warehouse's agents map 400 x 400 cells
     side = 400
     msg = Telemetry(3, 1, (0.0, 0.0, 0.0), slam_map=bytes(side * side), map_size=side)
     back = decode_as(msg.encode(), Telemetry)
@@ -242,3 +254,21 @@ def test_that_a_role_writes_its_profile_where_nanoswarm_profile_says(
     assert len(files) == 1
     names = {fn for (_file, _line, fn) in pstats.Stats(str(files[0])).stats}
     assert "busy" in names
+
+
+def test_that_truth_carries_the_radio_counters_and_the_worlds_rejections_by_name() -> None:
+    back = decode_as(SAMPLES[-1].encode(), Truth)
+    assert isinstance(back.radio, RadioCounters)
+    assert (back.radio.sent, back.radio.delivered, back.radio.lost) == (7, 12, 2)
+    assert back.radio.dropped == back.radio.oversize + back.radio.collided + back.radio.lost
+    assert back.rejected_messages == 3
+
+
+@pytest.mark.parametrize(
+    "radio", [[1] * 6, [1] * 8, [1, 2, 3, -4, 5, 6, 7], [1.0] * 7, [True] * 7, None]
+)
+def test_that_truth_with_other_than_seven_counts_is_rejected(radio: object) -> None:
+    raw = msgpack.unpackb(SAMPLES[-1].encode())
+    raw[2 + [f.name for f in fields(Truth)].index("radio")] = radio
+    with pytest.raises(MessageError):
+        decode(msgpack.packb(raw))

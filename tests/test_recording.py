@@ -6,16 +6,18 @@ import math
 import subprocess
 import sys
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pytest
 
+from protocol.messages import TICK_S
+
 N_AGENTS = 3
 TICKS = 35
 MAP_EVERY = 10
-DT_S = 0.1
 WALLS = np.array([[0, 0, 8, 0], [8, 0, 8, 5], [8, 5, 0, 5], [0, 5, 0, 0], [4, 0, 4, 3]], float)
 STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]])
 PER_AGENT = (
@@ -27,21 +29,21 @@ PER_AGENT = (
 
 def _truth(tick: int) -> np.ndarray:
     """UAV i flies straight along its start heading at 0.2 m/s."""
-    d = 0.2 * tick * DT_S
+    d = 0.2 * tick * TICK_S
     return STARTS + d * np.stack([np.cos(STARTS[:, 2]), np.sin(STARTS[:, 2]), 0 * STARTS[:, 2]], 1)
 
 
 @pytest.fixture
 def rrd(tmp_path: Path) -> Path:
-    from deploy.recording import Recorder
+    from deploy.recording import Recorder, RecorderConfig
+    from deploy.recording_scene import Scene
 
     rng = np.random.default_rng(7)
     path = tmp_path / "run" / "recording.rrd"
-    with Recorder(
-        path, world_name="box", walls=WALLS, starts=STARTS, n_agents=N_AGENTS, flush_every=10
-    ) as rec:
+    config = replace(RecorderConfig(), flush_every=10)
+    with Recorder(path, Scene("box", WALLS, STARTS, N_AGENTS), config) as rec:
         for k in range(TICKS):
-            t = k * DT_S
+            t = k * TICK_S
             poses = _truth(k)
             rec.log_truth(k, t, poses, np.array([True, True, k < 20]))
             for i in range(N_AGENTS):
@@ -96,7 +98,7 @@ def test_that_truth_is_logged_once_per_tick_on_both_timelines(rrd: Path) -> None
             ns = sorted(
                 v for b in batches for v in b.column("sim_time").cast(pa.int64()).to_pylist()
             )
-            assert ns == pytest.approx([k * DT_S * 1e9 for k in range(TICKS)], abs=1e3)
+            assert ns == pytest.approx([k * TICK_S * 1e9 for k in range(TICKS)], abs=1e3)
 
 
 def test_that_maps_are_logged_once_per_report(rrd: Path) -> None:
@@ -110,7 +112,7 @@ def test_that_maps_are_logged_once_per_report(rrd: Path) -> None:
 
 
 def test_that_logged_positions_and_footprints_match_the_truth(rrd: Path) -> None:
-    from deploy.recording import camera_footprints
+    from deploy.recording_scene import camera_footprints
 
     chunks = _chunks(rrd)
     batch = chunks["world/uav/1"][0]
@@ -143,7 +145,7 @@ def test_that_recording_holds_a_blueprint_with_a_view_per_agent(rrd: Path) -> No
 
 
 def test_that_camera_footprint_is_the_papers_rectangle() -> None:
-    from deploy.recording import camera_footprints
+    from deploy.recording_scene import camera_footprints
 
     fp = camera_footprints(np.array([[1.0, 2.0, math.pi / 2]]), 0.5, 0.6, 0.8)[0]
 
@@ -154,7 +156,7 @@ def test_that_camera_footprint_is_the_papers_rectangle() -> None:
 
 
 def test_that_coverage_colours_leave_unseen_cells_transparent() -> None:
-    from deploy.recording import coverage_lut
+    from deploy.recording_scene import coverage_lut
 
     lut = coverage_lut()
 
@@ -166,7 +168,7 @@ def test_that_coverage_colours_leave_unseen_cells_transparent() -> None:
 
 def test_that_only_recording_and_viewer_import_rerun() -> None:
     code = (
-        "import sys, deploy, deploy.report, deploy.terminal; "
+        "import sys, deploy, deploy.report, deploy.terminal, deploy.scoring, deploy.summary; "
         "print(any(m == 'rerun' or m.startswith('rerun.') for m in sys.modules))"
     )
     root = Path(__file__).resolve().parents[1]
@@ -179,15 +181,16 @@ def test_that_only_recording_and_viewer_import_rerun() -> None:
 
 def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> None:
     from deploy.recording import Recorder
+    from deploy.recording_scene import Scene
 
     rng = np.random.default_rng(3)
     maps = {k: rng.integers(0, 256, (80, 100), dtype=np.uint8) for k in (0, 10, 20)}
     bigger = rng.integers(0, 256, (120, 120), dtype=np.uint8)  # a restart with a larger map
     path = tmp_path / "maps.rrd"
-    with Recorder(path, world_name="box", walls=WALLS, starts=STARTS, n_agents=1) as rec:
+    with Recorder(path, Scene("box", WALLS, STARTS, 1)) as rec:
         for k, m in maps.items():
-            rec.log_agent_maps(k, k * DT_S, 0, m, None)
-        rec.log_agent_maps(30, 30 * DT_S, 0, bigger, None)
+            rec.log_agent_maps(k, k * TICK_S, 0, m, None)
+        rec.log_agent_maps(30, 30 * TICK_S, 0, bigger, None)
 
     got: dict[int, np.ndarray] = {}
     for b in _chunks(path)["agent/0/map"]:
@@ -210,13 +213,14 @@ def test_that_buffered_maps_are_sent_before_they_outgrow_the_buffer(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import deploy.recording as recording
+    from deploy.recording_scene import Scene
 
     monkeypatch.setattr(recording, "IMAGE_BUFFER_BYTES", 25_000)  # two 100 x 100 maps
     path = tmp_path / "maps.rrd"
-    rec = recording.Recorder(path, world_name="box", walls=WALLS, starts=STARTS, n_agents=1)
+    rec = recording.Recorder(path, Scene("box", WALLS, STARTS, 1))
     m = np.zeros((100, 100), dtype=np.uint8)
     for k in range(7):
-        rec.log_agent_maps(k, k * DT_S, 0, m, None)
+        rec.log_agent_maps(k, k * TICK_S, 0, m, None)
         assert rec._image_bytes <= 25_000
     rec.close()
     assert _ticks(_chunks(path)["agent/0/map"]) == list(range(7))

@@ -4,22 +4,37 @@ from __future__ import annotations
 
 import io
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from deploy.report import report_size_px, walls_in_map_frame, write_report
+from deploy.report import (
+    DPI,
+    PANEL_IN,
+    AgentPanel,
+    ReportData,
+    grid_shape,
+    walls_in_map_frame,
+    write_report,
+)
 from deploy.terminal import Progress, summary_table
 
 WALLS = np.array([[0, 0, 8, 0], [8, 0, 8, 5], [8, 5, 0, 5], [0, 5, 0, 0], [4, 0, 4, 3]], float)
 STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]])
 
 
-def _agents(with_maps: bool) -> list[dict[str, object]]:
+def report_size_px(n_agents: int) -> tuple[int, int]:
+    """(width, height) in pixels of the report for ``n_agents`` agents."""
+    ncols, nrows = grid_shape(n_agents)
+    return round(ncols * PANEL_IN * DPI), round(nrows * PANEL_IN * DPI)
+
+
+def _agents(with_maps: bool) -> list[AgentPanel]:
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 60.0, 61)
-    agents: list[dict[str, object]] = []
+    agents: list[AgentPanel] = []
     for i, s in enumerate(STARTS):
         path_map = np.stack([0.05 * t, 0.02 * t * (i - 1), 0 * t], axis=1)
         slam = np.full((100, 100), 127, np.uint8)
@@ -32,14 +47,13 @@ def _agents(with_maps: bool) -> list[dict[str, object]]:
              s[1] + sn * path_map[:, 0] + c * path_map[:, 1], s[2] + path_map[:, 2]], axis=1
         )  # fmt: skip
         agents.append(
-            {
-                "id": i,
-                "slam_map": slam if with_maps else None,
-                "coverage_map": cov if with_maps else None,
-                "path_map": path_map,
-                "path_true": path_true,
-                "coverage_series": [[float(x), x / 120.0] for x in t],
-            }
+            AgentPanel(
+                id=i,
+                slam_map=slam if with_maps else None,
+                coverage_map=cov if with_maps else None,
+                path_map=path_map,
+                path_true=path_true,
+            )
         )
     return agents
 
@@ -52,16 +66,16 @@ def test_that_report_has_the_expected_size_and_is_not_blank(
 
     out = tmp_path / "run" / "report.png"
 
-    write_report(
-        out,
+    data = ReportData(
         world_name="box",
         seed=4,
         walls=WALLS,
-        starts=STARTS,
+        map_origins=STARTS,
         agents=_agents(with_maps),
         coverage_truth=[[0.0, 0.0], [60.0, 0.6]],
         metrics={"coverage": 0.6, "t90_s": None, "ate_rmse_m": 0.123},
     )
+    write_report(out, data)
 
     img = mpimg.imread(out)
     assert (img.shape[1], img.shape[0]) == report_size_px(len(STARTS))
@@ -139,10 +153,10 @@ def test_that_a_large_swarms_report_draws_the_first_agents_maps_only(tmp_path: P
     from deploy.report import MAX_AGENT_PANELS
 
     base = _agents(True)
-    agents = [dict(base[i % len(base)], id=i) for i in range(20)]
+    agents = [replace(base[i % len(base)], id=i) for i in range(20)]
     starts = np.array([STARTS[i % len(STARTS)] for i in range(20)])
     out = tmp_path / "report.png"
-    write_report(out, world_name="box", seed=0, walls=WALLS, starts=starts, agents=agents)
+    write_report(out, ReportData("box", 0, WALLS, starts, agents))
     img = mpimg.imread(out)
     assert (img.shape[1], img.shape[0]) == report_size_px(MAX_AGENT_PANELS)
     assert report_size_px(20) == report_size_px(MAX_AGENT_PANELS) != report_size_px(3)

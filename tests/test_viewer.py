@@ -6,6 +6,7 @@ import os
 import socket
 import subprocess
 import urllib.request
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -85,14 +86,13 @@ def test_that_web_viewer_answers_on_loopback_only(tmp_path: Path) -> None:
 
 def test_that_recorder_streams_to_the_viewer_and_still_writes_the_file(tmp_path: Path) -> None:
     from deploy.recording import Recorder
+    from deploy.recording_scene import Scene
 
     walls = np.array([[0.0, 0.0, 4.0, 0.0], [4.0, 0.0, 4.0, 4.0]])
     starts = np.array([[1.0, 1.0, 0.0]])
     path = tmp_path / "recording.rrd"
     with open_viewer("web") as viewer:
-        with Recorder(
-            path, world_name="w", walls=walls, starts=starts, n_agents=1, viewer_url=viewer.grpc_url
-        ) as rec:
+        with Recorder(path, Scene("w", walls, starts, 1), viewer_url=viewer.grpc_url) as rec:
             for k in range(5):
                 rec.log_truth(k, 0.1 * k, starts, np.array([True]))
         still_up = viewer.alive()
@@ -109,20 +109,15 @@ def test_that_an_unknown_mode_is_rejected() -> None:
 def test_that_losing_the_viewer_keeps_the_file_whole(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
-    from deploy.recording import Recorder
+    from deploy.recording import Recorder, RecorderConfig
+    from deploy.recording_scene import Scene
 
     starts = np.array([[1.0, 1.0, 0.0]])
     path = tmp_path / "recording.rrd"
     viewer = open_viewer("web")
-    rec = Recorder(
-        path,
-        world_name="w",
-        walls=np.array([[0.0, 0.0, 4.0, 0.0]]),
-        starts=starts,
-        n_agents=1,
-        viewer_url=viewer.grpc_url,
-        flush_every=10,
-    )
+    scene = Scene("w", np.array([[0.0, 0.0, 4.0, 0.0]]), starts, 1)
+    config = replace(RecorderConfig(), flush_every=10)
+    rec = Recorder(path, scene, config, viewer_url=viewer.grpc_url)
     for k in range(30):
         rec.log_truth(k, 0.1 * k, starts, np.array([True]))
     viewer.close()  # the user closes the viewer mid-run
