@@ -28,12 +28,10 @@ from deploy.summary import (
 )
 from protocol.geometry import transform_error_m_rad
 from protocol.messages import TICK_S, RadioCounters, Telemetry, Truth
-from world.faults import Fault, FaultSchedule
+from world.faults import PROCESS_KINDS, RADIO_KINDS, Fault, FaultSchedule
 
 REALIGN_TOL_M = 0.2
 RESYNC_TOL_M = 0.3
-#: window faults after which the agents' re-synchronisation is timed
-RESYNC_KINDS = ("loss", "burst", "partition", "blackout")
 #: (worst error of its belief of the others [m], how many it placed), by tick
 OthersErrors = dict[int, tuple[float, int]]
 
@@ -169,7 +167,7 @@ class FaultObserver:
         history = _History(truth_poses, series, self.radio, self.contacts)
         windows: list[FaultWindow | UnreachedWindow] = []
         for f in self.schedule.faults:
-            if f.kind in ("kill", "restart", "freeze"):
+            if f.kind in PROCESS_KINDS:
                 continue
             t0 = round(f.start_s / TICK_S)
             t1 = min(round(f.end_s / TICK_S), end_tick) if math.isfinite(f.end_s) else end_tick
@@ -177,7 +175,7 @@ class FaultObserver:
                 windows.append(UnreachedWindow(f.index, f.kind))
                 continue
             w = history.window(f, t0, t1, self.n)
-            if f.kind in RESYNC_KINDS and t1 < end_tick:
+            if f.kind in RADIO_KINDS and t1 < end_tick:  # the re-synchronisation after it
                 w.resync_after_s = [
                     _resync(self.others_err[i], t1, self.n - 1) for i in range(self.n)
                 ]

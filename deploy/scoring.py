@@ -19,6 +19,7 @@ from deploy.metrics import CoverageTruth, map_scores, rmse, to_frame, true_trans
 from deploy.summary import (
     AgentSummary,
     CoverageSummary,
+    FaultsSummary,
     IcpPair,
     IcpSummary,
     RadioSummary,
@@ -168,13 +169,15 @@ class Scorer:
             safety=self._safety(),
             rejected_messages=self.rejected + self.world_rejected + sum(agents_rejected),
             rejected_by=RejectedBy(self.rejected, self.world_rejected, agents_rejected),
-            faults=self.faults.summary(
-                self.truth_poses, self.series, lt.tick if lt is not None else 0
-            )
-            if self.mission.faults is not None
-            else None,
+            faults=self._faults(),
             link=self.mission.link,
         )
+
+    def _faults(self) -> FaultsSummary | None:
+        if self.mission.faults is None:
+            return None
+        end_tick = self.last_truth.tick if self.last_truth is not None else 0
+        return self.faults.summary(self.truth_poses, self.series, end_tick)
 
     def _coverage(self) -> CoverageSummary:
         return CoverageSummary(

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import re
 import types
+from pathlib import Path
 from typing import Any, Union, get_args, get_origin, get_type_hints, is_typeddict
 
 from deploy.summary import KEY, Summary
@@ -75,3 +77,62 @@ def test_that_the_schema_walk_sees_nested_lists_renamed_keys_and_launcher_fields
         "wall_phases.mission_s",
     } <= schema
     assert "faults.observed.realignments[].with_" not in schema
+
+
+def _json_paths(value: Any, prefix: str = "") -> set[str]:
+    """Every key path of a decoded JSON value, as `schema_fields` names them."""
+    out: set[str] = set()
+    if isinstance(value, dict):
+        for k, v in value.items():
+            out.add(prefix + k)
+            out |= _json_paths(v, prefix + k + ".")
+    elif isinstance(value, list):
+        for v in value:
+            out |= _json_paths(v, prefix[:-1] + "[]." if prefix else "")
+    return out
+
+
+def test_that_a_scored_mission_with_faults_writes_only_schema_fields(tmp_path: Path) -> None:
+    from agent.onboard import Onboard
+    from deploy.scoring import Mission, Scorer
+    from deploy.summary import write_summary
+    from protocol.messages import SensorFrame
+    from world.faults import parse_faults
+    from world.process import truth_message
+    from world.sim import Simulation
+    from world.worldfile import load_world
+
+    world = load_world("two_rooms")
+    faults = parse_faults(
+        {
+            "faults": [
+                {"kind": "loss", "p": 0.5, "start_s": 0.5, "end_s": 2.0},
+                {"kind": "partition", "groups": [[0], [1]], "start_s": 2.0},
+                {"kind": "blackout", "start_s": 100.0},
+            ]
+        }
+    )
+    sim = Simulation(world, 2, 1, None, faults)
+    scorer = Scorer(Mission(world, 2, 1, faults))
+    agents = [Onboard(i, 1) for i in range(2)]
+    for tick in range(31):
+        reading = sim.sense()
+        scorer.on_truth(truth_message(sim, tick, tick == 30, reading.est))
+        for i, agent in enumerate(agents):
+            est = (float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2]))
+            ranges = tuple(int(v) for v in reading.ranges_mm[i])
+            frame = SensorFrame(tick, sim.t_s, i, ranges, est, tuple(reading.inbox[i]))
+            sp, tel = agent.tick(frame)
+            if tel is not None:
+                scorer.on_telemetry(tel)
+            sim.command(i, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
+        sim.step()
+    write_summary(tmp_path / "summary.json", scorer.summary(1.0))
+    written = json.loads((tmp_path / "summary.json").read_text())
+
+    paths = _json_paths(written)
+    assert paths <= schema_fields(Summary)
+    windows = written["faults"]["observed"]["windows"]
+    assert [w["reached"] for w in windows] == [True, True, False]
+    assert windows[2] == {"index": 2, "kind": "blackout", "reached": False}
+    assert written["summary_version"] == 1 and "process" not in written["faults"]
