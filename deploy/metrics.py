@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import in_frame
 from world.camera import L_M, R_C_M, W_M
 from world.geometry import distance_to_walls, segments_cross
 from world.worldfile import World
@@ -24,9 +25,7 @@ BATCH_TICKS = 10  # CoverageTruth: ticks of poses stamped together
 def to_frame(start: FloatArray, poses: FloatArray) -> FloatArray:
     """World poses ``(T, 3)`` (or points ``(T, 2)``) expressed in the frame of pose ``start``."""
     poses = np.asarray(poses, dtype=np.float64)
-    c, s = math.cos(start[2]), math.sin(start[2])
-    d = poses[:, :2] - start[:2]
-    out = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    out = in_frame(start, poses[:, :2])
     if poses.shape[1] >= 3:
         yaw = np.arctan2(np.sin(poses[:, 2] - start[2]), np.cos(poses[:, 2] - start[2]))
         out = np.concatenate([out, yaw[:, None]], axis=1)
@@ -73,7 +72,7 @@ class CoverageTruth:
 
         The poses of up to ``BATCH_TICKS`` calls are stamped together, when the batch is full
         or `seen` or `fraction` is read: the cells seen are a union, so stamping them later
-        gives the same cells (the paper mission: 0.23 -> 0.05 s of the monitor's CPU).
+        gives the same cells, for a fraction of the CPU.
         """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)[np.asarray(active, dtype=bool)]
         if len(p):
@@ -93,7 +92,7 @@ class CoverageTruth:
 
         All poses at once: each one's cells not yet seen within its footprint's bounding box,
         gathered from one ``(K, B, B)`` window stack, tested for the footprint and for line of
-        sight in one expression each (64 UAVs: 0.36 ms a tick; a loop over them took 0.84).
+        sight in one expression each (a loop over the poses takes twice as long).
         """
         free = self.world.free
         h, wdt = free.mask.shape
@@ -194,9 +193,7 @@ def near_any(points: FloatArray, queries: FloatArray, radius: float) -> NDArray[
 
     The points are binned in square buckets of side just over ``radius``, so a query's
     neighbours lie in its own bucket or the eight around it: each query meets only those few
-    points (all pairs at once, as flat index arrays). This replaces a SciPy k-d tree, the
-    monitor's one use of SciPy, whose import cost the monitor 0.26 s of CPU while the agents
-    fly (the same answers on 300 random sets, ties at the radius included).
+    points (all pairs at once, as flat index arrays); it spares the monitor SciPy's import.
     """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     qs = np.asarray(queries, dtype=np.float64).reshape(-1, 2)
@@ -236,10 +233,3 @@ def true_transform(start_i: FloatArray, start_j: FloatArray) -> FloatArray:
     """The SE(2) transform (x, y, θ) mapping agent j's map frame into agent i's."""
     p = to_frame(start_i, np.asarray(start_j, dtype=np.float64)[None, :])[0]
     return p
-
-
-def transform_error(est: FloatArray, truth: FloatArray) -> tuple[float, float]:
-    """(translation error [m], rotation error [deg]) between two (x, y, θ) transforms."""
-    dt = float(math.hypot(est[0] - truth[0], est[1] - truth[1]))
-    dr = math.degrees(abs(math.atan2(math.sin(est[2] - truth[2]), math.cos(est[2] - truth[2]))))
-    return dt, dr

@@ -208,3 +208,16 @@ def axis_centre(frame: MapFrame, index: ArrayLike) -> FloatArray:
     column (its x) of ``frame``, for index arrays of any shape."""
     out: FloatArray = (np.asarray(index, dtype=np.float64) - frame.size / 2 + 0.5) * frame.cell_m
     return out
+
+
+def in_frame(pose: ArrayLike, points: ArrayLike) -> FloatArray:
+    """Points ``(..., 2)`` [m] expressed in the frame of ``pose``: ``R(−theta) (p − (x, y))``.
+
+    It subtracts first, then rotates (``apply_points(invert(pose), p)`` rotates first: the
+    same points but for the last bits).
+    """
+    t = np.asarray(pose, dtype=np.float64).reshape(3)
+    c, s = math.cos(t[2]), math.sin(t[2])
+    d = np.asarray(points, dtype=np.float64) - t[:2]
+    out: FloatArray = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
+    return out
