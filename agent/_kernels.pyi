@@ -1,0 +1,28 @@
+"""Types of the compiled kernels' binding (agent/csrc/module.c): C-contiguous arrays of the
+dtypes `agent.grid` allocates."""
+
+from typing import Any
+
+from numpy.typing import NDArray
+
+def path_lengths(
+    pad: NDArray[Any],
+    rows: int,
+    cols: int,
+    start: int,
+    goal: int,
+    has_cost: bool,
+    cost: NDArray[Any],
+    dist: NDArray[Any],
+    open: NDArray[Any],
+    frontier: NDArray[Any],
+    next: NDArray[Any],
+) -> None: ...
+def label(
+    mask: NDArray[Any],
+    rows: int,
+    cols: int,
+    connectivity: int,
+    labels: NDArray[Any],
+    parent: NDArray[Any],
+) -> int: ...

@@ -1,0 +1,41 @@
+/*
+ * nanoswarm's on-board kernels: plain C99 over caller-owned buffers.
+ *
+ * Written as the Crazyflie's firmware would run them: no allocation, no globals that
+ * change, no library beyond <math.h> and <stdint.h>; every buffer (the 8-bit maps, the
+ * work arrays) belongs to the caller, who states its size. The Python binding
+ * (agent/csrc/module.c, agent/kernels.py) only turns numpy arrays into these buffers.
+ */
+#ifndef NANOSWARM_KERNELS_H
+#define NANOSWARM_KERNELS_H
+
+#include <stdint.h>
+
+/*
+ * Shortest 8-connected path lengths [cells] from one cell through a mask.
+ *
+ * The grid is padded: `pad` is (rows + 2) x (cols + 2), row-major, 1 on the mask and 0 on
+ * the one-cell border and off the mask. A straight step costs 1, a diagonal one sqrt(2),
+ * and a diagonal step needs both cells it cuts past on the mask. With `cost` (padded like
+ * `pad`, >= 1, or NULL) a step costs its length times the cost of the cell it enters.
+ *
+ * Dijkstra settling a wavefront at a time: every open cell below the least open length
+ * plus one (the least step) is final. `start` and `goal` are padded flat indices; `goal`
+ * < 0 searches the whole mask, else the search ends once the goal is settled.
+ *
+ * Buffers (all padded size n = (rows + 2) * (cols + 2)): `dist` out (inf where unreached),
+ * `open` work (uint8), `frontier` and `next` work (int32, n each).
+ */
+void ns_path_lengths(const uint8_t *pad, int32_t rows, int32_t cols, int32_t start,
+                     int32_t goal, const double *cost, double *dist, uint8_t *open,
+                     int32_t *frontier, int32_t *next);
+
+/*
+ * Connected components of a rows x cols mask (row-major, nonzero = on), numbered 1, 2, ...
+ * in the raster order of each component's first cell (0 off the mask). `connectivity` is
+ * 4 or 8. `labels` out and `parent` work are rows * cols int32 each. Returns the count.
+ */
+int32_t ns_label(const uint8_t *mask, int32_t rows, int32_t cols, int32_t connectivity,
+                 int32_t *labels, int32_t *parent);
+
+#endif
