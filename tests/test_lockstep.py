@@ -8,9 +8,9 @@ from collections import Counter
 import zenoh
 
 from protocol import keys
-from protocol.messages import SensorFrame, Setpoint, Truth, decode_as
+from protocol.messages import TICK_S, SensorFrame, Setpoint, Truth, decode_as
 from protocol.zconfig import endpoint, free_port, open_client, open_router
-from world.process import run_world
+from world.process import WorldProcessConfig, run_world
 from world.worldfile import load_world
 
 TICKS = 20  # 2 s of simulated time
@@ -46,15 +46,14 @@ def test_that_a_lost_frame_is_sent_again_and_no_answer_is_missed() -> None:
             target=lambda: rc.append(
                 run_world(
                     world,
-                    run,
-                    load_world("two_rooms"),
-                    1,
-                    0,
-                    TICKS / 10,
-                    0.0,
-                    0.0,
+                    WorldProcessConfig(
+                        run=run,
+                        world=load_world("two_rooms"),
+                        n_agents=1,
+                        duration_s=TICKS * TICK_S,
+                        wait_monitor=False,
+                    ),
                     stop,
-                    wait_monitor=False,
                 )
             )
         )

@@ -380,10 +380,6 @@ class RadioFaults:
                 keep *= 1.0 - f.p_bad
         return 1.0 - keep
 
-    def bad_links(self) -> int:
-        """How many ordered links are in a burst's bad state now."""
-        return int(sum(int(b.sum()) for b in self._bad.values()))
-
 
 def _group_of(groups: tuple[tuple[int, ...], ...], n: int) -> NDArray[np.int64]:
     """``(n,)``: each agent's group index, −1 for an agent in no group (cut off)."""

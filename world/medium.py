@@ -58,8 +58,6 @@ class Medium:
         self.budget = 0
         self.collided = 0
         self.bytes_by_uav = np.zeros(n, dtype=np.int64)
-        self.sent_by_uav = np.zeros(n, dtype=np.int64)
-        self.received_by_uav = np.zeros(n, dtype=np.int64)
 
     @property
     def dropped(self) -> int:
@@ -82,7 +80,6 @@ class Medium:
         self._tokens[sender] = min(self._tokens[sender] + self._per_tick, self._per_tick + 1.0)
         for data in packets:
             self.sent += 1
-            self.sent_by_uav[sender] += 1
             if len(data) > self.p.mtu:
                 self.oversize += 1
                 continue
@@ -126,5 +123,4 @@ class Medium:
             idx = np.flatnonzero(got[:, c])
             if len(idx):
                 inbox[r] = [flight[k][1] for k in idx]
-                self.received_by_uav[r] += len(idx)
         return inbox

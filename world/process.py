@@ -21,32 +21,23 @@ element of ``Truth.radio`` (after the medium's seven counters).
 from __future__ import annotations
 
 import argparse
-import contextlib
-import math
-import queue
 import sys
 import threading
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import zenoh
 
 from protocol import keys
-from protocol.lifecycle import (
-    OneLineParser,
-    announce_ready,
-    die_with_parent,
-    profiled,
-    stop_on_signals,
-)
-from protocol.messages import MessageError, SensorFrame, Setpoint, Truth, decode_as
+from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
+from protocol.messages import SensorFrame, Truth
 from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
 from world.estimator import EstimatorParams
 from world.faults import FaultError, FaultSchedule, load_faults
+from world.inbox import Alive, Inbox, Roster
 from world.medium import MediumParams
-from world.sim import SimParams, Simulation
+from world.sim import Reading, SimConfig, Simulation
 from world.worldfile import World, WorldError, load_world
 
 READY_TIMEOUT_S = 60.0
@@ -58,310 +49,257 @@ LOCKSTEP_ANSWER_TIMEOUT_S = 30.0
 #: router knew the agent's subscriber is lost; the agent answers a repeat from its cache)
 LOCKSTEP_RESEND_S = 0.5
 FINAL_ACK_TIMEOUT_S = 5.0
-BRIDGE_LAND_TIMEOUT_S = 10.0  # CRTP: serve the Crazyflies this long for the bridge to land
 
 
-@dataclass
-class _Events:
-    """Setpoints and liveliness changes from Zenoh's threads, in arrival order."""
+@dataclass(frozen=True)
+class WorldProcessConfig:
+    """One mission of the world process (``nanoswarm world``'s options)."""
 
-    q: queue.Queue[tuple[str, object]] = field(default_factory=lambda: queue.Queue(maxsize=4096))
-    rejected: int = 0
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    run: str
+    world: World
+    n_agents: int = 3
+    seed: int = 0
+    duration_s: float = 180.0
+    #: 0: lockstep, as fast as the agents answer; X: X times real time
+    speed: float = 0.0
+    #: the radio medium's extra packet loss probability
+    loss: float = 0.0
+    #: the simulated flow deck's errors times this
+    flow_drift: float = 1.0
+    wait_monitor: bool = True
+    faults: FaultSchedule = field(default_factory=FaultSchedule)
+    #: one simulated Crazyflie per UAV on these UDP ports (the agents fly through the bridge)
+    crtp_ports: tuple[int, ...] = ()
 
-    def on_setpoint(self, sample: zenoh.Sample) -> None:
+    def sim_config(self) -> SimConfig:
+        return SimConfig(
+            medium=MediumParams(loss=self.loss),
+            estimator=EstimatorParams().scaled(self.flow_drift),
+        )
+
+
+class WorldLoop:
+    """One mission of the world process, as the phases of its loop: :meth:`start` (wait for
+    the run's processes), :meth:`tick` (sense, reach the agents, step), :meth:`finish` and
+    :meth:`close`. A subclass is one way of reaching the agents: it opens them
+    (:meth:`open_agents`), sends a tick's readings (:meth:`send`) and applies their answers
+    (:meth:`collect`)."""
+
+    def __init__(
+        self, session: zenoh.Session, config: WorldProcessConfig, stop: threading.Event
+    ) -> None:
+        self.config = config
+        self.stop = stop
+        self.speed = config.speed
+        self.sim = Simulation(
+            config.world, config.n_agents, config.seed, config.sim_config(), config.faults
+        )
+        self.inbox = Inbox()
+        self.roster = Roster(self.sim, config.faults)
+        self.final_tick = round(config.duration_s / self.sim.p.dt)
+        self.acked = threading.Event()
+        self.timing = {"sense_publish_s": 0.0, "wait_s": 0.0, "step_s": 0.0}
+        self.t_start = 0.0
+        self.sent_final = False
+        run = config.run
+        self._subs = [
+            session.declare_subscriber(keys.monitor_done(run), self._on_done),
+            session.declare_subscriber(keys.setpoints_all(run), direct(self.inbox.on_setpoint)),
+            session.liveliness().declare_subscriber(
+                keys.alive_all(run), self.inbox.on_alive, history=True
+            ),
+        ]
+        self.open_agents(session)
+        self.truth_pub = session.declare_publisher(
+            keys.truth(run), congestion_control=zenoh.CongestionControl.BLOCK, express=True
+        )
+        self._token = session.liveliness().declare_token(keys.alive(run, "world", 0))
+
+    # -- the agents' side, one way or the other ---------------------------------------------
+    def open_agents(self, session: zenoh.Session) -> None:
+        """Open the way to the agents."""
+
+    def listeners(self) -> list[zenoh.Publisher]:
+        """The publishers whose subscribers must be seen before the first tick."""
+        return []
+
+    def send(self, tick: int, reading: Reading) -> None:
+        """Hand tick ``tick``'s readings to the agents."""
+
+    def collect(self, tick: int, final: bool) -> None:
+        """Apply the agents' answers to tick ``tick``."""
+
+    # -- the phases -------------------------------------------------------------------------
+    def run(self) -> int:
+        """Fly the mission; return the process exit status."""
         try:
-            msg = decode_as(sample.payload.to_bytes(), Setpoint)
-        except MessageError:
-            with self.lock:
-                self.rejected += 1
-            return
-        try:
-            self.q.put_nowait(("sp", msg))
-        except queue.Full:  # runs on Zenoh's thread: never block it
-            with self.lock:
-                self.rejected += 1
+            if not self.start():
+                return 1
+            for tick in range(self.final_tick + 1):
+                if self.stop.is_set():
+                    break
+                self.tick(tick)
+            self.finish()
+            return 0
+        finally:
+            self.close()
 
-    def on_alive(self, sample: zenoh.Sample) -> None:
-        parsed = keys.parse_alive(str(sample.key_expr))
-        if parsed is None:
-            return
-        up = sample.kind == zenoh.SampleKind.PUT
-        self.q.put(("alive", (parsed[0], parsed[1], up)))
+    def start(self) -> bool:
+        """Wait until every agent (and the monitor) is up; False when no agent came up."""
+        roster = self.roster
+        deadline = time.monotonic() + READY_TIMEOUT_S
+        while not self.stop.is_set() and time.monotonic() < deadline:
+            if roster.alive.all() and (roster.monitor_up or not self.config.wait_monitor):
+                break
+            item = self.inbox.get(timeout=0.2)
+            if isinstance(item, Alive):
+                roster.apply(item)
+        if not roster.alive.any():
+            print("world: no agent came up", file=sys.stderr)
+            return False
+        self.sim.alive[:] = roster.alive
+        # tokens are up; the subscriptions behind them may not have reached this session yet
+        listened = [self.truth_pub] if roster.monitor_up else []
+        listened += self.listeners()
+        if not wait_matching(listened, max(deadline - time.monotonic(), 1.0), self.stop):
+            print("world: a subscriber announced by its token has not been seen", file=sys.stderr)
+        self.t_start = time.monotonic()
+        return True
 
+    def tick(self, tick: int) -> None:
+        """Sense, reach the agents, publish the truth, step."""
+        final = tick == self.final_tick
+        t_a = time.perf_counter()
+        reading = self.sim.sense()
+        self.send(tick, reading)
+        t_b = time.perf_counter()
+        self.collect(tick, final)
+        t_c = time.perf_counter()
+        # the tick's truth once the agents have answered: published while they decide, it
+        # took a core from them
+        rejected = self.inbox.rejected
+        self.truth_pub.put(truth_message(self.sim, tick, final, reading.est, rejected).encode())
+        self.sent_final = final
+        self.sim.alive[:] = self.roster.alive
+        if not final:
+            self.sim.step()
+        t_d = time.perf_counter()
+        self.timing["sense_publish_s"] += t_b - t_a
+        self.timing["wait_s"] += t_c - t_b
+        self.timing["step_s"] += t_d - t_c
+        if self.speed > 0 and not final:
+            self.pace(tick)
 
-def run_world(
-    session: zenoh.Session,
-    run: str,
-    world: World,
-    n_agents: int,
-    seed: int,
-    duration_s: float,
-    speed: float,
-    loss: float,
-    stop: threading.Event,
-    wait_monitor: bool = True,
-    faults: FaultSchedule | None = None,
-    crtp_ports: list[int] | None = None,
-    flow_drift: float = 1.0,
-) -> int:
-    """Fly one mission; return the process exit status.
+    def pace(self, tick: int) -> None:
+        """Wait until tick ``tick + 1`` is due at ``speed`` times real time."""
+        wait = self.t_start + (tick + 1) * self.sim.p.dt / self.speed - time.monotonic()
+        if wait > 0:
+            self.stop.wait(wait)
 
-    With ``crtp_ports`` (one simulated Crazyflie per UAV, see :mod:`world.crtp`) the agents
-    are reached through the cflib bridge instead: the world feeds each endpoint's log
-    variables and flies the hover setpoints its commander received, in real time; the
-    Crazyflies' clock is the simulation's, so the bridge's frames carry the world's ticks.
-    """
-    params = SimParams(
-        medium=MediumParams(loss=loss), estimator=EstimatorParams().scaled(flow_drift)
-    )
-    schedule = faults or FaultSchedule()
-    sim = Simulation(world, n_agents, seed, params, schedule)
-    ev = _Events()
-    crtp = [CrtpLink(port, lambda: sim.t_s) for port in crtp_ports] if crtp_ports else None
-    if crtp is not None:
-        announce_ready("crtp")  # the Crazyflies listen: the bridge may connect
-        if speed <= 0:
-            speed = 1.0  # cflib and the radio run in real time
-    acked = threading.Event()
-    final_tick = round(duration_s / params.dt)
+    def finish(self) -> None:
+        """The final truth (if the loop stopped early), the timing, the monitor's word."""
+        sim = self.sim
+        if not self.sent_final:
+            est = sim.estimator.pose
+            final = truth_message(sim, sim.tick, True, est, self.inbox.rejected)
+            self.truth_pub.put(final.encode())
+        print(
+            "world: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items())
+            + f", ticks {sim.tick}, missed setpoints {int(sim.missed_setpoints.sum())}"
+            + f", rejected messages {self.inbox.rejected}",
+            file=sys.stderr,
+        )
+        # the session may drop what is still queued when it closes: wait for the monitor's word
+        if self.roster.monitor_up:
+            self.acked.wait(FINAL_ACK_TIMEOUT_S)
 
-    def on_done(sample: zenoh.Sample) -> None:
+    def close(self) -> None:
+        self._token.undeclare()
+        for s in self._subs:
+            s.undeclare()
+
+    def _on_done(self, sample: zenoh.Sample) -> None:
         # the monitor acknowledges the final tick by its number; anything else is garbage
         data = sample.payload.to_bytes()
-        if data.isdigit() and int(data[:12]) <= final_tick:
-            acked.set()
+        if data.isdigit() and int(data[:12]) <= self.final_tick:
+            self.acked.set()
         else:
-            with ev.lock:
-                ev.rejected += 1
+            self.inbox.reject()
 
-    subs = [
-        session.declare_subscriber(keys.monitor_done(run), on_done),
-        session.declare_subscriber(keys.setpoints_all(run), direct(ev.on_setpoint)),
-        session.liveliness().declare_subscriber(keys.alive_all(run), ev.on_alive, history=True),
-    ]
-    block = zenoh.CongestionControl.BLOCK
-    sensor_pubs = [
-        session.declare_publisher(keys.sensor(run, i), congestion_control=block, express=True)
-        for i in range(n_agents)
-    ]
-    truth_pub = session.declare_publisher(keys.truth(run), congestion_control=block, express=True)
-    token = session.liveliness().declare_token(keys.alive(run, "world", 0))
-    alive = np.zeros(n_agents, dtype=bool)
-    was_down = np.zeros(n_agents, dtype=bool)
-    restarts_done = np.zeros(n_agents, dtype=np.int64)
-    monitor_up = False
-    bridge_up = False
 
-    def handle_alive(role: str, ident: str, up: bool) -> None:
-        nonlocal monitor_up, bridge_up
-        if role == "agent" and ident.isdigit() and int(ident) < n_agents:
-            i = int(ident)
-            if up and was_down[i]:
-                due = sum(1 for t in schedule.restarts_of(i) if t <= sim.t_s + 1e-9)
-                if due > restarts_done[i]:
-                    restarts_done[i] = due
-                    sim.estimator.reset(i)
-                    print(f"world: agent {i} restarted at {sim.t_s:.1f} s", file=sys.stderr)
-                else:
-                    print(f"world: agent {i} back at {sim.t_s:.1f} s", file=sys.stderr)
-            elif not up and alive[i]:
-                was_down[i] = True
-                print(f"world: agent {i} gone at {sim.t_s:.1f} s", file=sys.stderr)
-            alive[i] = up
-        elif role == "monitor":
-            monitor_up = up
-        elif role == "bridge":
-            bridge_up = up
+class ZenohWorld(WorldLoop):
+    """The agents over Zenoh: each live agent gets its sensor frame and answers it with a
+    setpoint; in lockstep (and at the final tick) every live one is waited for."""
 
-    # 1. wait until every agent (and the monitor) is up
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while not stop.is_set() and time.monotonic() < deadline:
-        if alive.all() and (monitor_up or not wait_monitor):
-            break
-        try:
-            kind, item = ev.q.get(timeout=0.2)
-        except queue.Empty:
-            continue
-        if kind == "alive":
-            handle_alive(*item)  # type: ignore[misc]
-    if not alive.any():
-        print("world: no agent came up", file=sys.stderr)
-        token.undeclare()
-        return 1
-    sim.alive[:] = alive
-    # tokens are up; the subscriptions behind them may not have reached this session yet
-    listened = [truth_pub] if monitor_up else []
-    if crtp is None:
-        listened += [sensor_pubs[i] for i in range(n_agents) if alive[i]]
-    if not wait_matching(listened, max(deadline - time.monotonic(), 1.0), stop):
-        print("world: a subscriber announced by its token has not been seen", file=sys.stderr)
+    def open_agents(self, session: zenoh.Session) -> None:
+        run, block = self.config.run, zenoh.CongestionControl.BLOCK
+        self.sensor_pubs = [
+            session.declare_publisher(keys.sensor(run, i), congestion_control=block, express=True)
+            for i in range(self.sim.n)
+        ]
+        self._sent: dict[int, bytes] = {}
 
-    n_ticks = final_tick
-    t_start = time.monotonic()
-    sent_final = False
-    timing = {"sense_publish_s": 0.0, "wait_s": 0.0, "step_s": 0.0}
-    for tick in range(n_ticks + 1):
-        if stop.is_set():
-            break
-        t_a = time.perf_counter()
-        reading = sim.sense()
-        live_ids = [i for i in range(n_agents) if alive[i]]
-        sent: dict[int, bytes] = {}
-        for i in live_ids if crtp is None else ():
+    def listeners(self) -> list[zenoh.Publisher]:
+        return [self.sensor_pubs[i] for i in self.roster.live_ids()]
+
+    def send(self, tick: int, reading: Reading) -> None:
+        self._sent = {}
+        for i in self.roster.live_ids():
+            est = reading.est[i]
             frame = SensorFrame(
                 tick=tick,
-                t_s=sim.t_s,
+                t_s=self.sim.t_s,
                 uav=i,
                 ranges_mm=tuple(int(v) for v in reading.ranges_mm[i]),
-                est=(float(reading.est[i, 0]), float(reading.est[i, 1]), float(reading.est[i, 2])),
+                est=(float(est[0]), float(est[1]), float(est[2])),
                 radio=tuple(reading.inbox[i]),
             )
-            sent[i] = frame.encode()
-            sensor_pubs[i].put(sent[i])
-        if crtp is not None:
-            for i, link in enumerate(crtp):
-                link.feed(reading.ranges_mm[i], reading.est[i], float(sim.heights[i]))
-        final = tick == n_ticks
-        t_b = time.perf_counter()
-        timing["sense_publish_s"] += t_b - t_a
-        # collect the answers — the final tick's too, so that every agent has finished it
-        pending = set(live_ids) if crtp is None else set()
-        lockstep = speed <= 0 or final
+            self._sent[i] = frame.encode()
+            self.sensor_pubs[i].put(self._sent[i])
+
+    def collect(self, tick: int, final: bool) -> None:
+        """Apply the answers as they come; in lockstep send an unanswered frame again."""
+        pending = set(self._sent)
+        lockstep = self.speed <= 0 or final
         if lockstep:
-            tick_deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
+            deadline = time.monotonic() + LOCKSTEP_ANSWER_TIMEOUT_S
         else:
-            tick_deadline = t_start + (tick + 1) * params.dt / speed
+            deadline = self.t_start + (tick + 1) * self.sim.p.dt / self.speed
         resend_at = time.monotonic() + LOCKSTEP_RESEND_S
-        while pending and not stop.is_set():
+        while pending and not self.stop.is_set():
             now = time.monotonic()
-            if now >= tick_deadline:
+            if now >= deadline:
                 if lockstep:
                     print(
                         f"world: tick {tick}: no answer from {sorted(pending)} in "
                         f"{LOCKSTEP_ANSWER_TIMEOUT_S:.0f} s, stepping without",
                         file=sys.stderr,
                     )
-                break
+                return
             if lockstep and now >= resend_at:
-                for i in pending & sent.keys():
-                    sensor_pubs[i].put(sent[i])
+                for i in pending:
+                    self.sensor_pubs[i].put(self._sent[i])
                 resend_at = now + LOCKSTEP_RESEND_S
-            try:
-                wait = min(tick_deadline, resend_at) - now if lockstep else tick_deadline - now
-                kind, item = ev.q.get(timeout=max(wait, 0.0))
-            except queue.Empty:
-                continue
-            if kind == "alive":
-                handle_alive(*item)  # type: ignore[misc]
-                pending &= {i for i in range(n_agents) if alive[i]}
-                continue
-            sp = item
-            assert isinstance(sp, Setpoint)
-            if sp.tick == tick and sp.uav in pending:
-                sim.command(sp.uav, sp.vx, sp.vy, sp.yaw_rate, sp.radio)
-                pending.discard(sp.uav)
-        if crtp is not None:
-            _drain_alive(ev, handle_alive)
-            if speed > 0 and not final:
-                stop.wait(max(t_start + (tick + 1) * params.dt / speed - time.monotonic(), 0.0))
-            for i, link in enumerate(crtp):
-                vx, vy, yaw_rate = link.command()
-                sim.command(i, vx, vy, yaw_rate, ())
-        t_c = time.perf_counter()
-        timing["wait_s"] += t_c - t_b
-        # the tick's truth once the agents have answered: published while they decide, it
-        # took a core from them (paper mission, five interleaved pairs: 10.29 -> 9.93 s)
-        truth_pub.put(truth_message(sim, tick, final, reading.est, ev.rejected).encode())
-        sent_final = final
-        sim.alive[:] = alive
-        if not final:
-            sim.step()
-        timing["step_s"] += time.perf_counter() - t_c
-        if speed > 0 and not final:
-            wait = t_start + (tick + 1) * params.dt / speed - time.monotonic()
-            if wait > 0:
-                stop.wait(wait)
-    if not sent_final:
-        truth_pub.put(truth_message(sim, sim.tick, True, sim.estimator.pose, ev.rejected).encode())
-    print(
-        "world: "
-        + ", ".join(f"{k} {v:.2f}" for k, v in timing.items())
-        + f", ticks {sim.tick}, missed setpoints {int(sim.missed_setpoints.sum())}"
-        + f", rejected messages {ev.rejected}",
-        file=sys.stderr,
-    )
-    # the session may drop what is still queued when it closes: wait for the monitor's word
-    if monitor_up:
-        acked.wait(FINAL_ACK_TIMEOUT_S)
-    if crtp is not None:  # the bridge lands on the monitor's word: serve it until it has gone
-        _drain_alive(ev, handle_alive)
-        deadline = time.monotonic() + BRIDGE_LAND_TIMEOUT_S
-        while bridge_up and not stop.is_set() and time.monotonic() < deadline:
-            with contextlib.suppress(queue.Empty):
-                kind, item = ev.q.get(timeout=0.05)
-                if kind == "alive":
-                    handle_alive(*item)  # type: ignore[misc]
-    token.undeclare()
-    for s in subs:
-        s.undeclare()
-    for link in crtp or ():
-        link.close()
-    return 0
-
-
-def _drain_alive(ev: _Events, handle: Callable[[str, str, bool], None]) -> None:
-    """Apply the liveliness changes queued so far (setpoints do not come this way in CRTP)."""
-    while True:
-        try:
-            kind, item = ev.q.get_nowait()
-        except queue.Empty:
-            return
-        if kind == "alive":
-            handle(*item)  # type: ignore[misc]
-
-
-class CrtpLink:
-    """One simulated UAV served as a Crazyflie over CRTP/UDP (``udp://127.0.0.1:<port>``)."""
-
-    def __init__(self, port: int, clock: Callable[[], float]) -> None:
-        from world.crtp import Command, CrtpEndpoint
-
-        self._lock = threading.Lock()
-        self._cmd: Command | None = None
-
-        def on_command(cmd: Command) -> None:
-            with self._lock:
-                self._cmd = cmd
-
-        self.endpoint = CrtpEndpoint(port, on_command=on_command, clock=clock)
-        self.endpoint.start()
-
-    def feed(self, ranges_mm: np.ndarray, est: np.ndarray, height_m: float) -> None:
-        """This tick's log variables: the ranger, the estimator (yaw in degrees)."""
-        from world.crtp import SensorValues
-
-        r = tuple(int(v) for v in ranges_mm[:6])
-        self.endpoint.set_sensors(
-            SensorValues(
-                ranges_mm=(r[0], r[1], r[2], r[3], r[4], r[5]),
-                x_m=float(est[0]),
-                y_m=float(est[1]),
-                z_m=height_m,
-                yaw_deg=math.degrees(float(est[2])),
+            item = self.inbox.get(
+                max((min(deadline, resend_at) if lockstep else deadline) - now, 0.0)
             )
-        )
+            if isinstance(item, Alive):
+                self.roster.apply(item)
+                pending &= set(self.roster.live_ids())
+            elif item is not None and item.tick == tick and item.uav in pending:
+                self.sim.command(item.uav, item.vx, item.vy, item.yaw_rate, item.radio)
+                pending.discard(item.uav)
 
-    def command(self) -> tuple[float, float, float]:
-        """The hover setpoint to fly (vx, vy [m/s], yaw rate [rad/s]); none or level: hover."""
-        with self._lock:
-            c = self._cmd
-        if c is None or c.mode != "hover":
-            return 0.0, 0.0, 0.0
-        return c.vx, c.vy, math.radians(c.yaw_rate_dps)
 
-    def close(self) -> None:
-        self.endpoint.close()
+def run_world(session: zenoh.Session, config: WorldProcessConfig, stop: threading.Event) -> int:
+    """Fly one mission; return the process exit status. With ``config.crtp_ports`` the agents
+    fly through the cflib bridge and simulated Crazyflies (:mod:`world.crtp_world`)."""
+    if config.crtp_ports:
+        from world.crtp_world import CrtpWorld  # the CRTP endpoints only when asked for
+
+        return CrtpWorld(session, config, stop).run()
+    return ZenohWorld(session, config, stop).run()
 
 
 def truth_message(
@@ -385,17 +323,20 @@ def truth_message(
 
 
 def build_parser() -> argparse.ArgumentParser:
+    d = WorldProcessConfig
     p = OneLineParser(prog="nanoswarm world", description="the world process")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--world", default="two_rooms")
-    p.add_argument("--agents", type=int, default=3)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=180.0)
-    p.add_argument("--speed", type=float, default=0.0)
-    p.add_argument("--loss", type=float, default=0.0)
-    p.add_argument("--flow-drift", type=float, default=1.0, help="flow-deck errors times this")
+    p.add_argument("--agents", type=int, default=d.n_agents)
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument("--duration", type=float, default=d.duration_s)
+    p.add_argument("--speed", type=float, default=d.speed)
+    p.add_argument("--loss", type=float, default=d.loss)
+    p.add_argument(
+        "--flow-drift", type=float, default=d.flow_drift, help="flow-deck errors times this"
+    )
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     p.add_argument("--no-monitor", action="store_true", help="do not wait for a monitor")
     p.add_argument(
@@ -412,26 +353,25 @@ def main(argv: list[str] | None = None) -> int:
     stop = stop_on_signals()
     try:
         world = load_world(args.world)
-        faults = load_faults(args.faults, args.agents) if args.faults else None
+        faults = load_faults(args.faults, args.agents) if args.faults else FaultSchedule()
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    config = WorldProcessConfig(
+        run=args.run,
+        world=world,
+        n_agents=args.agents,
+        seed=args.seed,
+        duration_s=args.duration,
+        speed=args.speed,
+        loss=args.loss,
+        flow_drift=args.flow_drift,
+        wait_monitor=not args.no_monitor,
+        faults=faults,
+        crtp_ports=tuple(int(p) for p in args.crtp_ports.split(",")) if args.crtp_ports else (),
+    )
     with profiled("world"), open_client(args.connect, args.peer_listen) as session:
-        return run_world(
-            session,
-            args.run,
-            world,
-            args.agents,
-            args.seed,
-            args.duration,
-            args.speed,
-            args.loss,
-            stop,
-            wait_monitor=not args.no_monitor,
-            faults=faults,
-            crtp_ports=[int(p) for p in args.crtp_ports.split(",")] if args.crtp_ports else None,
-            flow_drift=args.flow_drift,
-        )
+        return run_world(session, config, stop)
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """The world's simulation step, free of I/O: motion, sensors, estimator, radio, watchdog.
 
-One tick (``dt`` = 0.1 s, the Multi-ranger's 10 Hz):
+One tick (``dt`` = :data:`~protocol.messages.TICK_S`, the Multi-ranger's 10 Hz):
 
 1. :meth:`Simulation.sense` reads every UAV's sensors at the current true poses and collects
    the radio packets delivered to it;
@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.messages import NO_RETURN_MM
+from protocol.messages import NO_RETURN_MM, TICK_S
 from world.estimator import EstimatorParams, FlowDeckEstimator
 from world.faults import FaultSchedule, RadioFaults
 from world.medium import Medium, MediumParams
@@ -40,8 +40,10 @@ def flight_heights(n: int, base_m: float, step_m: float, top_m: float) -> NDArra
 
 
 @dataclass(frozen=True)
-class SimParams:
-    dt: float = 0.1
+class SimConfig:
+    """The simulation's tick, watchdog, flight heights and the parts' own configs."""
+
+    dt: float = TICK_S
     hold_s: float = 0.5
     #: UAV i flies at base + (i mod levels) · step, so beams don't interfere; the levels
     #: stop ``headroom_m`` below the ceiling (17 with these: 0.4 … 2.0 m under 2.5 m)
@@ -52,6 +54,10 @@ class SimParams:
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     motion: MotionParams = field(default_factory=MotionParams)
     medium: MediumParams = field(default_factory=MediumParams)
+
+
+#: the former name, still imported by deploy.local and bench.sweep
+SimParams = SimConfig
 
 
 @dataclass(frozen=True)
@@ -71,14 +77,14 @@ class Simulation:
         world: World,
         n: int,
         seed: int,
-        params: SimParams | None = None,
+        params: SimConfig | None = None,
         faults: FaultSchedule | None = None,
     ) -> None:
         if not 1 <= n <= len(world.starts):
             raise ValueError(f"{n} UAVs need {n} starts, the world has {len(world.starts)}")
         self.world = world
         self.n = n
-        self.p = params or SimParams()
+        self.p = params or SimConfig()
         ss = np.random.SeedSequence(seed)
         r_sense, r_est, r_radio = (np.random.default_rng(s) for s in ss.spawn(3))
         self._rng_sense = r_sense
@@ -95,7 +101,6 @@ class Simulation:
         top = self.p.ranger.ceiling_m - self.p.headroom_m
         self.heights = flight_heights(n, self.p.base_height_m, self.p.height_step_m, top)
         self.alive = np.ones(n, dtype=bool)
-        self.sensing = np.ones(n, dtype=bool)
         self.tick = 0
         self._cmd = np.zeros((n, 3))
         self._cmd_tick = np.full(n, -(10**9))
