@@ -1,5 +1,6 @@
 """The run's child processes: starting one, reading its readiness line, the fork server that
-starts agents, and the stand-in for `subprocess.Popen` of an agent it forked."""
+starts agents, the stand-in for `subprocess.Popen` of an agent it forked, and stopping them
+all (`Children`)."""
 
 from __future__ import annotations
 
@@ -7,11 +8,17 @@ import contextlib
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import IO
+
+#: how long a child may take to act on SIGTERM before it is killed [s]
+TERM_GRACE_S = 5.0
+#: how long the monitor may take to write its files once the world has finished [s]
+MONITOR_FINISH_TIMEOUT_S = 60.0
 
 
 class LaunchError(RuntimeError):
@@ -134,8 +141,7 @@ class ForkServer:
 
     def spawn_all(self, agents: list[tuple[str, list[str]]], timeout: float) -> list[Child]:
         """Ask for every agent of ``(name, arguments)`` at once, then read their pids: the
-        server forks them back to back, not one per round trip with this process (64 UAVs:
-        start-up 1.65 -> 1.50 s, four interleaved runs each)."""
+        server forks them back to back, not one per round trip with this process."""
         proc = self.child.proc
         assert proc.stdin is not None and proc.stdout is not None
         logs = [(self.logs / f"{name}.log").open("wb") for name, _ in agents]
@@ -198,3 +204,59 @@ def wait_line(child: Child, expected: str, timeout: float) -> None:
             if expected.encode() in buf:
                 return
     raise LaunchError(f"{child.name} did not become ready (see its log)")
+
+
+class Children:
+    """Every process of a run, in the order they started (the router, whose process group
+    they all join, first)."""
+
+    def __init__(self) -> None:
+        self.all: list[Child] = []
+
+    def add(self, child: Child) -> Child:
+        self.all.append(child)
+        return child
+
+    def release(self) -> None:
+        """Ask everyone but the world and the monitor to stop (`tear_down` waits for them)."""
+        for c in self.all:
+            if c.name not in ("world", "monitor"):
+                c.signal(signal.SIGTERM)
+
+    def tear_down(self) -> None:
+        """The bridge first (it lands its Crazyflies while the world still serves them), then
+        the world (the monitor then finishes on its own), the monitor, the agents and the
+        router; then whatever is left of the process group is killed."""
+        for child in self.all:  # a frozen child cannot act on SIGTERM
+            child.signal(signal.SIGCONT)
+        by_name = {c.name: c for c in self.all}
+        order = ["bridge", "world", "monitor"]
+        for name in order:
+            c = by_name.get(name)
+            if c is not None:
+                _stop(c, MONITOR_FINISH_TIMEOUT_S if name == "monitor" else TERM_GRACE_S)
+        rest = [c for c in self.all if c.name not in order]
+        for c in rest:
+            c.signal(signal.SIGTERM)
+        for c in rest:
+            if c.wait(TERM_GRACE_S) is None:
+                c.signal(signal.SIGKILL)
+                c.wait(TERM_GRACE_S)
+        if self.all:
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.all[0].proc.pid, signal.SIGKILL)
+
+    def close_files(self) -> None:
+        """Close the logs and the pipes of every child."""
+        for c in self.all:
+            c.log.close()
+            if c.proc.stdout is not None:
+                c.proc.stdout.close()
+
+
+def _stop(c: Child, grace_s: float) -> None:
+    """SIGTERM, and SIGKILL if the child is still there after ``grace_s``."""
+    c.signal(signal.SIGTERM)
+    if c.wait(grace_s) is None:
+        c.signal(signal.SIGKILL)
+        c.wait(TERM_GRACE_S)

@@ -115,14 +115,15 @@ def test_that_worlds_lists_every_builtin_world_with_its_free_area(
 
 
 def test_that_a_small_swarm_links_as_peers_and_a_large_one_through_the_router() -> None:
-    from deploy.launcher import PEER_AGENTS_MAX, agent_link_args
+    from deploy.specs import PEER_AGENTS_MAX, RunLink
 
+    link = RunLink("tcp/127.0.0.1:7447", "r1")
     common = ["--connect", "tcp/127.0.0.1:7447", "--run", "r1", "--peer-listen", "tcp/127.0.0.1:0"]
-    assert agent_link_args(common, 3) == common
-    assert agent_link_args(common, PEER_AGENTS_MAX) == common
-    large = agent_link_args(common, PEER_AGENTS_MAX + 1)
+    assert link.args() == common
+    assert link.for_agents(3).args() == common
+    assert link.for_agents(PEER_AGENTS_MAX).args() == common
+    large = link.for_agents(PEER_AGENTS_MAX + 1).args()
     assert large == ["--connect", "tcp/127.0.0.1:7447", "--run", "r1"]
-    assert common[-2:] == ["--peer-listen", "tcp/127.0.0.1:0"]  # the caller's list is kept
 
 
 @pytest.mark.parametrize("role", ["router", "world", "agent", "monitor", "bridge", "slam-log"])

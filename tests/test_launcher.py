@@ -1,7 +1,8 @@
-"""The launcher's supervision loop against stand-in processes: how a run's end is judged."""
+"""The launcher's supervision against stand-in processes: how a run's end is judged."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import subprocess
 import sys
@@ -10,8 +11,9 @@ from collections.abc import Iterator
 
 import pytest
 
-from deploy import launcher
 from deploy.children import Child, wait_line
+from deploy.specs import RunLink, RunOptions
+from deploy.supervisor import Roles, Supervisor
 from protocol.zconfig import endpoint, free_port
 from tests.conftest import child_env
 
@@ -38,32 +40,22 @@ def router() -> Iterator[tuple[Child, str]]:
         proc.stdout.close()
 
 
-def _watch(
+def _supervise(
     router: tuple[Child, str], world_cmd: list[str], monitor_cmd: list[str], done: bool
 ) -> tuple[int, str]:
-    """``_watch`` over a stand-in world and monitor; ``done``: the monitor's acknowledgement
-    of the final tick has arrived. Returns the status and what the launcher printed."""
+    """The supervisor over a stand-in world and monitor; ``done``: the monitor's
+    acknowledgement of the final tick has arrived. Returns the status and what the launcher
+    printed."""
     child, loc = router
     world = Child("world", subprocess.Popen(world_cmd), io.BytesIO())  # type: ignore[arg-type]
     monitor = Child("monitor", subprocess.Popen(monitor_cmd), io.BytesIO())  # type: ignore[arg-type]
-    clock = launcher._Clock()
-    clock.done = done
     out = io.StringIO()
+    opts = dataclasses.replace(RunOptions(), duration=5.0, quiet=True)
+    sup = Supervisor(opts, RunLink(loc, "rtest"), out, threading.Event())
+    sup.clock.done = done
     try:
-        status = launcher._watch(
-            launcher.RunOptions(duration=5.0, quiet=True),
-            loc,
-            "rtest",
-            world,
-            monitor,
-            child,
-            [],
-            threading.Event(),
-            out,
-            None,
-            clock,
-            lambda: None,
-        )
+        roles = Roles(world=world, monitor=monitor, router=child, agents=[])
+        status = sup.supervise(roles, None, lambda: None)
     finally:
         for c in (world, monitor):
             c.signal(15)
@@ -75,20 +67,20 @@ def test_that_a_world_still_landing_the_bridge_after_the_monitor_is_done_is_a_su
     router: tuple[Child, str],
 ) -> None:
     """Over CRTP the world serves the bridge's landing after the monitor has acknowledged
-    the final tick and written its files (CI once failed this as "monitor exited")."""
-    status, printed = _watch(router, ["sh", "-c", "sleep 1.5"], ["true"], done=True)
+    the final tick and written its files: the monitor's exit is not a failure then."""
+    status, printed = _supervise(router, ["sh", "-c", "sleep 1.5"], ["true"], done=True)
     assert (status, printed) == (0, "")
 
 
 def test_that_the_world_failing_after_the_monitor_is_done_is_a_failure(
     router: tuple[Child, str],
 ) -> None:
-    status, printed = _watch(router, ["sh", "-c", "sleep 1.5; exit 3"], ["true"], done=True)
+    status, printed = _supervise(router, ["sh", "-c", "sleep 1.5; exit 3"], ["true"], done=True)
     assert status == 1 and "world exited with status 3" in printed
 
 
 def test_that_a_monitor_gone_without_the_final_tick_is_a_failure(
     router: tuple[Child, str],
 ) -> None:
-    status, printed = _watch(router, ["sh", "-c", "sleep 20"], ["true"], done=False)
+    status, printed = _supervise(router, ["sh", "-c", "sleep 20"], ["true"], done=False)
     assert status == 1 and "monitor exited with status 0" in printed
