@@ -12,8 +12,10 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Protocol
 
 #: how long a child may take to act on SIGTERM before it is killed [s]
 TERM_GRACE_S = 5.0
@@ -93,27 +95,49 @@ class Forked:
             os.kill(self.pid, sig)
 
 
+class ChildSpec(Protocol):
+    """A role's process: its log's name, its module (``python -m``), its arguments."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def module(self) -> str: ...
+
+    def args(self) -> list[str]: ...
+
+
 def spawn(
-    name: str,
-    module: str,
-    args: list[str],
+    spec: ChildSpec,
     logs: Path,
     pgid: int,
     stdout: int = subprocess.DEVNULL,
     stdin: int = subprocess.DEVNULL,
     env_extra: dict[str, str] | None = None,
 ) -> Child:
-    log = (logs / f"{name}.log").open("wb")
+    """Start ``spec`` in process group ``pgid`` (0: a group of its own) with its stderr in
+    ``logs/<name>.log``."""
+    log = (logs / f"{spec.name}.log").open("wb")
     env = dict(os.environ, PYTHONUNBUFFERED="1", **(env_extra or {}))
     proc = subprocess.Popen(
-        [sys.executable, "-m", module, *args],
+        [sys.executable, "-m", spec.module, *spec.args()],
         stdin=stdin,
         stdout=stdout,
         stderr=log,
         process_group=pgid,
         env=env,
     )
-    return Child(name, proc, log)
+    return Child(spec.name, proc, log)
+
+
+@dataclass(frozen=True)
+class _ForkServerSpec:
+    run: str
+    name = "forkserver"
+    module = "deploy.forkserver"
+
+    def args(self) -> list[str]:
+        return ["--run", self.run, "agent.process"]  # the agents share this command line
 
 
 class ForkServer:
@@ -122,9 +146,7 @@ class ForkServer:
     def __init__(self, logs: Path, pgid: int, run: str) -> None:
         self.logs = logs
         self.child = spawn(
-            "forkserver",
-            "deploy.forkserver",
-            ["--run", run, "agent.process"],
+            _ForkServerSpec(run),
             logs,
             pgid,
             stdout=subprocess.PIPE,
@@ -135,29 +157,29 @@ class ForkServer:
     def ready(self, timeout: float) -> None:
         wait_line(self.child, "READY forkserver", timeout)
 
-    def spawn(self, name: str, module_args: list[str], timeout: float) -> Child:
-        """Ask for an agent with these `agent.process` arguments; its log is ``name``.log."""
-        return self.spawn_all([(name, module_args)], timeout)[0]
+    def spawn(self, agent: ChildSpec, timeout: float) -> Child:
+        """Ask for an agent (an `agent.process` spec)."""
+        return self.spawn_all([agent], timeout)[0]
 
-    def spawn_all(self, agents: list[tuple[str, list[str]]], timeout: float) -> list[Child]:
-        """Ask for every agent of ``(name, arguments)`` at once, then read their pids: the
-        server forks them back to back, not one per round trip with this process."""
+    def spawn_all(self, agents: Sequence[ChildSpec], timeout: float) -> list[Child]:
+        """Ask for every agent at once, then read their pids: the server forks them back to
+        back, not one per round trip with this process."""
         proc = self.child.proc
         assert proc.stdin is not None and proc.stdout is not None
-        logs = [(self.logs / f"{name}.log").open("wb") for name, _ in agents]
+        logs = [(self.logs / f"{a.name}.log").open("wb") for a in agents]
         out: list[Child] = []
         try:
-            for name, module_args in agents:
-                req = {"argv": module_args, "log": str(self.logs / f"{name}.log")}
+            for a in agents:
+                req = {"argv": a.args(), "log": str(self.logs / f"{a.name}.log")}
                 proc.stdin.write((json.dumps(req) + "\n").encode())
             proc.stdin.flush()
-            for (name, _), log in zip(agents, logs, strict=True):
+            for a, log in zip(agents, logs, strict=True):
                 line = read_line(self.child, timeout)
                 if not line.startswith("PID "):
                     raise LaunchError(
-                        f"the fork server did not start {name}: {line or 'no answer'}"
+                        f"the fork server did not start {a.name}: {line or 'no answer'}"
                     )
-                out.append(Child(name, Forked(int(line[4:])), log))  # type: ignore[arg-type]
+                out.append(Child(a.name, Forked(int(line[4:])), log))  # type: ignore[arg-type]
         except (OSError, LaunchError) as exc:
             for log in logs[len(out) :]:  # the agents not started
                 log.close()

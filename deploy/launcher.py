@@ -29,9 +29,17 @@ import threading
 import time
 from pathlib import Path
 from types import FrameType
-from typing import IO, Any, Protocol
+from typing import IO, Any
 
-from deploy.children import Child, Children, ForkServer, LaunchError, spawn, wait_line
+from deploy.children import (
+    Child,
+    Children,
+    ChildSpec,
+    ForkServer,
+    LaunchError,
+    spawn,
+    wait_line,
+)
 from deploy.forkserver import become_subreaper
 from deploy.process_faults import ProcessFaults
 from deploy.specs import (
@@ -52,16 +60,6 @@ from world.faults import load_faults
 from world.worldfile import WorldError, load_world
 
 ROUTER_READY_TIMEOUT_S = 15.0
-
-
-class _Spec(Protocol):
-    @property
-    def name(self) -> str: ...
-
-    @property
-    def module(self) -> str: ...
-
-    def args(self) -> list[str]: ...
 
 
 class Mission:
@@ -148,33 +146,30 @@ class Mission:
         wait_line(router, "READY router", ROUTER_READY_TIMEOUT_S)
         return Roles(world=world, monitor=monitor, router=router, agents=agents)
 
-    def _start(self, spec: _Spec, stdout: int = subprocess.DEVNULL) -> Child:
-        child = spawn(spec.name, spec.module, spec.args(), self.logs, self.pgid, stdout)
-        return self.children.add(child)
+    def _start(self, spec: ChildSpec, stdout: int = subprocess.DEVNULL) -> Child:
+        return self.children.add(spawn(spec, self.logs, self.pgid, stdout))
 
-    def _agent(self, i: int) -> AgentSpec:
+    def _agent(self, i: int, name: str) -> AgentSpec:
         o = self.opts
         layout = format_layout(self.world.starts[: o.agents]) if o.known_starts else None
-        return AgentSpec(o, self.link, i, self.map_size, layout)
+        return AgentSpec(o, self.link, i, name, self.map_size, layout)
 
     def _spawn_agents(self) -> list[Child]:
         if self.forks is None:
             return [self._spawn_agent(i, f"agent{i}") for i in range(self.opts.agents)]
         self.forks.ready(ROUTER_READY_TIMEOUT_S)
-        requests = [(f"agent{i}", self._agent(i).args()) for i in range(self.opts.agents)]
-        agents = self.forks.spawn_all(requests, ROUTER_READY_TIMEOUT_S)
+        specs = [self._agent(i, f"agent{i}") for i in range(self.opts.agents)]
+        agents = self.forks.spawn_all(specs, ROUTER_READY_TIMEOUT_S)
         for child in agents:
             self.children.add(child)
         return agents
 
     def _spawn_agent(self, i: int, name: str) -> Child:
         """Agent ``i`` with its log ``name``.log (a restart's name counts its restarts)."""
-        spec = self._agent(i)
+        spec = self._agent(i, name)
         if self.forks is not None:
-            child = self.forks.spawn(name, spec.args(), ROUTER_READY_TIMEOUT_S)
-        else:
-            child = spawn(name, spec.module, spec.args(), self.logs, self.pgid)
-        return self.children.add(child)
+            return self.children.add(self.forks.spawn(spec, ROUTER_READY_TIMEOUT_S))
+        return self._start(spec)
 
     def _open_viewer(self) -> str | None:
         """``--viewer``: a live viewer's address for the monitor; the mission and its

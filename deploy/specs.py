@@ -114,11 +114,13 @@ class WorldSpec:
 
 @dataclass(frozen=True)
 class AgentSpec:
-    """Agent ``uav``; ``layout`` the start layout it is told (``--known-starts``)."""
+    """Agent ``uav``, logging to ``name``.log; ``layout`` the start layout it is told
+    (``--known-starts``)."""
 
     opts: RunOptions
     link: RunLink
     uav: int
+    name: str
     map_size: int
     layout: str | None = None
     module = "agent.process"
