@@ -458,11 +458,11 @@ def test_that_the_bridge_reports_cflibs_ping_thread_joining_itself_in_one_line()
     import threading
     from functools import partial
 
-    from deploy.bridge import _cflib_self_join_tolerated
+    from deploy.bridge_link import cflib_self_join_tolerated
 
     said: list[str] = []
     passed: list[object] = []
-    hook = partial(_cflib_self_join_tolerated, passed.append, said.append)
+    hook = partial(cflib_self_join_tolerated, passed.append, said.append)
     ping = threading.Thread(name="ping_thread")
     other = threading.Thread(name="reader")
     fault = RuntimeError("cannot join current thread")
