@@ -1,8 +1,7 @@
 """Start agent processes by forking one that has already imported the agent's code.
 
-An agent spends about 0.2 s of CPU importing numpy, Zenoh and its own code before it can
-answer its first frame (0.5 s while it imported SciPy too); 64 agents on two cores would
-spend 6 s of wall time on that alone, and each would hold its own copy of the modules. The launcher
+An agent spends a fifth of a second of CPU importing numpy, Zenoh and its own code before
+it can answer its first frame, and each would hold its own copy of the modules; the launcher
 starts this process once instead, as ``python -m deploy.forkserver --run R agent.process``
 (the arguments only mark its command line, which its agents share). It imports
 `agent.process` (opening no Zenoh session and starting no thread), prints

@@ -2,8 +2,9 @@
 
 `Progress` redraws a single line (carriage return, no newline) with simulated time, coverage
 and the real-time factor, at most every ``min_interval_s`` of wall time, and only when the
-stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats a
-``summary.json`` mapping (see CONTRACT.md); missing keys and nulls print as "–".
+stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats the
+monitor's ``summary.json`` (world, coverage, ICP, radio, safety, and a row per agent);
+missing keys and nulls print as "–".
 """
 
 from __future__ import annotations

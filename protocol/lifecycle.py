@@ -43,10 +43,7 @@ def batch_scheduling() -> bool:
     """Mark this process CPU-bound and non-interactive for the kernel (Linux ``SCHED_BATCH``,
     no privileges needed): it no longer preempts the running process when it wakes, and runs
     longer slices. For agents: dozens of them time-share two cores, and fewer switches leave
-    each one's numpy working set in the caches (measured, 64 UAVs on ``warehouse``, 20 s:
-    agents' CPU 48-56 -> 45-47 s, real-time factor 0.51-0.60 -> 0.59-0.64×, four runs each;
-    the paper mission's three UAVs unchanged within run-to-run noise). Returns whether it
-    took effect."""
+    each one's numpy working set in the caches. Returns whether it took effect."""
     try:
         os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
     except (OSError, AttributeError):

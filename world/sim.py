@@ -56,7 +56,7 @@ class SimConfig:
     medium: MediumParams = field(default_factory=MediumParams)
 
 
-#: the former name, still imported by deploy.local and bench.sweep
+#: another name for SimConfig (deploy.local and bench.sweep import it)
 SimParams = SimConfig
 
 

@@ -182,6 +182,37 @@ def free_space(
     h = math.ceil((ymax - ymin) / cell_m)
     if w * h > 4_000_000:
         raise WorldError(f"world of {w * cell_m:.0f} m x {h * cell_m:.0f} m is too large")
+    seed_c = int((seed_xy[0] - xmin) // cell_m)
+    seed_r = int((seed_xy[1] - ymin) // cell_m)
+    open_x, open_y = _open_edges(walls, (xmin, ymin), cell_m, (h, w))
+    if not (0 <= seed_r < h and 0 <= seed_c < w):
+        return None
+    mask = np.zeros((h, w), dtype=bool)
+    mask[seed_r, seed_c] = True
+    for _ in range(4 * (w + h) + w * h // 8):  # bounded; a fill ends far sooner
+        grown = mask.copy()
+        grown[:, 1:] |= mask[:, :-1] & open_x
+        grown[:, :-1] |= mask[:, 1:] & open_x
+        grown[1:, :] |= mask[:-1, :] & open_y
+        grown[:-1, :] |= mask[1:, :] & open_y
+        if (grown == mask).all():
+            break
+        mask = grown
+    if mask[0, :].any() or mask[-1, :].any() or mask[:, 0].any() or mask[:, -1].any():
+        return None
+    return FreeSpace(origin=(float(xmin), float(ymin)), cell_m=cell_m, mask=mask)
+
+
+def _open_edges(
+    walls: NDArray[np.float64],
+    origin: tuple[float, float],
+    cell_m: float,
+    shape: tuple[int, int],
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """Which neighbouring cells of the ``(h, w)`` grid at ``origin`` are joined (the segment
+    between their centres crosses no wall): ``(h, w - 1)`` between (r, c) and (r, c + 1),
+    ``(h - 1, w)`` between (r, c) and (r + 1, c)."""
+    (xmin, ymin), (h, w) = origin, shape
     cx = xmin + (np.arange(w) + 0.5) * cell_m
     cy = ymin + (np.arange(h) + 0.5) * cell_m
     gx, gy = np.meshgrid(cx, cy)
@@ -210,26 +241,7 @@ def free_space(
         chunk = cand[s : s + 4096]
         blocked[chunk] = segments_cross(walls, centres[a[chunk]], centres[b[chunk]])
     n_h = h * (w - 1)
-    open_x = ~blocked[:n_h].reshape(h, w - 1)  # between (r, c) and (r, c + 1)
-    open_y = ~blocked[n_h:].reshape(h - 1, w)  # between (r, c) and (r + 1, c)
-    seed_c = int((seed_xy[0] - xmin) // cell_m)
-    seed_r = int((seed_xy[1] - ymin) // cell_m)
-    if not (0 <= seed_r < h and 0 <= seed_c < w):
-        return None
-    mask = np.zeros((h, w), dtype=bool)
-    mask[seed_r, seed_c] = True
-    for _ in range(4 * (w + h) + w * h // 8):  # bounded; a fill ends far sooner
-        grown = mask.copy()
-        grown[:, 1:] |= mask[:, :-1] & open_x
-        grown[:, :-1] |= mask[:, 1:] & open_x
-        grown[1:, :] |= mask[:-1, :] & open_y
-        grown[:-1, :] |= mask[1:, :] & open_y
-        if (grown == mask).all():
-            break
-        mask = grown
-    if mask[0, :].any() or mask[-1, :].any() or mask[:, 0].any() or mask[:, -1].any():
-        return None
-    return FreeSpace(origin=(float(xmin), float(ymin)), cell_m=cell_m, mask=mask)
+    return ~blocked[:n_h].reshape(h, w - 1), ~blocked[n_h:].reshape(h - 1, w)
 
 
 def build_world(data: Any, source: str) -> World:
