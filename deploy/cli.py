@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from deploy.specs import RunOptions
 from protocol.lifecycle import OneLineParser
 from protocol.messages import MAX_MAP_SIDE
 from world.worldfile import WorldError
@@ -60,20 +61,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
+    d = RunOptions
     r = sub.add_parser("run", help="fly a mission: router, world, agents, monitor")
-    r.add_argument("--world", default="two_rooms", help="built-in world name or world file (.json)")
-    r.add_argument("--agents", default="3", help="number of UAVs (default 3)")
-    r.add_argument("--seed", default="0", help="random seed (default 0)")
-    r.add_argument("--duration", default="180", help="simulated seconds (default 180)")
+    r.add_argument("--world", default=d.world, help="built-in world name or world file (.json)")
+    r.add_argument("--agents", default=str(d.agents), help=f"number of UAVs (default {d.agents})")
+    r.add_argument("--seed", default=str(d.seed), help=f"random seed (default {d.seed})")
     r.add_argument(
-        "--speed", default="0", help="0 = lockstep, as fast as possible; X = X times real time"
+        "--duration", default=f"{d.duration:g}", help=f"simulated seconds (default {d.duration:g})"
+    )
+    r.add_argument(
+        "--speed",
+        default=f"{d.speed:g}",
+        help="0 = lockstep, as fast as possible; X = X times real time",
     )
     r.add_argument("--out", default=None, help="output folder (default runs/<timestamp>)")
-    r.add_argument("--loss", default="0", help="radio packet loss probability, 0 <= P < 1")
+    r.add_argument(
+        "--loss", default=f"{d.loss:g}", help="radio packet loss probability, 0 <= P < 1"
+    )
     r.add_argument(
         "--flow-drift",
-        default="1",
-        help="the simulated flow deck's errors times this, 0 <= F <= 10 (default 1)",
+        default=f"{d.flow_drift:g}",
+        help="the simulated flow deck's errors times this, 0 <= F <= 10 "
+        f"(default {d.flow_drift:g})",
     )
     r.add_argument("--faults", default=None, help="fault schedule (JSON)")
     r.add_argument("--viewer", action="store_true", help="open a live Rerun viewer")
@@ -161,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     import time
 
-    from deploy.launcher import RunOptions, run_mission
+    from deploy.launcher import run_mission
 
     agents = _positive_int("--agents", args.agents)
     try:

@@ -13,7 +13,6 @@ import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from types import TracebackType
 from typing import Any, TextIO
 
 DASH = "–"
@@ -95,7 +94,7 @@ class Progress:
         self._last_draw = now
         self.draws += 1
 
-    def close(self, sim_s: float | None = None, coverage: float | None = None, **_: object) -> None:
+    def close(self, sim_s: float | None = None, coverage: float | None = None) -> None:
         """Draw the final state (if given) and end the line."""
         if not self.enabled:
             return
@@ -104,17 +103,6 @@ class Progress:
         if self.draws:
             self.stream.write("\n")
             self.stream.flush()
-
-    def __enter__(self) -> Progress:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _f(v: object, fmt: str = "{:.3g}", unit: str = "") -> str:
