@@ -11,6 +11,10 @@ In lockstep a frame not answered within half a second is sent again (an agent an
 repeated tick from its cache), and a live agent is waited for up to 30 s: a loaded machine
 slows the run but does not change it.
 
+The loop is :class:`WorldLoop`'s phases, over one :class:`WorldProcessConfig`;
+:class:`ZenohWorld` reaches the agents over Zenoh, :class:`~world.crtp_world.CrtpWorld`
+through the cflib bridge and simulated Crazyflies (``--crtp-ports``).
+
 ``--faults FILE`` applies the schedule's radio faults and sensor dropouts (the launcher applies
 the process faults). When an agent's token comes back after a scheduled restart, the world
 resets that UAV's flow-deck estimator: the new process starts a new map where it restarts.
@@ -176,7 +180,7 @@ class WorldLoop:
         self.collect(tick, final)
         t_c = time.perf_counter()
         # the tick's truth once the agents have answered: published while they decide, it
-        # took a core from them
+        # would take a core from them
         rejected = self.inbox.rejected
         self.truth_pub.put(truth_message(self.sim, tick, final, reading.est, rejected).encode())
         self.sent_final = final
@@ -200,9 +204,8 @@ class WorldLoop:
         """The final truth (if the loop stopped early), the timing, the monitor's word."""
         sim = self.sim
         if not self.sent_final:
-            est = sim.estimator.pose
-            final = truth_message(sim, sim.tick, True, est, self.inbox.rejected)
-            self.truth_pub.put(final.encode())
+            truth = truth_message(sim, sim.tick, True, sim.estimator.pose, self.inbox.rejected)
+            self.truth_pub.put(truth.encode())
         print(
             "world: "
             + ", ".join(f"{k} {v:.2f}" for k, v in self.timing.items())
