@@ -2,8 +2,9 @@
 
 `Progress` redraws a single line (carriage return, no newline) with simulated time, coverage
 and the real-time factor, at most every ``min_interval_s`` of wall time, and only when the
-stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats a
-``summary.json`` mapping (see docs/summary.md); missing keys and nulls print as "–".
+stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats the
+monitor's ``summary.json`` (world, coverage, ICP, radio, safety, and a row per agent);
+missing keys and nulls print as "–" (the fields: docs/summary.md).
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import math
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
-from types import TracebackType
 from typing import Any, TextIO
 
 DASH = "–"
@@ -94,7 +94,7 @@ class Progress:
         self._last_draw = now
         self.draws += 1
 
-    def close(self, sim_s: float | None = None, coverage: float | None = None, **_: object) -> None:
+    def close(self, sim_s: float | None = None, coverage: float | None = None) -> None:
         """Draw the final state (if given) and end the line."""
         if not self.enabled:
             return
@@ -103,17 +103,6 @@ class Progress:
         if self.draws:
             self.stream.write("\n")
             self.stream.flush()
-
-    def __enter__(self) -> Progress:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _f(v: object, fmt: str = "{:.3g}", unit: str = "") -> str:
