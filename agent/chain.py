@@ -7,14 +7,13 @@ express every other agent's pose in its own map. :class:`TransformChain` general
 graph: an agent holds the transforms it computed itself (ICP against the points it heard)
 and the transforms it heard others broadcast; :meth:`TransformChain.resolve` composes along
 the cheapest known path (fewest hops, then freshest and lowest-residual edges), so that a
-missing or expired link is bridged by any other path. Pure: no I/O, no clock of its own
+missing link is bridged by any other path. Pure: no I/O, no clock of its own
 (ticks are passed in).
 """
 
 from __future__ import annotations
 
 import heapq
-from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -49,30 +48,29 @@ class Edge:
         object.__setattr__(self, "T_inv", invert(self.T))
 
 
+@dataclass(frozen=True)
+class ChainConfig:
+    """The cost of a path: each edge costs ``hop_cost + residual_m / residual_scale_m + age /
+    age_scale_ticks`` (age in ticks)."""
+
+    hop_cost: float = 1.0
+    residual_scale_m: float = 0.05
+    age_scale_ticks: float = 600.0
+
+
 class TransformChain:
     """The transforms one agent knows, as an undirected graph over agent ids.
 
     Each ordered pair ``(to, frm)`` keeps its newest edge (a newer tick replaces an older one;
     at equal ticks the lower residual wins). The two directions of a pair are separate entries
     (agent i computes ``T_i<-j``, agent j computes ``T_j<-i``) and the search may use either,
-    inverted as needed. Edge cost is ``hop_cost + residual_m / residual_scale_m +
-    age / age_scale_ticks``; :meth:`resolve` returns the composition along the cheapest path
-    (Dijkstra; for a handful of agents the cost is negligible).
+    inverted as needed. :meth:`resolve` returns the composition along the cheapest path
+    (Dijkstra over the costs of :class:`ChainConfig`; for a handful of agents the cost is
+    negligible).
     """
 
-    def __init__(
-        self,
-        owner: int,
-        max_age_ticks: int | None = None,
-        hop_cost: float = 1.0,
-        residual_scale_m: float = 0.05,
-        age_scale_ticks: float = 600.0,
-    ) -> None:
-        self.owner = owner
-        self.max_age_ticks = max_age_ticks
-        self.hop_cost = hop_cost
-        self.residual_scale_m = residual_scale_m
-        self.age_scale_ticks = age_scale_ticks
+    def __init__(self, config: ChainConfig | None = None) -> None:
+        self.config = config if config is not None else ChainConfig()
         self._edges: dict[tuple[int, int], Edge] = {}
         #: changes whenever the set of held (to, frm, tick) does: a cheap key for callers
         #: that cache what they derive from the edges
@@ -95,26 +93,11 @@ class TransformChain:
             self.version += 1
         return True
 
-    def remove(self, to: int, frm: int) -> None:
-        """Forget ``T_to<-frm`` (not its reverse)."""
-        if self._edges.pop((to, frm), None) is not None:
-            self.version += 1
-
     def forget_agent(self, agent: int) -> None:
-        """Forget every edge touching ``agent`` (e.g. it died)."""
+        """Forget every edge touching ``agent`` (it restarted with a new map)."""
         for key in [k for k in self._edges if agent in k]:
             del self._edges[key]
             self.version += 1
-
-    def expire(self, now: int) -> int:
-        """Drop edges older than ``max_age_ticks`` at tick ``now``; returns how many."""
-        if self.max_age_ticks is None:
-            return 0
-        old = [k for k, e in self._edges.items() if now - e.tick > self.max_age_ticks]
-        for k in old:
-            del self._edges[k]
-        self.version += len(old)
-        return len(old)
 
     def edges(self) -> list[Edge]:
         """All held edges (e.g. to broadcast), sorted by (to, frm)."""
@@ -124,23 +107,21 @@ class TransformChain:
         """The held edge ``T_to<-frm`` itself, if any."""
         return self._edges.get((to, frm))
 
-    def _cost(self, e: Edge, now: int | None) -> float:
-        age = 0 if now is None else max(0, now - e.tick)
-        return self.hop_cost + e.residual_m / self.residual_scale_m + age / self.age_scale_ticks
+    def _cost(self, e: Edge, now: int) -> float:
+        c = self.config
+        age = max(0, now - e.tick)
+        return c.hop_cost + e.residual_m / c.residual_scale_m + age / c.age_scale_ticks
 
-    def _adjacency(self, now: int | None) -> dict[int, list[tuple[int, float, FloatArray]]]:
+    def _adjacency(self, now: int) -> dict[int, list[tuple[int, float, FloatArray]]]:
         """For each node a: (b, cost, T_a<-b) using each edge in both directions."""
         adj: dict[int, list[tuple[int, float, FloatArray]]] = {}
         for e in self._edges.values():
-            stale = now is not None and self.max_age_ticks is not None
-            if stale and now - e.tick > self.max_age_ticks:  # type: ignore[operator]
-                continue
             c = self._cost(e, now)
             adj.setdefault(e.to, []).append((e.frm, c, e.T))
             adj.setdefault(e.frm, []).append((e.to, c, e.T_inv))
         return adj
 
-    def resolve_all(self, i: int, now: int | None = None) -> dict[int, FloatArray]:
+    def resolve_all(self, i: int, now: int) -> dict[int, FloatArray]:
         """``{j: T_i<-j}`` for every agent j reachable from i (including ``i: identity``)."""
         adj = self._adjacency(now)
         best: dict[int, float] = {i: 0.0}
@@ -164,10 +145,6 @@ class TransformChain:
                     counter += 1
         return out
 
-    def resolve(self, i: int, j: int, now: int | None = None) -> FloatArray | None:
+    def resolve(self, i: int, j: int, now: int) -> FloatArray | None:
         """``T_i<-j`` composed along the cheapest known path, or ``None`` when unreachable."""
         return self.resolve_all(i, now).get(j)
-
-    def reachable(self, i: int, now: int | None = None) -> Iterable[int]:
-        """Agent ids whose frames ``i`` can express in its own (``i`` itself excluded)."""
-        return sorted(k for k in self.resolve_all(i, now) if k != i)

@@ -22,6 +22,7 @@ from agent.explorer import Explorer
 from agent.params import ExplorationParams
 from agent.slam import FourBeamSlam
 from agent.swarm import Swarm
+from protocol.geometry import MapFrame
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
 TELEMETRY_EVERY = 2  # ticks between pose telemetry messages
@@ -60,7 +61,7 @@ class Onboard:
         self.p = params or AgentParams()
         size, cell = self.p.map_size, self.p.cell_m
         self.slam = FourBeamSlam(size=size, cell_m=cell, seed=int(seed) * 1000 + uav)
-        self.swarm = Swarm(uav, size, cell, self.p.layout)
+        self.swarm = Swarm(uav, MapFrame(size, cell), self.p.layout)
         self._first_frame = True
         self.explorer = Explorer(size, cell, self.p.exploration)
         self.pose = np.zeros(3)

@@ -7,6 +7,7 @@ viewpoints near its start (360° of beams, 4 m range, 1 cm noise), draws the hit
 true transform between the two map frames is known from the start poses; the initial guess is
 the truth offset by up to ±1 m in x and y and ±30° (uniform). Success: within 10 cm and 2° of
 the truth (the mission's per-pair bound; for :func:`agent.icp.align` also accepted).
+:func:`agent.icp.align` runs with the configuration the swarm flies.
 
 The synthetic-map helpers here are repeated, deliberately self-contained, in
 ``tests/test_icp.py``.
@@ -16,19 +17,26 @@ from __future__ import annotations
 
 import json
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
-from agent.icp import align, cells_to_points, extract_points, icp_point_to_point, points_to_cells
-from protocol.geometry import compose, invert, se2, transform_error_m_rad
+from agent.alignment import AlignConfig
+from agent.icp import align, icp_point_to_point
+from agent.points import cells_to_points, extract_points, points_to_cells
+from protocol.geometry import MapFrame, compose, invert, se2, transform_error_m_rad
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, 0.35, 48
+FRAME = MapFrame(SIZE, CELL_M)
+OCCUPIED_BELOW = 64  # the maps hold 0 (a wall hit) and 127 (unknown) only
+FLOWN = AlignConfig()
+REFINE = replace(FLOWN, search_xy_m=0.0, search_theta_rad=0.0)  # from the initial guess only
 TRANS_TOL_M, ROT_TOL_RAD = 0.10, np.deg2rad(2.0)  # the mission's per-pair bound
 
 
@@ -78,7 +86,7 @@ def agent_map(walls: FloatArray, frame: FloatArray, rng: np.random.Generator) ->
     hits_w = observe(walls, frame[:2], rng)
     c, s = np.cos(frame[2]), np.sin(frame[2])
     hits_m = (hits_w - frame[:2]) @ np.array([[c, -s], [s, c]])
-    r, col, inside = points_to_cells(hits_m, SIZE, CELL_M)
+    r, col, inside = points_to_cells(hits_m, FRAME)
     grid = np.full((SIZE, SIZE), 127, np.uint8)
     grid[r[inside], col[inside]] = 0
     return grid
@@ -86,8 +94,8 @@ def agent_map(walls: FloatArray, frame: FloatArray, rng: np.random.Generator) ->
 
 def occupied(grid: NDArray[np.uint8]) -> FloatArray:
     """Centres [m] of all occupied cells (the receiver's own map as a dense Q)."""
-    r, c = np.nonzero(grid < 64)
-    return cells_to_points(r, c, grid.shape[0], CELL_M)
+    r, c = np.nonzero(grid < OCCUPIED_BELOW)
+    return cells_to_points(r, c, MapFrame(grid.shape[0], CELL_M))
 
 
 def make_pair(
@@ -99,8 +107,8 @@ def make_pair(
     fa = se2(starts[i, 0], starts[i, 1], rng.uniform(-np.pi, np.pi))
     fb = se2(starts[j, 0], starts[j, 1], rng.uniform(-np.pi, np.pi))
     ga, gb = agent_map(walls, fa, rng), agent_map(walls, fb, rng)
-    P = extract_points(gb, CELL_M, SPACING_M, max_points=MAX_POINTS)
-    Q = extract_points(ga, CELL_M, SPACING_M, max_points=MAX_POINTS)
+    P = extract_points(gb, CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
+    Q = extract_points(ga, CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
     return P, Q, occupied(ga), compose(invert(fa), fb)
 
 
@@ -134,11 +142,11 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
         P, Q, _, T = make_pair(walls, starts, rng)
         init = perturb(T, rng)
         t0 = time.perf_counter()
-        a = align(P, Q, init)
+        a = align(P, Q, init, FLOWN)
         times_align.append(time.perf_counter() - t0)
         good = _ok(a.T, T)
         false_acc += int(a.accepted and not good)
-        if align(P, Q, T, search_xy_m=0.0, search_theta=0.0).accepted:
+        if align(P, Q, T, REFINE).accepted:
             posed += 1
             ours += int(a.accepted and good)
             p2p += int(_ok(icp_point_to_point(P, Q, init, max_dist=0.5).T, T))
@@ -146,7 +154,7 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
                 errs.append(transform_error_m_rad(a.T, T))
         w2, s2 = plans[(k + 3) % len(plans)]
         P2, _, _, _ = make_pair(w2, s2, rng)
-        unrelated += int(align(P2, Q, init).accepted)
+        unrelated += int(align(P2, Q, init, FLOWN).accepted)
     # one ICP (refinement only, no hypothesis search) on 48 points each side
     best: tuple[FloatArray, FloatArray, FloatArray] | None = None
     for k in range(100):  # a pair with the full 48 points on both sides
@@ -160,7 +168,7 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
     times = []
     for _ in range(50):
         t0 = time.perf_counter()
-        align(P, Q, init, search_xy_m=0.0, search_theta=0.0)
+        align(P, Q, init, REFINE)
         times.append(time.perf_counter() - t0)
     e = np.array(errs) if errs else np.full((1, 2), np.nan)
     return {

@@ -167,3 +167,12 @@ class MapFrame:
     def contains(self, row: int, col: int) -> bool:
         """Whether cell ``(row, col)`` lies on the grid."""
         return 0 <= row < self.size and 0 <= col < self.size
+
+
+def centres_of(frame: MapFrame, rows: ArrayLike, cols: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """`MapFrame.centre_of` element-wise: the centres x and y [m] of cells ``(rows, cols)``
+    (arrays of one shape, any)."""
+    half = frame.size / 2
+    x: FloatArray = (np.asarray(cols, dtype=np.float64) - half + 0.5) * frame.cell_m
+    y: FloatArray = (np.asarray(rows, dtype=np.float64) - half + 0.5) * frame.cell_m
+    return x, y

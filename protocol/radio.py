@@ -14,7 +14,7 @@ Bodies:
   int16 [centi-degrees, (−18000, 18000]] — the sender's pose in its own map frame.
 * point-set chunk (:class:`PointsChunk`, 6 + 2 n bytes, n ≤ 27): set id uint8, chunk index
   uint8, chunk count uint8, then n map cell indices uint16 (``row * size + col``, see
-  :func:`agent.icp.points_to_indices`). Each chunk stands alone: a receiver may use the points
+  :func:`agent.points.points_to_indices`). Each chunk stands alone: a receiver may use the points
   of any chunk it got; losing the others loses only their points.
 * transform (:class:`TransformPacket`, 21 bytes): tick uint32, from id uint8, to id uint8,
   x and y int32 [mm], theta int16 [centi-degrees], residual uint8 [mm, saturated at 255],
@@ -114,10 +114,10 @@ class PosePacket:
     theta_cdeg: int
 
     @classmethod
-    def from_si(
-        cls, sender: int, tick: int, x_m: float, y_m: float, theta_rad: float
-    ) -> PosePacket:
-        """Built from metres and radians (rounded to mm and centi-degrees, heading wrapped)."""
+    def from_si(cls, sender: int, tick: int, pose: tuple[float, float, float]) -> PosePacket:
+        """Built from ``pose = (x [m], y [m], heading [rad])`` (rounded to mm and
+        centi-degrees, heading wrapped)."""
+        x_m, y_m, theta_rad = pose
         return cls(sender, tick, _mm(x_m), _mm(y_m), _cdeg(theta_rad))
 
     @property
@@ -171,15 +171,15 @@ class TransformPacket:
         cls,
         sender: int,
         tick: int,
-        from_id: int,
-        to_id: int,
-        x_m: float,
-        y_m: float,
-        theta_rad: float,
+        link: tuple[int, int],
+        T: tuple[float, float, float],
         residual_m: float,
         overlap: float,
     ) -> TransformPacket:
-        """Built from metres, radians and an overlap fraction (rounded and saturated)."""
+        """``T = (x [m], y [m], theta [rad])`` of ``link = (from_id, to_id)``, with its residual
+        [m] and overlap fraction (rounded and saturated)."""
+        from_id, to_id = link
+        x_m, y_m, theta_rad = T
         res = min(255, max(0, round(residual_m * 1000.0))) if math.isfinite(residual_m) else 255
         ov = min(100, max(0, round(overlap * 100.0)))
         return cls(sender, tick, from_id, to_id, _mm(x_m), _mm(y_m), _cdeg(theta_rad), res, ov)
@@ -193,11 +193,6 @@ class TransformPacket:
     def residual_m(self) -> float:
         """ICP residual [m]."""
         return self.residual_mm / 1000.0
-
-    @property
-    def overlap(self) -> float:
-        """Overlap fraction."""
-        return self.overlap_pct / 100.0
 
 
 RadioPacket = PosePacket | PointsChunk | TransformPacket
@@ -265,15 +260,6 @@ def encode_transform(t: TransformPacket) -> bytes:
     if t.overlap_pct > 100:
         raise ValueError(f"overlap {t.overlap_pct} % > 100")
     return _seal(KIND_TRANSFORM, t.sender, body)
-
-
-def encode_radio(p: RadioPacket) -> bytes:
-    """Encode any single packet."""
-    if isinstance(p, PosePacket):
-        return encode_pose(p)
-    if isinstance(p, PointsChunk):
-        return encode_chunk(p)
-    return encode_transform(p)
 
 
 def decode_radio(data: bytes) -> RadioPacket:
@@ -394,8 +380,7 @@ class PointSetAssembler:
 
     :meth:`add` keeps, per sender, the chunks of its newest set id (a different set id
     replaces the held set: ids wrap, so "different" rather than "greater" means newer).
-    :meth:`cells` returns the union of the cells received so far for a sender's current set,
-    :meth:`complete` whether every chunk of it arrived.
+    :meth:`cells` returns the union of the cells received so far for a sender's current set.
     """
 
     def __init__(self) -> None:
@@ -424,11 +409,6 @@ class PointSetAssembler:
     def n_cells(self, sender: int) -> int:
         """How many cells :meth:`cells` would return, without building the list."""
         return self._n_cells.get(sender, 0)
-
-    def complete(self, sender: int) -> bool:
-        """Whether all chunks of the sender's current set arrived."""
-        held = self._sets.get(sender)
-        return held is not None and len(held[2]) == held[1]
 
     def set_id(self, sender: int) -> int | None:
         """The sender's current set id, if any."""

@@ -3,27 +3,29 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from numpy.typing import NDArray
 from scipy import ndimage
 
-from agent.chain import TransformChain
-from agent.icp import (
-    align,
+from agent.acceptance import evaluate, inliers_within_reach
+from agent.alignment import AlignConfig
+from agent.chain import ChainConfig, TransformChain
+from agent.icp import align, icp_point_to_point, refine_all
+from agent.points import (
     cells_to_points,
     count_points,
     distance_within,
     extract_points,
-    icp_point_to_point,
     indices_to_points,
-    inliers_within_reach,
     points_to_cells,
     points_to_indices,
 )
+from agent.walls import wall_model_of
 from protocol.geometry import (
+    MapFrame,
     apply_points,
     apply_poses,
     compose,
@@ -32,21 +34,25 @@ from protocol.geometry import (
     transform_error_m_rad,
     wrap_angle,
 )
+from tests.conftest import shared_path
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
-SHARED = Path(__file__).resolve().parents[2] / "shared"
 SIZE, CELL_M, SPACING_M = 100, 0.1, 0.35
+FRAME = MapFrame(SIZE, CELL_M)
+OCCUPIED_BELOW = 64  # the synthetic maps hold 0 (a wall hit) and 127 (unknown) only
 TOL_M, TOL_RAD = 0.10, np.deg2rad(2.0)  # per pair, as the mission's target
+FLOWN = AlignConfig()
+REFINE = replace(FLOWN, search_xy_m=0.0, search_theta_rad=0.0)  # from the initial guess only
 
 
 # ---------------------------------------------------------------- synthetic maps of real plans
 
 
 def _plans() -> list[tuple[FloatArray, FloatArray]]:
-    files = sorted((SHARED / "worlds" / "houseexpo").glob("*.json"))
+    files = sorted(shared_path("worlds", "houseexpo").glob("*.json"))
     if not files:
-        pytest.skip("../shared/worlds/houseexpo is absent")
+        pytest.skip("no HouseExpo plans")
     out = []
     for f in files:
         d = json.loads(f.read_text())
@@ -75,7 +81,7 @@ def _map_of(walls: FloatArray, frame: FloatArray, rng: np.random.Generator) -> N
         rr = r[ok] + rng.normal(0.0, 0.01, ok.sum())
         hits.append(v + rr[:, None] * np.stack([np.cos(ang[ok]), np.sin(ang[ok])], 1))
     h = apply_points(invert(frame), np.concatenate(hits))
-    r_, c_, inside = points_to_cells(h, SIZE, CELL_M)
+    r_, c_, inside = points_to_cells(h, FRAME)
     grid = np.full((SIZE, SIZE), 127, np.uint8)
     grid[r_[inside], c_[inside]] = 0
     return grid
@@ -89,8 +95,8 @@ def _pair(
     i, j = rng.choice(len(starts), 2, replace=False)
     fq = se2(starts[i, 0], starts[i, 1], rng.uniform(-np.pi, np.pi))
     fp = se2(starts[j, 0], starts[j, 1], rng.uniform(-np.pi, np.pi))
-    Q = extract_points(_map_of(walls, fq, rng), CELL_M, SPACING_M, max_points=48)
-    P = extract_points(_map_of(walls, fp, rng), CELL_M, SPACING_M, max_points=48)
+    Q = extract_points(_map_of(walls, fq, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, 48)
+    P = extract_points(_map_of(walls, fp, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, 48)
     return P, Q, compose(invert(fq), fp)
 
 
@@ -103,13 +109,13 @@ def _offset(T: FloatArray, rng: np.random.Generator) -> FloatArray:
 
 def test_that_cells_and_points_convert_both_ways() -> None:
     rows, cols = np.array([0, 50, 99]), np.array([0, 49, 99])
-    p = cells_to_points(rows, cols, SIZE, CELL_M)
+    p = cells_to_points(rows, cols, FRAME)
     np.testing.assert_allclose(p, [[-4.95, -4.95], [-0.05, 0.05], [4.95, 4.95]], atol=1e-12)
-    r, c, inside = points_to_cells(p, SIZE, CELL_M)
+    r, c, inside = points_to_cells(p, FRAME)
     assert inside.all() and (r == rows).all() and (c == cols).all()
-    idx = points_to_indices(np.vstack([p, [[6.0, 0.0]]]), SIZE, CELL_M)
+    idx = points_to_indices(np.vstack([p, [[6.0, 0.0]]]), FRAME)
     np.testing.assert_array_equal(idx, rows * SIZE + cols)  # the outside point is dropped
-    np.testing.assert_allclose(indices_to_points(idx, SIZE, CELL_M), p)
+    np.testing.assert_allclose(indices_to_points(idx, FRAME), p)
 
 
 def test_that_extract_points_is_evenly_spaced_and_covers_every_obstacle() -> None:
@@ -117,10 +123,10 @@ def test_that_extract_points_is_evenly_spaced_and_covers_every_obstacle() -> Non
     grid[20, 10:90] = 0  # a wall along x
     grid[20:80, 10] = 0  # a wall along y
     rr, cc = np.nonzero(grid == 0)
-    pts = extract_points(grid, CELL_M, spacing_m=0.4, max_points=200)
+    pts = extract_points(grid, CELL_M, 0.4, OCCUPIED_BELOW, max_points=200)
     d = np.linalg.norm(pts[:, None] - pts[None], axis=2) + np.eye(len(pts)) * 1e9
     assert d.min() >= 0.4 - 1e-9
-    obstacles = cells_to_points(rr, cc, SIZE, CELL_M)
+    obstacles = cells_to_points(rr, cc, FRAME)
     nearest = np.linalg.norm(obstacles[:, None] - pts[None], axis=2).min(axis=1)
     assert nearest.max() < 0.4  # every obstacle cell has a kept point within the spacing
     assert 0.35 <= np.median(d.min(axis=1)) <= 0.5  # evenly: nearest neighbour ≈ spacing
@@ -131,10 +137,11 @@ def test_that_extract_points_keeps_to_the_budget_by_widening_the_spacing() -> No
     grid = np.full((SIZE, SIZE), 127, np.uint8)
     grid[5, :] = 0
     grid[95, :] = 0
-    pts = extract_points(grid, CELL_M, spacing_m=0.2, max_points=30)
+    pts = extract_points(grid, CELL_M, 0.2, OCCUPIED_BELOW, max_points=30)
     assert len(pts) <= 30
     assert (pts[:, 1] > 4.0).any() and (pts[:, 1] < -4.0).any()  # both walls, not truncated
-    assert extract_points(np.full((SIZE, SIZE), 200, np.uint8), CELL_M, 0.3).shape == (0, 2)
+    free = np.full((SIZE, SIZE), 200, np.uint8)
+    assert extract_points(free, CELL_M, 0.3, OCCUPIED_BELOW, 64).shape == (0, 2)
 
 
 def _sequential_walk(occ: NDArray[np.bool_], spacing_cells: float) -> list[tuple[int, int]]:
@@ -153,13 +160,15 @@ def test_that_extract_points_keeps_the_cells_of_the_sequential_walk() -> None:
         n = int(rng.integers(5, 40))
         grid = np.where(rng.random((n, n)) < rng.uniform(0.05, 0.6), 0, 255).astype(np.uint8)
         spacing = float(rng.choice([0.1, 0.15, 0.2, 0.25, 0.35, 0.437, 0.6]))
-        walk = _sequential_walk(grid < 64, spacing / CELL_M)
-        pts = extract_points(grid, CELL_M, spacing, max_points=10_000)
+        walk = _sequential_walk(grid < OCCUPIED_BELOW, spacing / CELL_M)
+        pts = extract_points(grid, CELL_M, spacing, OCCUPIED_BELOW, max_points=10_000)
         rows, cols = np.array(walk, dtype=np.int64).reshape(-1, 2).T
-        np.testing.assert_array_equal(pts, cells_to_points(rows, cols, n, CELL_M), f"{trial}")
+        frame = MapFrame(n, CELL_M)
+        np.testing.assert_array_equal(pts, cells_to_points(rows, cols, frame), f"{trial}")
         # the count before widening the spacing, up to a limit, is the walk's
         for limit in (1, 12, len(walk) + 1):
-            assert count_points(grid, CELL_M, spacing, 64, limit) == min(limit, len(walk))
+            got = count_points(grid, CELL_M, spacing, OCCUPIED_BELOW, limit)
+            assert got == min(limit, len(walk))
 
 
 # ---------------------------------------------------------------- ICP
@@ -190,10 +199,10 @@ def test_that_align_recovers_known_transforms_between_independent_samples_of_rea
         walls, starts = plans[k % len(plans)]
         P, Q, T = _pair(walls, starts, rng)
         init = _offset(T, rng)
-        if not align(P, Q, T, search_xy_m=0.0, search_theta=0.0).accepted:
+        if not align(P, Q, T, REFINE).accepted:
             continue  # ill-posed from the truth itself (e.g. one straight wall): skip
         posed += 1
-        a = align(P, Q, init)
+        a = align(P, Q, init, FLOWN)
         et, er = transform_error_m_rad(a.T, T)
         errs.append((et, er))
         ok += int(a.accepted and et <= TOL_M and er <= TOL_RAD)
@@ -220,7 +229,9 @@ def test_that_align_does_better_than_the_papers_icp_from_poor_guesses() -> None:
             sum(
                 x <= t
                 for x, t in zip(
-                    transform_error_m_rad(align(P, Q, init).T, T), (TOL_M, TOL_RAD), strict=True
+                    transform_error_m_rad(align(P, Q, init, FLOWN).T, T),
+                    (TOL_M, TOL_RAD),
+                    strict=True,
                 )
             )
             == 2
@@ -242,7 +253,7 @@ def test_that_points_of_another_house_are_rejected() -> None:
         _, Q, T = _pair(walls, starts, rng)
         w2, s2 = plans[(k + 3) % len(plans)]
         P_other, _, _ = _pair(w2, s2, rng)
-        accepted += int(align(P_other, Q, _offset(T, rng)).accepted)
+        accepted += int(align(P_other, Q, _offset(T, rng), FLOWN).accepted)
     assert accepted <= 2  # measured about 3 % on 200 trials (bench/bench_icp.py)
 
 
@@ -250,7 +261,7 @@ def test_that_a_single_straight_wall_is_rejected_as_degenerate() -> None:
     rng = np.random.default_rng(4)
     Q = np.stack([np.arange(-4.0, 4.0, 0.35), np.zeros(23)], 1)
     P = np.stack([np.arange(-3.9, 4.0, 0.35), rng.normal(0, 0.01, 23)], 1)
-    a = align(P, Q, (0.3, 0.0, 0.0))
+    a = align(P, Q, (0.3, 0.0, 0.0), FLOWN)
     assert not a.accepted and a.reason in ("degenerate geometry", "ambiguous")
 
 
@@ -260,7 +271,7 @@ def test_that_random_points_are_rejected() -> None:
     walls, starts = plans[0]
     _, Q, T = _pair(walls, starts, rng)
     P = rng.uniform(-5, 5, (40, 2))
-    assert not align(P, Q, T).accepted
+    assert not align(P, Q, T, FLOWN).accepted
 
 
 # ---------------------------------------------------------------- SE(2) and the chain
@@ -293,40 +304,41 @@ def _rel(frames: list[FloatArray], i: int, j: int) -> FloatArray:
 
 def test_that_the_chain_composes_along_a_path_and_survives_a_missing_link() -> None:
     F = _truth(4)
-    ch = TransformChain(owner=0)
+    ch = TransformChain()
     # the paper's chain: each agent aligned to the one before it, both directions reported
     ch.add(0, 1, _rel(F, 0, 1), tick=10)
     ch.add(2, 1, _rel(F, 2, 1), tick=10)  # as agent 2 reports it: T_2<-1
     ch.add(2, 3, _rel(F, 2, 3), tick=10)
     for j in range(4):
-        T = ch.resolve(0, j)
+        T = ch.resolve(0, j, now=10)
         assert T is not None
         et, er = transform_error_m_rad(T, _rel(F, 0, j))
         assert et < 1e-9 and er < 1e-9
-    ch.remove(2, 1)
-    assert ch.resolve(0, 3) is None  # the only path is gone
-    ch.add(3, 0, _rel(F, 3, 0), tick=12)  # another link appears
-    T = ch.resolve(0, 2)
+    # without the link 2 <- 1, 3 is out of reach until another link appears
+    ch = TransformChain()
+    ch.add(0, 1, _rel(F, 0, 1), tick=10)
+    ch.add(2, 3, _rel(F, 2, 3), tick=10)
+    assert ch.resolve(0, 3, now=12) is None
+    ch.add(3, 0, _rel(F, 3, 0), tick=12)
+    T = ch.resolve(0, 2, now=12)
     assert T is not None and transform_error_m_rad(T, _rel(F, 0, 2))[0] < 1e-9
-    assert list(ch.reachable(0)) == [1, 2, 3]
+    assert sorted(ch.resolve_all(0, now=12)) == [0, 1, 2, 3]
 
 
-def test_that_the_chain_prefers_fresh_low_residual_edges_and_expires_old_ones() -> None:
+def test_that_the_chain_prefers_fresh_low_residual_edges() -> None:
     F = _truth(3)
     bad = compose(_rel(F, 0, 2), se2(0.5, 0.0, 0.0))
-    ch = TransformChain(owner=0, max_age_ticks=100, age_scale_ticks=50.0)
+    ch = TransformChain(replace(ChainConfig(), age_scale_ticks=50.0))
     ch.add(0, 2, bad, tick=0, residual_m=0.04)  # direct but stale and poor
     ch.add(0, 1, _rel(F, 0, 1), tick=90, residual_m=0.01)
     ch.add(1, 2, _rel(F, 1, 2), tick=90, residual_m=0.01)
     T = ch.resolve(0, 2, now=95)
     assert T is not None and transform_error_m_rad(T, _rel(F, 0, 2))[0] < 1e-9
     assert not ch.add(0, 1, bad, tick=50)  # older than the held edge: ignored
-    ch.remove(0, 1)
-    assert ch.resolve(0, 2, now=95) is not None  # falls back on the direct edge
-    assert ch.expire(now=150) == 1
-    assert ch.resolve(0, 2, now=150) is None
     ch.forget_agent(1)
-    assert ch.edges() == []
+    T = ch.resolve(0, 2, now=95)
+    assert T is not None and np.allclose(T, bad, atol=1e-12)  # falls back on the direct edge
+    assert [(e.to, e.frm) for e in ch.edges()] == [(0, 2)]
 
 
 def test_that_the_windowed_distance_transform_is_exact_up_to_its_radius() -> None:
@@ -343,8 +355,6 @@ def test_that_the_windowed_distance_transform_is_exact_up_to_its_radius() -> Non
 
 
 def test_that_refining_starts_together_gives_the_numbers_of_refining_each_alone() -> None:
-    from agent.icp import _refine_all, _wall_model_of
-
     rng = np.random.default_rng(4)
     t = np.linspace(0.0, 1.0, 31)[:, None]
     Q = np.vstack(
@@ -357,15 +367,15 @@ def test_that_refining_starts_together_gives_the_numbers_of_refining_each_alone(
     )
     T_true = np.array([0.3, -0.2, 0.15])
     P = apply_points(invert(T_true), Q[::3]) + rng.normal(0.0, 0.01, (len(Q[::3]), 2))
-    model = _wall_model_of(Q)
+    model = wall_model_of(Q)
     starts = [
         np.zeros(3),
         T_true + np.array([0.1, 0.05, -0.05]),
         T_true + np.array([-0.2, 0.1, 0.1]),
         np.array([20.0, 20.0, 0.0]),  # nothing within the gate: stops at once
     ]
-    together = _refine_all(P, model, starts, (0.5,), 0.05, 20, 1e-4)
-    alone = [_refine_all(P, model, [s], (0.5,), 0.05, 20, 1e-4)[0] for s in starts]
+    together = refine_all(P, model, starts, FLOWN)
+    alone = [refine_all(P, model, [s], FLOWN)[0] for s in starts]
 
     for (Ta, na), (Tb, nb) in zip(together, alone, strict=True):
         assert na == nb
@@ -392,8 +402,6 @@ def _room_points(rng: np.random.Generator, n: int | None = None) -> FloatArray:
 
 
 def test_that_the_reach_bound_is_never_below_the_inliers_of_a_transform_in_its_window() -> None:
-    from agent.icp import _evaluate, _wall_model_of
-
     rng = np.random.default_rng(11)
     windows = [(0.15, np.deg2rad(8.0)), (0.3, 0.0), (0.0, 0.0)]
     for k in range(300):
@@ -404,14 +412,14 @@ def test_that_the_reach_bound_is_never_below_the_inliers_of_a_transform_in_its_w
         P = apply_points(invert(T_true), _room_points(rng, 20))  # between Q's points too
         P = np.vstack([P, rng.uniform(-6.0, 6.0, (int(rng.integers(0, 10)), 2))])
         T0 = T_true + np.array([*rng.uniform(-1.5, 1.5, 2), rng.uniform(-0.5, 0.5)])
-        bound = inliers_within_reach(P, Q, T0, shift, turn)
-        model = _wall_model_of(Q)
+        bound = inliers_within_reach(P, Q, T0, shift, turn, FLOWN.inlier_m)
+        model = wall_model_of(Q)
         for _ in range(5):  # transforms anywhere in the window, its corners included
             d = rng.uniform(-1.0, 1.0, 3)
             d[:2] *= shift / max(1.0, float(np.hypot(*d[:2])))
             d[2] *= turn
-            assert _evaluate(P, model, T0 + d, 0.06).inliers <= bound
-        assert _evaluate(P, model, T0, 0.06).inliers <= bound
+            assert evaluate(P, model, T0 + d, FLOWN.inlier_m).inliers <= bound
+        assert evaluate(P, model, T0, FLOWN.inlier_m).inliers <= bound
 
 
 def test_that_the_reach_bound_keeps_a_true_match_and_rules_out_a_distant_one() -> None:
@@ -419,10 +427,12 @@ def test_that_the_reach_bound_keeps_a_true_match_and_rules_out_a_distant_one() -
     Q = _room_points(rng)
     T = np.array([1.0, -0.5, 0.4])
     P = apply_points(invert(T), Q) + rng.normal(0.0, 0.01, Q.shape)
-    near = inliers_within_reach(P, Q, T + np.array([0.1, -0.05, 0.05]), 0.15, np.deg2rad(8.0))
+    turn, inlier_m = np.deg2rad(8.0), FLOWN.inlier_m
+    near = inliers_within_reach(P, Q, T + np.array([0.1, -0.05, 0.05]), 0.15, turn, inlier_m)
     assert near == len(P)
-    far = inliers_within_reach(P, Q, T + np.array([6.0, 0.0, 0.0]), 0.15, np.deg2rad(8.0))
+    far = inliers_within_reach(P, Q, T + np.array([6.0, 0.0, 0.0]), 0.15, turn, inlier_m)
     assert far == 0
     # and align finds nothing acceptable in such a window
-    a = align(P, Q, T + np.array([6.0, 0.0, 0.0]), search_xy_m=0.15, search_theta=np.deg2rad(8.0))
+    window = replace(FLOWN, search_xy_m=0.15, search_theta_rad=turn)
+    a = align(P, Q, T + np.array([6.0, 0.0, 0.0]), window)
     assert not a.accepted and a.reason == "few inliers"

@@ -16,14 +16,25 @@ from protocol.radio import (
     PointSetAssembler,
     PosePacket,
     RadioDecodeError,
+    RadioPacket,
     TransformPacket,
     crc8,
     decode_radio,
+    encode_chunk,
     encode_points,
     encode_pose,
-    encode_radio,
     encode_transform,
 )
+
+
+def _encode(p: RadioPacket) -> bytes:
+    """Any one packet's bytes."""
+    if isinstance(p, PosePacket):
+        return encode_pose(p)
+    if isinstance(p, PointsChunk):
+        return encode_chunk(p)
+    return encode_transform(p)
+
 
 poses = st.builds(
     PosePacket,
@@ -79,8 +90,8 @@ def test_that_a_point_set_round_trips_in_chunks_within_the_mtu(
 
 
 def test_that_a_pose_from_metres_keeps_millimetres_and_centidegrees() -> None:
-    p = PosePacket.from_si(3, 1234, 1.23456, -0.0015, math.radians(190.0))
-    q = decode_radio(encode_radio(p))
+    p = PosePacket.from_si(3, 1234, (1.23456, -0.0015, math.radians(190.0)))
+    q = decode_radio(encode_pose(p))
     assert isinstance(q, PosePacket)
     assert q.x_mm == 1235 and q.y_mm in (-1, -2)
     assert q.theta_cdeg == -17000  # wrapped into (-180, 180]
@@ -89,7 +100,7 @@ def test_that_a_pose_from_metres_keeps_millimetres_and_centidegrees() -> None:
 
 
 def test_that_a_transform_from_si_saturates_residual_and_overlap() -> None:
-    t = TransformPacket.from_si(1, 7, 2, 0, 0.5, -0.25, 0.1, residual_m=0.9, overlap=0.734)
+    t = TransformPacket.from_si(1, 7, (2, 0), (0.5, -0.25, 0.1), residual_m=0.9, overlap=0.734)
     d = decode_radio(encode_transform(t))
     assert isinstance(d, TransformPacket)
     assert d.residual_mm == 255 and d.overlap_pct == 73
@@ -115,12 +126,12 @@ def test_that_each_received_chunk_is_usable_when_others_are_lost() -> None:
         asm.add(d)
     expected = cells[0:CELLS_PER_CHUNK] + cells[2 * CELLS_PER_CHUNK : 3 * CELLS_PER_CHUNK]
     assert asm.cells(4) == expected
-    assert not asm.complete(4)
+    assert asm.n_cells(4) == len(expected)
     for k in (1, 3):
         d = decode_radio(chunks[k])
         assert isinstance(d, PointsChunk)
         asm.add(d)
-    assert asm.complete(4) and asm.cells(4) == cells
+    assert asm.n_cells(4) == len(cells) and asm.cells(4) == cells
 
 
 def test_that_a_new_set_replaces_the_held_one() -> None:
@@ -195,7 +206,7 @@ def test_that_random_bytes_decode_or_raise_only_radio_decode_error(data: bytes) 
         p = decode_radio(data)
     except RadioDecodeError:
         return
-    assert encode_radio(p) == data  # whatever decodes re-encodes to the same bytes
+    assert _encode(p) == data  # whatever decodes re-encodes to the same bytes
 
 
 @given(st.binary(min_size=3, max_size=59))
@@ -207,7 +218,7 @@ def test_that_garbage_with_a_valid_crc_decodes_or_raises_only_radio_decode_error
         p = decode_radio(sealed)
     except RadioDecodeError:
         return
-    assert encode_radio(p) == sealed
+    assert _encode(p) == sealed
 
 
 def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives() -> None:
@@ -224,17 +235,17 @@ def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives()
     rng = np.random.default_rng(7)
     packets: list[bytes] = []
     for _ in range(3000):
+        x, y = rng.uniform(-60.0, 60.0, 2)
         pose = PosePacket.from_si(
             int(rng.integers(256)),
             int(rng.integers(2**32)),
-            *rng.uniform(-60.0, 60.0, 2),
-            float(rng.uniform(-4.0, 4.0)),
+            (float(x), float(y), float(rng.uniform(-4.0, 4.0))),
         )
         data = bytearray(encode_pose(pose))
         if rng.random() < 0.3:  # a flipped bit anywhere: the CRC or the fields reject it
             data[rng.integers(len(data))] ^= 1 << int(rng.integers(8))
         packets.append(bytes(data))
-    packets += [encode_transform(TransformPacket.from_si(1, 2, 3, 4, 0.1, 0.2, 0.3, 0.01, 0.5))]
+    packets += [encode_transform(TransformPacket.from_si(1, 2, (3, 4), (0.1, 0.2, 0.3), 0.01, 0.5))]
     packets += [b"", b"\x11" * 17, encode_pose(PosePacket(5, 1, 0, 0, 0))[:-2]]
 
     expected = []

@@ -1,0 +1,164 @@
+"""What one agent hears of the others: their poses, point sets and transforms over the radio.
+
+Each neighbour's record (:class:`Neighbour`) holds its last pose and the alignment's
+bookkeeping. A neighbour whose pose jumps, or who speaks again from next to a map's origin
+after a silence, has restarted with a new map (:func:`restarted`): every transform to its old
+map is dropped and the first alignment searches around where its new map must lie.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from agent.chain import TransformChain
+from agent.swarm_config import SwarmConfig
+from protocol import geometry
+from protocol.radio import (
+    PointsChunk,
+    PointSetAssembler,
+    PosePacket,
+    RadioDecodeError,
+    TransformPacket,
+    decode_radio,
+    pose_columns,
+)
+
+Pose = tuple[float, float, float]
+
+
+@dataclass
+class Neighbour:
+    """What this agent keeps of another: its last pose (its own map frame) and where the
+    alignment with it stands."""
+
+    pose: Pose | None = None
+    pose_tick: int = -(10**9)
+    candidate: NDArray[np.float64] | None = None  # a first fit, until a second agrees
+    candidate_set: int | None = None  # the point set it came from
+    tried_at: int = -(10**9)  # the tick of the last alignment attempt
+    aligned_set: int | None = None  # the point set last aligned
+    guess: NDArray[np.float64] | None = None  # where its new map lies, after a restart
+
+
+def restarted(before: Pose, after: Pose, ticks: int, config: SwarmConfig) -> bool:
+    """Whether a neighbour's pose, ``ticks`` after the last one, says it started a new map.
+
+    Either the pose moved farther than a UAV can fly in ``ticks``, or the neighbour was
+    silent (killed and restarted, out of range) and speaks again from next to the origin of
+    a map — where a new map starts — while it was well away from the origin before (a frozen
+    agent resumes where it stopped).
+    """
+    step = math.hypot(after[0] - before[0], after[1] - before[1])
+    if step > config.jump_m + config.max_step_m * max(ticks, 1):
+        return True
+    silent = ticks > config.pose_fresh_ticks
+    if not silent:
+        return False
+    near, turn = config.restart_near_m, config.restart_turn_rad
+    at_origin = math.hypot(after[0], after[1]) < near and abs(after[2]) < turn
+    turned = abs(geometry.wrap_angle_atan2(after[2] - before[2]))
+    was_away = step > 2 * near or turned > 2 * turn
+    return silent and at_origin and was_away
+
+
+class Listener:
+    """Takes in agent ``uav``'s radio packets: poses into ``neighbours``, point sets into the
+    `assembler`, the transforms others hold into the chain; ``on_restart(j, tick, new_pose)``
+    when neighbour ``j`` restarted its map (it replaces ``j``'s record)."""
+
+    def __init__(
+        self,
+        uav: int,
+        config: SwarmConfig,
+        neighbours: dict[int, Neighbour],
+        chain: TransformChain,
+        on_restart: Callable[[int, int, Pose], None],
+    ) -> None:
+        self.uav = uav
+        self.config = config
+        self.neighbours = neighbours
+        self.chain = chain
+        self.on_restart = on_restart
+        self.assembler = PointSetAssembler()
+        self.rejected = 0  # malformed packets
+        self.resets = 0  # neighbours that restarted their maps
+        self._reset_at: dict[int, int] = {}
+        self._fresh = config.pose_fresh_ticks
+        self._jump_m = config.jump_m
+        self._max_step_m = config.max_step_m
+
+    def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
+        """Take in this tick's radio packets; malformed ones are counted and dropped."""
+        # most of the traffic: poses, decoded at once
+        valid, senders, xs, ys, ths = pose_columns(packets)
+        neighbours = self.neighbours
+        me = self.uav
+        hypot = math.hypot
+        fresh, jump_m, max_step_m = self._fresh, self._jump_m, self._max_step_m
+        for data, good, j, px, py, pt in zip(packets, valid, senders, xs, ys, ths, strict=True):
+            if not good:
+                self._take_packet(data, tick)
+                continue
+            if j == me:
+                continue
+            # the usual case inline (63 a tick for each of 64 UAVs): a fresh pose that moved
+            # no farther than a UAV can fly, which `restarted` would pass
+            nb = neighbours.get(j)
+            if nb is not None:
+                last = nb.pose
+                if last is not None:
+                    ticks = tick - nb.pose_tick
+                    if (
+                        0 < ticks <= fresh
+                        and hypot(px - last[0], py - last[1]) <= jump_m + max_step_m * ticks
+                    ):
+                        nb.pose, nb.pose_tick = (px, py, pt), tick
+                        continue
+            self._take_pose(j, (px, py, pt), tick)
+
+    def _take_packet(self, data: bytes, tick: int) -> None:
+        """A packet that is not a valid pose: a point-set chunk, a transform, or malformed."""
+        try:
+            pkt = decode_radio(data)
+        except RadioDecodeError:
+            self.rejected += 1
+            return
+        if pkt.sender == self.uav:
+            return
+        if isinstance(pkt, PosePacket):  # (pose_columns took every valid one)
+            self._take_pose(pkt.sender, (pkt.x_m, pkt.y_m, pkt.theta_rad), tick)
+        elif isinstance(pkt, PointsChunk):
+            self.neighbours.setdefault(pkt.sender, Neighbour())
+            self.assembler.add(pkt)
+        elif isinstance(pkt, TransformPacket):
+            self.neighbours.setdefault(pkt.sender, Neighbour())
+            if (
+                pkt.to_id != self.uav
+                and pkt.tick > self._reset_at.get(pkt.to_id, -1)
+                and pkt.tick > self._reset_at.get(pkt.from_id, -1)
+            ):
+                # a transform another agent holds: it chains ours to agents we cannot align
+                # (one into this agent's map places that agent too: the chain inverts it)
+                self.chain.add(pkt.to_id, pkt.from_id, pkt.T, tick, pkt.residual_m)
+
+    def _take_pose(self, j: int, pose: Pose, tick: int) -> None:
+        nb = self.neighbours.get(j)
+        if nb is None:
+            nb = self.neighbours[j] = Neighbour()
+        elif nb.pose is not None and restarted(nb.pose, pose, tick - nb.pose_tick, self.config):
+            self.forget(j, tick, pose)
+            nb = self.neighbours[j]
+        nb.pose = pose
+        nb.pose_tick = tick
+
+    def forget(self, j: int, tick: int, new_pose: Pose) -> None:
+        """Agent ``j`` started a new map (it restarted): align afresh; transforms others
+        computed before now are stale too."""
+        self.on_restart(j, tick, new_pose)
+        self._reset_at[j] = tick
+        self.resets += 1

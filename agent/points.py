@@ -1,0 +1,211 @@
+"""Sparse obstacle points of an 8-bit map, and the conversions between map cells and points.
+
+A map is a square ``(size, size)`` uint8 grid (0 occupied, 255 free, 127 unknown) indexed
+``grid[row, col]`` in a :class:`protocol.geometry.MapFrame`: origin at the map centre, ``x``
+along columns and ``y`` along rows, in metres. Point sets are ``(K, 2)`` float arrays [m] in
+such a frame.
+
+:func:`extract_points` is the paper's sparse point extraction: walk the map, keep an obstacle
+cell when no kept point lies within the spacing. :func:`distance_within` is the windowed
+Euclidean distance transform the alignment's score field is built with.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from protocol.geometry import MapFrame, centres_of
+
+FloatArray = NDArray[np.float64]
+
+#: the spacing's factor per retry of `extract_points` when the walk keeps too many points
+SPACING_GROWTH = 1.25
+
+
+def cells_to_points(rows: ArrayLike, cols: ArrayLike, frame: MapFrame) -> FloatArray:
+    """Centres [m] of cells ``(rows, cols)`` of ``frame``, as ``(K, 2)`` (x, y)."""
+    r = np.asarray(rows, dtype=np.float64).reshape(-1)
+    c = np.asarray(cols, dtype=np.float64).reshape(-1)
+    x, y = centres_of(frame, r, c)
+    out: FloatArray = np.stack([x, y], axis=1)
+    return out
+
+
+def points_to_cells(
+    points: ArrayLike, frame: MapFrame
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    """Cell ``(rows, cols)`` containing each point [m], and whether it lies inside the map."""
+    r, c = frame.cells_of(points)
+    size = frame.size
+    inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
+    return r, c, inside
+
+
+def points_to_indices(points: ArrayLike, frame: MapFrame) -> NDArray[np.int64]:
+    """Flat cell indices ``row * size + col`` of points inside the map (others dropped)."""
+    r, c, inside = points_to_cells(points, frame)
+    idx: NDArray[np.int64] = (r * frame.size + c)[inside]
+    return idx
+
+
+def indices_to_points(indices: ArrayLike, frame: MapFrame) -> FloatArray:
+    """Centres [m] of flat cell indices ``row * size + col`` (the radio's point encoding)."""
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    return cells_to_points(idx // frame.size, idx % frame.size, frame)
+
+
+def refine_subcell(points: ArrayLike, grid: NDArray[np.uint8], cell_m: float) -> FloatArray:
+    """Move each point to the darkness-weighted centroid of the 3 × 3 cells around it.
+
+    tinySLAM draws a wall as a trough a few cells wide, its darkest line anywhere within a
+    cell: the centroid of ``255 − value`` over the cells around an extracted obstacle cell
+    recovers that sub-cell position, which quantised points would carry into ICP as a bias of
+    up to half a cell.
+    """
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return p.copy()
+    size = grid.shape[0]
+    frame = MapFrame(size, cell_m)
+    r, c, _ = points_to_cells(p, frame)
+    offs = np.arange(-1, 2)
+    rr = np.minimum(np.maximum(r[:, None, None] + offs[None, :, None], 0), size - 1)
+    cc = np.minimum(np.maximum(c[:, None, None] + offs[None, None, :], 0), size - 1)
+    w = 255.0 - grid[rr, cc].astype(np.float64)  # (K, 3, 3) darkness
+    w = np.maximum(w - (255.0 - 127.0), 0.0)  # only darker than unknown counts
+    total = w.sum(axis=(1, 2))
+    cx, cy = centres_of(frame, rr, cc)
+    ok = total > 0
+    out = p.copy()
+    out[ok, 0] = (w * cx).sum(axis=(1, 2))[ok] / total[ok]
+    out[ok, 1] = (w * cy).sum(axis=(1, 2))[ok] / total[ok]
+    return out
+
+
+def _greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> list[int]:
+    """Raster-order greedy selection: first occupied cell not within ``radius`` of a kept one.
+
+    The paper's sequential walk, without testing every cell against every kept point: it
+    walks the occupied cells once and marks the later rows of each kept point's disk in a
+    "covered" byte per cell (a slice assignment per row). Returns flat indices ``row * cols +
+    col``, at most ``limit``.
+    """
+    size_r, size_c = occ.shape
+    half = _half_widths(radius_cells)
+    covered = bytearray(size_r * size_c)
+    kept: list[int] = []
+    if limit < 1:
+        return kept
+    ones = memoryview(b"\x01" * size_c)
+    for idx in np.flatnonzero(occ).tolist():
+        if covered[idx]:
+            continue
+        kept.append(idx)
+        if len(kept) >= limit:
+            break
+        r, c = divmod(idx, size_c)
+        base = idx - c
+        for w in half[: size_r - r]:  # the rows r, r + 1, …: earlier rows are behind the walk
+            lo = base + max(c - w, 0)
+            hi = base + min(c + w + 1, size_c)
+            covered[lo:hi] = ones[: hi - lo]
+            base += size_c
+    return kept
+
+
+def _half_widths(radius_cells: float) -> tuple[int, ...]:
+    """Per row offset dr = 0, 1, …: the largest dc with dr² + dc² < radius² (strictly
+    within: too close to a kept point), while there is one."""
+    half = _HALF_WIDTHS.get(radius_cells)
+    if half is None:
+        r2 = radius_cells * radius_cells
+        k = math.ceil(radius_cells)
+        out = [
+            max(dc for dc in range(k + 1) if dr * dr + dc * dc < r2)
+            for dr in range(k + 1)
+            if dr * dr < r2
+        ]
+        if len(_HALF_WIDTHS) >= 64:
+            _HALF_WIDTHS.clear()
+        half = _HALF_WIDTHS[radius_cells] = tuple(out)
+    return half
+
+
+_HALF_WIDTHS: dict[float, tuple[int, ...]] = {}  # per radius [cells]: the disk's half-widths
+
+
+def extract_points(
+    grid: NDArray[np.uint8],
+    cell_m: float,
+    spacing_m: float,
+    occupied_below: int,
+    max_points: int,
+) -> FloatArray:
+    """The paper's sparse obstacle points of a map, ``(K, 2)`` [m] in the map frame.
+
+    Walks the map in raster order (rows, then columns) and keeps an obstacle cell
+    (``grid < occupied_below``) when no kept point lies within ``spacing_m`` of its centre, so
+    every two kept points are at least ``spacing_m`` apart. When that yields more than
+    ``max_points`` (the map has grown), the spacing is multiplied by `SPACING_GROWTH` and the
+    walk repeated, so the points stay evenly spread over the whole mapped area instead of
+    being truncated to its first rows.
+
+    Args:
+        grid: ``(size, size)`` uint8 map, square, 0 = occupied.
+        cell_m: cell side [m].
+        spacing_m: minimum distance between kept points [m].
+        occupied_below: cells with a value below this are obstacles.
+        max_points: at most this many points are returned.
+    """
+    g = np.asarray(grid)
+    if g.ndim != 2 or g.shape[0] != g.shape[1]:
+        raise ValueError(f"grid must be square 2-D, got shape {g.shape}")
+    if spacing_m <= 0 or cell_m <= 0 or max_points < 1:
+        raise ValueError("spacing_m, cell_m must be > 0, max_points >= 1")
+    occ = g < occupied_below
+    spacing = float(spacing_m)
+    while True:
+        kept = _greedy_cover(occ, spacing / cell_m, max_points + 1)
+        if len(kept) <= max_points:
+            break
+        spacing *= SPACING_GROWTH
+    idx = np.asarray(kept, dtype=np.int64)
+    size = g.shape[0]
+    return cells_to_points(idx // size, idx % size, MapFrame(size, cell_m))
+
+
+def count_points(
+    grid: NDArray[np.uint8], cell_m: float, spacing_m: float, occupied_below: int, limit: int
+) -> int:
+    """How many points `extract_points` keeps at ``spacing_m`` before widening it, counted
+    up to ``limit`` (the walk stops there)."""
+    occ = np.asarray(grid) < occupied_below
+    return len(_greedy_cover(occ, float(spacing_m) / cell_m, limit))
+
+
+def distance_within(features: NDArray[np.bool_], radius: int) -> FloatArray:
+    """Each cell's exact Euclidean distance [cells] to the nearest ``features`` cell, where
+    that is at most ``radius``; ``inf`` farther.
+
+    Two separable passes over a ``2·radius + 1`` window on squared distances: along each row
+    the nearest feature column, then down each column the best of those rows.
+    """
+    rows, cols = features.shape
+    # pass 1: along rows, the squared horizontal distance to the nearest feature in the row
+    g = np.where(features, 0.0, np.inf)
+    for dc in range(1, min(radius, cols - 1) + 1):
+        dc2 = float(dc * dc)
+        np.minimum(g[:, dc:], np.where(features[:, :-dc], dc2, np.inf), out=g[:, dc:])
+        np.minimum(g[:, :-dc], np.where(features[:, dc:], dc2, np.inf), out=g[:, :-dc])
+    # pass 2: down columns, add the squared vertical offset
+    d2 = g.copy()
+    for dr in range(1, min(radius, rows - 1) + 1):
+        dr2 = float(dr * dr)
+        np.minimum(d2[dr:, :], g[:-dr, :] + dr2, out=d2[dr:, :])
+        np.minimum(d2[:-dr, :], g[dr:, :] + dr2, out=d2[:-dr, :])
+    d = np.sqrt(d2)
+    d[d > radius + 1e-9] = np.inf
+    return d
