@@ -161,15 +161,14 @@ class Aligner:
         # 1. a held transform: refined, kept or confirmed as it is without a search
         if held is not None and self._refined(j, P, held, prior, tick):
             return
-        # 2. a miss: search again around the held transform; two agreeing results elsewhere
-        # replace it (the link went stale), and until then it stays in use
+        # 2. a search: after a miss around the held transform (two agreeing results elsewhere
+        # replace it: the link went stale; until then it stays in use), else from a guess
         a = self._search(j, nb, P, held, prior, tick)
         # 3. a searched fit is kept where the neighbour and its walls can be
         if a is None or not a.accepted:
             return
-        if not self.placement.in_window(a.T, prior) or not self.placement.plausible(
-            a.T, nb, tick, P
-        ):
+        placement = self.placement
+        if not (placement.in_window(a.T, prior) and placement.plausible(a.T, nb, tick, P)):
             self.implausible += 1  # an alias, or it slid along a corridor off the placement
             return
         # 4. confirmed by a second fit of another point set, or a candidate until then

@@ -18,7 +18,8 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True)
 class AlignConfig:
     """The parameters of :func:`agent.icp.align`; the defaults are the blind search the swarm
-    flies (the swarm derives its refinement and its layout-window search from them).
+    flies (the swarm derives its refinement and its layout-window search from them). The
+    acceptance thresholds were chosen on the HouseExpo pairs of ``bench/bench_icp.py``.
 
     Attributes:
         search_xy_m: coarse search: translation range ± around the initial guess [m] (both

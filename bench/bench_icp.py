@@ -38,6 +38,9 @@ OCCUPIED_BELOW = 64  # the maps hold 0 (a wall hit) and 127 (unknown) only
 FLOWN = AlignConfig()
 REFINE = replace(FLOWN, search_xy_m=0.0, search_theta_rad=0.0)  # from the initial guess only
 TRANS_TOL_M, ROT_TOL_RAD = 0.10, np.deg2rad(2.0)  # the mission's per-pair bound
+# each agent looks around from its start and N_VIEWS - 1 viewpoints within VIEW_RADIUS_M
+N_VIEWS, VIEW_RADIUS_M = 6, 3.0
+N_RAYS, MAX_RANGE_M, NOISE_M = 240, 4.0, 0.01  # 360° of beams from each
 
 
 def load_plans(root: Path = SHARED) -> list[tuple[FloatArray, FloatArray]]:
@@ -49,22 +52,13 @@ def load_plans(root: Path = SHARED) -> list[tuple[FloatArray, FloatArray]]:
     return out
 
 
-def observe(
-    walls: FloatArray,
-    start_xy: FloatArray,
-    rng: np.random.Generator,
-    n_views: int = 6,
-    view_radius_m: float = 3.0,
-    n_rays: int = 240,
-    max_range_m: float = 4.0,
-    noise_m: float = 0.01,
-) -> FloatArray:
+def observe(walls: FloatArray, start_xy: FloatArray, rng: np.random.Generator) -> FloatArray:
     """World-frame wall hits [m] seen from the start and random viewpoints in sight of it."""
     views = [np.asarray(start_xy, float)]
     tries = 0
-    while len(views) < n_views and tries < 200:
+    while len(views) < N_VIEWS and tries < 200:
         tries += 1
-        v = start_xy + rng.uniform(-view_radius_m, view_radius_m, 2)
+        v = start_xy + rng.uniform(-VIEW_RADIUS_M, VIEW_RADIUS_M, 2)
         if distance_to_walls(walls, v[None])[0] < 0.3:
             continue
         if segments_cross(walls, start_xy[None], v[None])[0]:
@@ -72,10 +66,10 @@ def observe(
         views.append(v)
     hits = []
     for v in views:
-        ang = rng.uniform(0, 2 * np.pi) + np.linspace(0, 2 * np.pi, n_rays, endpoint=False)
-        r = cast_rays(walls, np.repeat(v[None], n_rays, 0), ang)
-        ok = r < max_range_m
-        rr = r[ok] + rng.normal(0, noise_m, ok.sum())
+        ang = rng.uniform(0, 2 * np.pi) + np.linspace(0, 2 * np.pi, N_RAYS, endpoint=False)
+        r = cast_rays(walls, np.repeat(v[None], N_RAYS, 0), ang)
+        ok = r < MAX_RANGE_M
+        rr = r[ok] + rng.normal(0, NOISE_M, ok.sum())
         hits.append(v + rr[:, None] * np.stack([np.cos(ang[ok]), np.sin(ang[ok])], 1))
     return np.concatenate(hits)
 
@@ -155,7 +149,24 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
         w2, s2 = plans[(k + 3) % len(plans)]
         P2, _, _, _ = make_pair(w2, s2, rng)
         unrelated += int(align(P2, Q, init, FLOWN).accepted)
-    # one ICP (refinement only, no hypothesis search) on 48 points each side
+    e = np.array(errs) if errs else np.full((1, 2), np.nan)
+    return {
+        **_time_refinement(plans, rng),
+        "icp_align_ms_median": 1e3 * float(np.median(times_align)),
+        "icp_success_rate": ours / max(posed, 1),
+        "icp_p2p_success_rate": p2p / max(posed, 1),
+        "icp_well_posed_share": posed / trials,
+        "icp_false_accept_rate": false_acc / trials,
+        "icp_unrelated_accept_rate": unrelated / trials,
+        "icp_trans_err_m_median": float(np.median(e[:, 0])),
+        "icp_rot_err_deg_median": float(np.rad2deg(np.median(e[:, 1]))),
+    }
+
+
+def _time_refinement(
+    plans: list[tuple[FloatArray, FloatArray]], rng: np.random.Generator
+) -> dict[str, float]:
+    """The time of one ICP (refinement only, no hypothesis search) on 48 points each side."""
     best: tuple[FloatArray, FloatArray, FloatArray] | None = None
     for k in range(100):  # a pair with the full 48 points on both sides
         P, Q, _, T = make_pair(*plans[k % len(plans)], rng)
@@ -170,18 +181,9 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
         t0 = time.perf_counter()
         align(P, Q, init, REFINE)
         times.append(time.perf_counter() - t0)
-    e = np.array(errs) if errs else np.full((1, 2), np.nan)
     return {
         "icp_48pts_ms_median": 1e3 * float(np.median(times)),
         "icp_48pts_n_points": float(min(len(P), len(Q))),
-        "icp_align_ms_median": 1e3 * float(np.median(times_align)),
-        "icp_success_rate": ours / max(posed, 1),
-        "icp_p2p_success_rate": p2p / max(posed, 1),
-        "icp_well_posed_share": posed / trials,
-        "icp_false_accept_rate": false_acc / trials,
-        "icp_unrelated_accept_rate": unrelated / trials,
-        "icp_trans_err_m_median": float(np.median(e[:, 0])),
-        "icp_rot_err_deg_median": float(np.rad2deg(np.median(e[:, 1]))),
     }
 
 

@@ -254,7 +254,7 @@ def test_that_points_of_another_house_are_rejected() -> None:
         w2, s2 = plans[(k + 3) % len(plans)]
         P_other, _, _ = _pair(w2, s2, rng)
         accepted += int(align(P_other, Q, _offset(T, rng), FLOWN).accepted)
-    assert accepted <= 2  # measured about 3 % on 200 trials (bench/bench_icp.py)
+    assert accepted <= 2  # a few per cent are: bench/bench_icp.py, icp_unrelated_accept_rate
 
 
 def test_that_a_single_straight_wall_is_rejected_as_degenerate() -> None:
