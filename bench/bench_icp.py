@@ -25,16 +25,18 @@ from numpy.typing import NDArray
 
 from agent.alignment import AlignConfig
 from agent.icp import align, icp_point_to_point
-from agent.points import cells_to_points, extract_points, points_to_cells
+from agent.points import extract_points, points_to_cells
+from agent.swarm_config import SwarmConfig
 from protocol.geometry import MapFrame, compose, invert, se2, transform_error_m_rad
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
-SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, 0.35, 48
+SENT = SwarmConfig()  # the sparse points as the swarm sends them
+SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, SENT.point_spacing_m, SENT.max_points
 FRAME = MapFrame(SIZE, CELL_M)
-OCCUPIED_BELOW = 64  # the maps hold 0 (a wall hit) and 127 (unknown) only
+OCCUPIED_BELOW = SENT.occupied_below
 FLOWN = AlignConfig()
 REFINE = replace(FLOWN, search_xy_m=0.0, search_theta_rad=0.0)  # from the initial guess only
 TRANS_TOL_M, ROT_TOL_RAD = 0.10, np.deg2rad(2.0)  # the mission's per-pair bound
@@ -86,24 +88,18 @@ def agent_map(walls: FloatArray, frame: FloatArray, rng: np.random.Generator) ->
     return grid
 
 
-def occupied(grid: NDArray[np.uint8]) -> FloatArray:
-    """Centres [m] of all occupied cells (the receiver's own map as a dense Q)."""
-    r, c = np.nonzero(grid < OCCUPIED_BELOW)
-    return cells_to_points(r, c, MapFrame(grid.shape[0], CELL_M))
-
-
 def make_pair(
     walls: FloatArray, starts: FloatArray, rng: np.random.Generator
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """``(P, Q, Q_dense, T_true)``: the sender's sparse points P, the receiver's sparse points
-    Q and all its occupied cells, and the true transform from P's frame into Q's."""
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``(P, Q, T_true)``: the sender's sparse points P, the receiver's sparse points Q, and
+    the true transform from P's frame into Q's."""
     i, j = rng.choice(len(starts), 2, replace=False)
     fa = se2(starts[i, 0], starts[i, 1], rng.uniform(-np.pi, np.pi))
     fb = se2(starts[j, 0], starts[j, 1], rng.uniform(-np.pi, np.pi))
     ga, gb = agent_map(walls, fa, rng), agent_map(walls, fb, rng)
     P = extract_points(gb, CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
     Q = extract_points(ga, CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
-    return P, Q, occupied(ga), compose(invert(fa), fb)
+    return P, Q, compose(invert(fa), fb)
 
 
 def perturb(T: FloatArray, rng: np.random.Generator) -> FloatArray:
@@ -133,7 +129,7 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
     errs, times_align = [], []
     for k in range(trials):
         walls, starts = plans[k % len(plans)]
-        P, Q, _, T = make_pair(walls, starts, rng)
+        P, Q, T = make_pair(walls, starts, rng)
         init = perturb(T, rng)
         t0 = time.perf_counter()
         a = align(P, Q, init, FLOWN)
@@ -147,7 +143,7 @@ def run(trials: int = 200, seed: int = 0) -> dict[str, float]:
             if a.accepted:
                 errs.append(transform_error_m_rad(a.T, T))
         w2, s2 = plans[(k + 3) % len(plans)]
-        P2, _, _, _ = make_pair(w2, s2, rng)
+        P2, _, _ = make_pair(w2, s2, rng)
         unrelated += int(align(P2, Q, init, FLOWN).accepted)
     e = np.array(errs) if errs else np.full((1, 2), np.nan)
     return {
@@ -169,7 +165,7 @@ def _time_refinement(
     """The time of one ICP (refinement only, no hypothesis search) on 48 points each side."""
     best: tuple[FloatArray, FloatArray, FloatArray] | None = None
     for k in range(100):  # a pair with the full 48 points on both sides
-        P, Q, _, T = make_pair(*plans[k % len(plans)], rng)
+        P, Q, T = make_pair(*plans[k % len(plans)], rng)
         if best is None or min(len(P), len(Q)) > min(len(best[0]), len(best[1])):
             best = (P, Q, T)
         if min(len(P), len(Q)) >= MAX_POINTS:

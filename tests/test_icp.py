@@ -23,6 +23,7 @@ from agent.points import (
     points_to_cells,
     points_to_indices,
 )
+from agent.swarm_config import SwarmConfig
 from agent.walls import wall_model_of
 from protocol.geometry import (
     MapFrame,
@@ -38,9 +39,10 @@ from tests.conftest import shared_path
 from world.geometry import cast_rays, distance_to_walls, segments_cross
 
 FloatArray = NDArray[np.float64]
-SIZE, CELL_M, SPACING_M = 100, 0.1, 0.35
+SENT = SwarmConfig()  # the sparse points as the swarm sends them
+SIZE, CELL_M, SPACING_M, MAX_POINTS = 100, 0.1, SENT.point_spacing_m, SENT.max_points
 FRAME = MapFrame(SIZE, CELL_M)
-OCCUPIED_BELOW = 64  # the synthetic maps hold 0 (a wall hit) and 127 (unknown) only
+OCCUPIED_BELOW = SENT.occupied_below
 TOL_M, TOL_RAD = 0.10, np.deg2rad(2.0)  # per pair, as the mission's target
 FLOWN = AlignConfig()
 REFINE = replace(FLOWN, search_xy_m=0.0, search_theta_rad=0.0)  # from the initial guess only
@@ -95,8 +97,8 @@ def _pair(
     i, j = rng.choice(len(starts), 2, replace=False)
     fq = se2(starts[i, 0], starts[i, 1], rng.uniform(-np.pi, np.pi))
     fp = se2(starts[j, 0], starts[j, 1], rng.uniform(-np.pi, np.pi))
-    Q = extract_points(_map_of(walls, fq, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, 48)
-    P = extract_points(_map_of(walls, fp, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, 48)
+    Q = extract_points(_map_of(walls, fq, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
+    P = extract_points(_map_of(walls, fp, rng), CELL_M, SPACING_M, OCCUPIED_BELOW, MAX_POINTS)
     return P, Q, compose(invert(fq), fp)
 
 

@@ -24,6 +24,7 @@ from protocol.radio import (
     encode_points,
     encode_pose,
     encode_transform,
+    pose_columns,
 )
 
 
@@ -222,16 +223,6 @@ def test_that_garbage_with_a_valid_crc_decodes_or_raises_only_radio_decode_error
 
 
 def test_that_poses_decoded_at_once_are_exactly_what_one_by_one_decoding_gives() -> None:
-    from protocol.radio import (
-        PosePacket,
-        RadioDecodeError,
-        TransformPacket,
-        decode_radio,
-        encode_pose,
-        encode_transform,
-        pose_columns,
-    )
-
     rng = np.random.default_rng(7)
     packets: list[bytes] = []
     for _ in range(3000):
