@@ -63,7 +63,7 @@ class Onboard:
         self.slam = FourBeamSlam(
             SlamConfig(frame=MapFrame(size, cell)), seed=int(seed) * 1000 + uav
         )
-        self.swarm = Swarm(uav, size, cell, self.p.layout)
+        self.swarm = Swarm(uav, MapFrame(size, cell), self.p.layout)
         self._first_frame = True
         self.explorer = Explorer(size, cell, self.p.exploration)
         self.pose = np.zeros(3)

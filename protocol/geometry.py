@@ -221,3 +221,12 @@ def in_frame(pose: ArrayLike, points: ArrayLike) -> FloatArray:
     d = np.asarray(points, dtype=np.float64) - t[:2]
     out: FloatArray = np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], -1)
     return out
+
+
+def centres_of(frame: MapFrame, rows: ArrayLike, cols: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """`MapFrame.centre_of` element-wise: the centres x and y [m] of cells ``(rows, cols)``
+    (arrays of one shape, any)."""
+    half = frame.size / 2
+    x: FloatArray = (np.asarray(cols, dtype=np.float64) - half + 0.5) * frame.cell_m
+    y: FloatArray = (np.asarray(rows, dtype=np.float64) - half + 0.5) * frame.cell_m
+    return x, y
