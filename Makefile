@@ -8,11 +8,16 @@ STAMP  := $(VENV)/.installed
 
 install: $(STAMP)
 
-$(STAMP): pyproject.toml
+KERNELS := $(wildcard agent/csrc/*.c agent/csrc/*.h) setup.py
+CC ?= cc
+
+$(STAMP): pyproject.toml $(KERNELS)
+	@command -v $(CC) > /dev/null || command -v gcc > /dev/null || command -v clang > /dev/null || \
+	  { echo "nanoswarm: a C compiler is needed to build the on-board kernels (e.g. apt-get install gcc)" >&2; exit 1; }
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v '^WARNING' || true
 	@$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[bridge,dev]' 2>&1 | grep -v '^WARNING' || true
-	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest" 
+	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest, agent._kernels"
 	@touch $(STAMP)
 
 # Compiled modules for every process of a run: where PYTHONDONTWRITEBYTECODE is set, each
@@ -42,4 +47,4 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) runs bench/results.json bench/runs .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) runs bench/results.json bench/runs build .pytest_cache .mypy_cache .ruff_cache agent/*.so
