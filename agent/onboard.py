@@ -13,7 +13,7 @@ The tick reads as the paper's pipeline:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -22,6 +22,7 @@ from agent.explorer import Explorer
 from agent.params import ExplorationParams
 from agent.slam import FourBeamSlam, SlamConfig
 from agent.swarm import Swarm
+from agent.swarm_config import SwarmConfig
 from protocol.geometry import MapFrame
 from protocol.messages import NO_RETURN_MM, SensorFrame, Setpoint, Telemetry
 
@@ -43,10 +44,15 @@ def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float
 
 @dataclass(frozen=True)
 class AgentParams:
-    """The agent's configuration: map geometry and the exploration parameters."""
+    """The agent's configuration: its map's geometry and each step's config.
+
+    ``map_size`` × ``map_size`` cells of ``cell_m`` make the frame of every map the agent
+    holds (`Onboard` sets it in the SLAM's config)."""
 
     map_size: int = 100
     cell_m: float = 0.1
+    slam: SlamConfig = field(default_factory=SlamConfig)
+    swarm: SwarmConfig = field(default_factory=SwarmConfig)
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
     #: start poses (x, y [m], yaw [rad]) of agents 0, 1, … in one frame, when the operator
     #: put the UAVs down at known places (`agent.swarm.Swarm.layout_prior`); None: unknown
@@ -60,10 +66,9 @@ class Onboard:
         self.uav = uav
         self.p = params or AgentParams()
         size, cell = self.p.map_size, self.p.cell_m
-        self.slam = FourBeamSlam(
-            SlamConfig(frame=MapFrame(size, cell)), seed=int(seed) * 1000 + uav
-        )
-        self.swarm = Swarm(uav, MapFrame(size, cell), self.p.layout)
+        frame = MapFrame(size, cell)
+        self.slam = FourBeamSlam(replace(self.p.slam, frame=frame), seed=int(seed) * 1000 + uav)
+        self.swarm = Swarm(uav, frame, self.p.layout, self.p.swarm)
         self._first_frame = True
         self.explorer = Explorer(size, cell, self.p.exploration)
         self.pose = np.zeros(3)

@@ -74,24 +74,21 @@ def fly(
     """One mission in this process; the figures the targets are stated in."""
     import agent.onboard as onboard
     from agent.params import ExplorationParams
-    from agent.slam import FourBeamSlam
-    from deploy.launcher import MAX_MAP_SIDE
+    from agent.slam import SlamConfig
     from deploy.local import fly_local
+    from protocol.messages import MAX_MAP_SIDE
     from world.estimator import EstimatorParams
-    from world.sim import SimParams
+    from world.sim import SimConfig
     from world.worldfile import load_world
 
-    # the agents build their SLAM through this name; every job sets it afresh
-    onboard.FourBeamSlam = lambda config, seed: FourBeamSlam(  # type: ignore[assignment,misc]
-        dataclasses.replace(config, **slam), seed
-    )
     w = load_world(world)
     params = onboard.AgentParams(
         map_size=min(w.map_cells_needed(agents), MAX_MAP_SIDE),
+        slam=dataclasses.replace(SlamConfig(), **slam),
         exploration=dataclasses.replace(ExplorationParams(), **explore),
     )
     t0 = time.process_time()
-    sim = SimParams(estimator=EstimatorParams().scaled(flow_drift))
+    sim = SimConfig(estimator=EstimatorParams().scaled(flow_drift))
     s = fly_local(w, agents, seed, duration, sim_params=sim, agent_params=params).summary
     return {
         "world": Path(world).stem,

@@ -18,7 +18,7 @@ from deploy.scoring import Mission, Scorer
 from deploy.summary import to_json
 from protocol.messages import SensorFrame, Setpoint, Telemetry
 from world.process import truth_message
-from world.sim import SimParams, Simulation
+from world.sim import SimConfig, Simulation
 from world.worldfile import World
 
 
@@ -44,7 +44,7 @@ def fly_local(
     n_agents: int,
     seed: int,
     duration_s: float,
-    sim_params: SimParams | None = None,
+    sim_params: SimConfig | None = None,
     agent_params: AgentParams | None = None,
 ) -> LocalRun:
     """Fly ``n_agents`` for ``duration_s`` simulated seconds; score like the monitor."""
@@ -63,7 +63,7 @@ def fly_lockstep(
     seed: int,
     duration_s: float,
     answer: Answer,
-    sim_params: SimParams | None = None,
+    sim_params: SimConfig | None = None,
 ) -> tuple[dict[str, Any], Simulation, Scorer]:
     """The lockstep loop of `fly_local` with the agents wherever ``answer`` keeps them (in
     this process, or in processes of their own: `bench.parallel`)."""

@@ -56,9 +56,6 @@ class SimConfig:
     medium: MediumParams = field(default_factory=MediumParams)
 
 
-#: another name for SimConfig (deploy.local and bench.sweep import it)
-SimParams = SimConfig
-
 
 @dataclass(frozen=True)
 class Reading:
