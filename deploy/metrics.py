@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.geometry import in_frame
+from protocol.geometry import in_frame, wrap_angles_atan2
 from world.camera import L_M, R_C_M, W_M
 from world.geometry import distance_to_walls, segments_cross
 from world.worldfile import World
@@ -27,7 +27,7 @@ def to_frame(start: FloatArray, poses: FloatArray) -> FloatArray:
     poses = np.asarray(poses, dtype=np.float64)
     out = in_frame(start, poses[:, :2])
     if poses.shape[1] >= 3:
-        yaw = np.arctan2(np.sin(poses[:, 2] - start[2]), np.cos(poses[:, 2] - start[2]))
+        yaw = wrap_angles_atan2(poses[:, 2] - start[2])
         out = np.concatenate([out, yaw[:, None]], axis=1)
     return out
 

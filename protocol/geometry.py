@@ -230,3 +230,12 @@ def centres_of(frame: MapFrame, rows: ArrayLike, cols: ArrayLike) -> tuple[Float
     x: FloatArray = (np.asarray(cols, dtype=np.float64) - half + 0.5) * frame.cell_m
     y: FloatArray = (np.asarray(rows, dtype=np.float64) - half + 0.5) * frame.cell_m
     return x, y
+
+
+def wrap_angles_atan2(a: ArrayLike) -> FloatArray:
+    """Angles [rad] wrapped to (−π, π] as ``arctan2(sin a, cos a)``, element-wise: the form
+    the world's motion, its flow-deck model and the monitor's frames use (`wrap_angle_atan2`
+    of each element)."""
+    x = np.asarray(a, dtype=np.float64)
+    out: FloatArray = np.arctan2(np.sin(x), np.cos(x))
+    return out

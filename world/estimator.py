@@ -22,6 +22,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import wrap_angles_atan2
+
 
 @dataclass(frozen=True)
 class EstimatorParams:
@@ -80,6 +82,4 @@ class FlowDeckEstimator:
         c, s = np.cos(yaw), np.sin(yaw)
         self.pose[:, 0] += (c * meas[:, 0] - s * meas[:, 1]) * dt
         self.pose[:, 1] += (s * meas[:, 0] + c * meas[:, 1]) * dt
-        self.pose[:, 2] = np.arctan2(
-            np.sin(self.pose[:, 2] + rate * dt), np.cos(self.pose[:, 2] + rate * dt)
-        )
+        self.pose[:, 2] = wrap_angles_atan2(self.pose[:, 2] + rate * dt)

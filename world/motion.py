@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import wrap_angles_atan2
 from world.geometry import distance_to_walls, segments_cross
 
 
@@ -96,7 +97,7 @@ class Motion:
             self.touching[idx[clear]] = False
         self.touching |= blocked
         th = yaw + self.yaw_rate * dt
-        self.pose[:, 2] = np.arctan2(np.sin(th), np.cos(th))
+        self.pose[:, 2] = wrap_angles_atan2(th)
         self._uav_pairs(active)
 
     def _uav_pairs(self, active: NDArray[np.bool_]) -> None:

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.geometry import wrap_angles_atan2
 from protocol.messages import NO_RETURN_MM, TICK_S
 from world.estimator import EstimatorParams, FlowDeckEstimator
 from world.faults import FaultSchedule, RadioFaults
@@ -54,7 +55,6 @@ class SimConfig:
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
     motion: MotionParams = field(default_factory=MotionParams)
     medium: MediumParams = field(default_factory=MediumParams)
-
 
 
 @dataclass(frozen=True)
@@ -144,6 +144,6 @@ class Simulation:
         self.distance_m += np.hypot(dxy[:, 0], dxy[:, 1])
         c, s = np.cos(before[:, 2]), np.sin(before[:, 2])
         body = np.stack([c * dxy[:, 0] + s * dxy[:, 1], -s * dxy[:, 0] + c * dxy[:, 1]], axis=1)
-        dyaw = np.arctan2(np.sin(after[:, 2] - before[:, 2]), np.cos(after[:, 2] - before[:, 2]))
+        dyaw = wrap_angles_atan2(after[:, 2] - before[:, 2])
         self.estimator.step(body / dt, dyaw / dt, dt)
         self.tick += 1
