@@ -25,7 +25,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-import agent._kernels as _kernels
+import agent._grid as _kernels
 
 BoolGrid = NDArray[np.bool_]
 FloatArray = NDArray[np.float64]

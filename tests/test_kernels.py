@@ -78,7 +78,7 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
 
 
 def test_that_a_buffer_of_the_wrong_size_is_refused_not_overrun() -> None:
-    from agent import _kernels
+    from agent import _grid as _kernels
 
     pad = np.zeros((5, 5), dtype=np.uint8)
     small = np.empty(3, dtype=np.float64)

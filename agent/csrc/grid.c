@@ -1,5 +1,5 @@
 /* Graph algorithms on the planner's grids: see kernels.h. */
-#include "kernels.h"
+#include "grid.h"
 
 #include <math.h>
 

@@ -1,12 +1,12 @@
 /*
- * The binding of the kernels (kernels.h) for Python: each function takes the buffers the
- * Python side (agent/kernels.py) allocated and checked, and calls the kernel. Sizes are
+ * The binding of the kernels (grid.h) for Python: each function takes the buffers the
+ * Python side (agent/grid.py) allocated and checked, and calls the kernel. Sizes are
  * checked here too, so that a wrong call raises instead of writing past a buffer.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
-#include "kernels.h"
+#include "grid.h"
 
 static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
 {
@@ -81,8 +81,8 @@ static PyMethodDef methods[] = {
 };
 
 static struct PyModuleDef module = {
-    PyModuleDef_HEAD_INIT, "agent._kernels", "nanoswarm's on-board C kernels", -1, methods,
+    PyModuleDef_HEAD_INIT, "agent._grid", "the planner's graph kernels (grid.h)", -1, methods,
     NULL, NULL, NULL, NULL,
 };
 
-PyMODINIT_FUNC PyInit__kernels(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__grid(void) { return PyModule_Create(&module); }

@@ -1,4 +1,4 @@
-"""Types of the compiled kernels' binding (agent/csrc/module.c): C-contiguous arrays of the
+"""Types of the compiled kernels' binding (agent/csrc/grid_module.c): C-contiguous arrays of the
 dtypes `agent.grid` allocates."""
 
 from typing import Any

@@ -1,13 +1,13 @@
 /*
- * nanoswarm's on-board kernels: plain C99 over caller-owned buffers.
+ * The planner's graph kernels, in plain C99 over caller-owned buffers.
  *
  * Written as the Crazyflie's firmware would run them: no allocation, no globals that
  * change, no library beyond <math.h> and <stdint.h>; every buffer (the 8-bit maps, the
  * work arrays) belongs to the caller, who states its size. The Python binding
- * (agent/csrc/module.c, agent/kernels.py) only turns numpy arrays into these buffers.
+ * (agent/csrc/grid_module.c, agent/grid.py) only turns numpy arrays into these buffers.
  */
-#ifndef NANOSWARM_KERNELS_H
-#define NANOSWARM_KERNELS_H
+#ifndef NANOSWARM_GRID_H
+#define NANOSWARM_GRID_H
 
 #include <stdint.h>
 
