@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: install pyc demo test bench lint clean
+.PHONY: install pyc demo test bench firmware-size lint clean
 
 install: $(STAMP)
 
@@ -40,6 +40,11 @@ test: pyc
 bench: pyc
 	$(BIN)/python -m bench.run
 	$(BIN)/python -m bench.render
+
+# The on-board kernels cross-compiled for the Crazyflie's Cortex-M4: their flash and RAM
+# (skips with a note without arm-none-eabi-gcc: apt-get install gcc-arm-none-eabi libnewlib-dev).
+firmware-size: $(STAMP)
+	@$(BIN)/python -m bench.firmware
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

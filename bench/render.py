@@ -373,8 +373,38 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         "",
         *key_values(results, RECORDING),
         "",
+        "## On the Crazyflie",
+        "",
+        "The on-board C kernels cross-compiled for the STM32F405 (`make firmware-size`), beside",
+        "the RAM a Crazyflie 2.1 leaves to an application and the agent's own state.",
+        "",
+        *firmware_table(results),
+        "",
     ]
     return "\n".join(lines)
+
+
+def firmware_table(results: dict[str, Any]) -> list[str]:
+    """The kernels' flash and static RAM on the Cortex-M4, or why they were not measured."""
+    fw = results.get("firmware")
+    if not isinstance(fw, dict) or "kernels" not in fw:
+        why = fw.get("skipped") if isinstance(fw, dict) else None
+        return [f"Not measured{': ' + why if why else ''}."]
+    rows = [
+        [f"`{name}`", fmt(v.get("text"), "{:,.0f} B"), fmt(v.get("data"), "{:,.0f} B"),
+         fmt(v.get("bss"), "{:,.0f} B")]
+        for name, v in fw["kernels"].items()
+    ]  # fmt: skip
+    state, free = number(fw.get("agent_state_bytes")), number(fw.get("free_ram_b"))
+    ram = number(fw.get("ram_total_b"))
+    return [
+        *table(["kernels", ".text (flash)", ".data", ".bss"], rows),
+        "",
+        f"Static RAM of the kernels {fmt(ram, '{:,.0f} B')}; the agent's state (maps, point sets,"
+        f" owned by the caller) {fmt(state, '{:,.0f} B')}; free RAM on a Crazyflie 2.1 about"
+        f" {fmt(free, '{:,.0f} B')}. Compiled by {fw.get('compiler', DASH)}"
+        f" with `{fw.get('flags', DASH)}`.",
+    ]
 
 
 def _plans_seed_0(results: dict[str, Any]) -> str:

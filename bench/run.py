@@ -33,6 +33,7 @@ MODULES = [
     "bench.bench_faults",
     "bench.scale",
     "bench.parallel",
+    "bench.firmware",
 ]
 
 
