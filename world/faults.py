@@ -28,7 +28,6 @@ the same losses. Everything here is pure apart from :func:`load_faults` reading 
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -37,6 +36,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from protocol.jsonfile import JsonFileError, read_json
 
 RADIO_KINDS = ("loss", "burst", "partition", "blackout")
 PROCESS_KINDS = ("kill", "restart", "freeze")
@@ -179,19 +180,9 @@ def load_faults(path: str | Path, n_agents: int | None = None) -> FaultSchedule:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FaultError(f"{p}: cannot read ({type(exc).__name__})") from None
-    try:
-        obj = json.loads(text)
-    except ValueError as exc:
-        msg = exc.msg if isinstance(exc, json.JSONDecodeError) else str(exc)
-        where = (
-            f" at line {exc.lineno} column {exc.colno}"
-            if isinstance(exc, json.JSONDecodeError)
-            else ""
-        )
-        raise FaultError(f"{p}: not JSON ({msg}{where})") from None
+        obj = read_json(p)
+    except JsonFileError as exc:
+        raise FaultError(str(exc)) from None
     schedule = parse_faults(obj, str(p))
     if n_agents is not None:
         schedule.check_agents(n_agents)

@@ -28,12 +28,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.jsonfile import JsonFileError, read_json
 from world.geometry import distance_to_walls, segments_cross, thicken
 
 #: a UAV's radius [m] (the Crazyflie 2.1 is 92 mm across the motors)
 UAV_RADIUS_M = 0.05
 FREE_CELL_M = 0.1
 MAX_WALL_THICKNESS_M = 1.0
+#: the most walls a world may have (free-space finding tests every wall against cell edges)
+MAX_WALLS = 10_000
+#: the largest free-space grid [cells of FREE_CELL_M]: a 200 m × 200 m plan
+MAX_GRID_CELLS = 4_000_000
 
 
 class WorldError(ValueError):
@@ -139,6 +144,8 @@ def parse_world(data: Any, source: str) -> tuple[str, NDArray[np.float64], NDArr
         raise WorldError(f"{source}: 'walls' must be a list of [x1, y1, x2, y2]")
     if not walls_raw:
         raise WorldError(f"{source}: the world has no walls")
+    if len(walls_raw) > MAX_WALLS:
+        raise WorldError(f"{source}: {len(walls_raw):,} walls, more than the {MAX_WALLS:,} allowed")
     starts_raw = data.get("starts")
     if not isinstance(starts_raw, list) or not starts_raw:
         raise WorldError(f"{source}: 'starts' must be a non-empty list of [x, y, yaw_deg]")
@@ -180,8 +187,12 @@ def free_space(
     ymax = max(walls[:, 1].max(), walls[:, 3].max()) + 1.5 * cell_m
     w = math.ceil((xmax - xmin) / cell_m)
     h = math.ceil((ymax - ymin) / cell_m)
-    if w * h > 4_000_000:
-        raise WorldError(f"world of {w * cell_m:.0f} m x {h * cell_m:.0f} m is too large")
+    if w * h > MAX_GRID_CELLS:
+        side = math.sqrt(MAX_GRID_CELLS) * cell_m
+        raise WorldError(
+            f"the world is {w * cell_m:.0f} m x {h * cell_m:.0f} m, larger than the"
+            f" {side:.0f} m x {side:.0f} m allowed"
+        )
     seed_c = int((seed_xy[0] - xmin) // cell_m)
     seed_r = int((seed_xy[1] - ymin) // cell_m)
     open_x, open_y = _open_edges(walls, (xmin, ymin), cell_m, (h, w))
@@ -237,8 +248,9 @@ def _open_edges(
     near_cells[:, :-1] |= touched[:, 1:]
     flat = near_cells.ravel()
     cand = np.nonzero(flat[a] | flat[b])[0]
-    for s in range(0, len(cand), 4096):
-        chunk = cand[s : s + 4096]
+    step = max(16, min(4096, (1 << 20) // len(walls)))  # edges x walls per chunk: bounded memory
+    for s in range(0, len(cand), step):
+        chunk = cand[s : s + step]
         blocked[chunk] = segments_cross(walls, centres[a[chunk]], centres[b[chunk]])
     n_h = h * (w - 1)
     return ~blocked[:n_h].reshape(h, w - 1), ~blocked[n_h:].reshape(h - 1, w)
@@ -247,7 +259,10 @@ def _open_edges(
 def build_world(data: Any, source: str) -> World:
     """Parse and check a world; raise :class:`WorldError` naming ``source`` on any problem."""
     name, walls, starts = parse_world(data, source)
-    free = free_space(walls, (float(starts[0, 0]), float(starts[0, 1])))
+    try:
+        free = free_space(walls, (float(starts[0, 0]), float(starts[0, 1])))
+    except WorldError as exc:
+        raise WorldError(f"{source}: {exc}") from None
     if free is None:
         raise WorldError(f"{source}: the first start is not enclosed by walls")
     clearance = distance_to_walls(walls, starts[:, :2])
@@ -277,11 +292,7 @@ def load_world(spec: str) -> World:
         names = ", ".join(builtin_names())
         raise WorldError(f"{spec}: unknown world (built-in worlds: {names})")
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise WorldError(f"{spec}: cannot read world file ({exc.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise WorldError(f"{spec}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        data = read_json(path)
+    except JsonFileError as exc:
+        raise WorldError(str(exc)) from None
     return build_world(data, spec)
