@@ -11,7 +11,12 @@ function; :func:`agent.slam_match.match_scan`, the batched Monte Carlo random wa
 tinySLAM's classic settings for a dense 240 degree scan: 5 cm cells over 40 m, hole width
 600 mm, quality (alpha) 50, 1000 random-walk steps with sigma 100 mm / 20 degrees,
 nearest-cell score; each scan is matched from the odometry prediction, then integrated at the
-matched pose. The tracked pose is the axle centre's; the map frame's origin is the first pose.
+matched pose. As in tinySLAM, returns closer than half the hole width are dropped (something
+next to the laser, not the room), and a match that turns the heading more than
+``MAX_TURN_CORRECTION_DEG`` from the odometry's prediction is not taken (the odometry's pose
+is kept for that scan). The tracked pose is the axle centre's; the map frame's origin is the
+first pose. Every value of the log is checked: finite, counts within 32 bits, timestamps that
+do not go back, at most ``MAX_STEP_M`` and ``MAX_TURN_DEG`` of odometry between two scans.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ from numpy.typing import NDArray
 
 from agent.slam_map import MapUpdate, Rays, new_map, update_map
 from agent.slam_match import MatchConfig, match_scan
-from protocol.geometry import compose_atan2
+from protocol.geometry import compose_atan2, wrap_angle_atan2
 from protocol.lifecycle import OneLineParser
 
 N_BEAMS = 682
@@ -38,6 +43,11 @@ LASER_OFFSET_M = 0.145
 WHEEL_RADIUS_MM = 77.0
 HALF_AXLE_MM = 165.0
 MAX_ERROR_CODE = 20
+#: the most a scan's odometry may move and turn the robot since the previous scan
+MAX_STEP_M, MAX_TURN_DEG = 1.0, 90.0
+#: the most a match may turn the heading away from the odometry's prediction [deg]
+MAX_TURN_CORRECTION_DEG = 15.0
+MAX_COUNT = 2**31  # encoder counts and ranges are 32-bit integers on the robot
 
 #: Classic tinySLAM settings for this log.
 CELL_M = 0.05
@@ -83,20 +93,55 @@ def read_log(path: Path) -> tuple[NDArray[np.float64], NDArray[np.float64], NDAr
     if not rows:
         raise LogFormatError("no scans")
     a = np.array(rows)
+    _check_values(a)
     t = a[:, 0] * 1e-6
     counts = a[:, 2:4]
     d = np.diff(counts, axis=0, prepend=counts[:1])
     dl, dr = d[:, 0], d[:, 1]
     fwd = WHEEL_RADIUS_MM * math.pi * (dl + dr) / 2000.0 / 1000.0
     rot = WHEEL_RADIUS_MM * math.pi * (dr - dl) / (HALF_AXLE_MM * 2000.0)
+    _check_steps(fwd, rot)
     ranges = a[:, 24 : 24 + N_BEAMS].astype(np.int64)
     return t, np.stack([fwd, rot], axis=1), ranges
 
 
+def _first_line(bad: NDArray[np.bool_]) -> int:
+    """The 1-based scan number of the first True row (blank lines are not counted)."""
+    return int(np.argmax(bad.reshape(len(bad), -1).any(axis=1))) + 1
+
+
+def _check_values(a: NDArray[np.float64]) -> None:
+    """Every number finite; timestamps, counts and ranges within their ranges."""
+    if not np.isfinite(a).all():
+        raise LogFormatError(f"scan {_first_line(~np.isfinite(a))}: a value is not finite")
+    if (np.abs(a[:, 1:]) >= MAX_COUNT).any():
+        raise LogFormatError(
+            f"scan {_first_line(np.abs(a[:, 1:]) >= MAX_COUNT)}: a value beyond 32 bits"
+        )
+    if (a[:, 24 : 24 + N_BEAMS] < 0).any():
+        raise LogFormatError(f"scan {_first_line(a[:, 24 : 24 + N_BEAMS] < 0)}: a negative range")
+    back = np.diff(a[:, 0], prepend=a[:1, 0]) < 0
+    if back.any():
+        raise LogFormatError(f"scan {_first_line(back)}: the timestamp goes back")
+
+
+def _check_steps(fwd: NDArray[np.float64], rot: NDArray[np.float64]) -> None:
+    """At most ``MAX_STEP_M`` and ``MAX_TURN_DEG`` of odometry from one scan to the next."""
+    far = (np.abs(fwd) > MAX_STEP_M) | (np.abs(rot) > math.radians(MAX_TURN_DEG))
+    if far.any():
+        i = _first_line(far) - 1
+        raise LogFormatError(
+            f"scan {i + 1}: the odometry moves {fwd[i]:.3g} m and turns"
+            f" {math.degrees(rot[i]):.3g} deg since the previous scan (at most {MAX_STEP_M:g} m"
+            f" and {MAX_TURN_DEG:g} deg)"
+        )
+
+
 def scan_points(ranges_mm: NDArray[np.int64]) -> NDArray[np.float64]:
-    """The hit points of one scan in the robot (axle) frame [m]; no-return beams dropped."""
+    """The hit points of one scan in the robot (axle) frame [m]; no-return beams and returns
+    closer than half the hole width dropped."""
     ang = np.radians(-120.0 + np.arange(N_BEAMS) * 240.0 / (N_BEAMS - 1))
-    ok = ranges_mm > MAX_ERROR_CODE
+    ok = (ranges_mm > MAX_ERROR_CODE) & (ranges_mm >= MAP_UPDATE.hole_width_m * 500.0)
     r = ranges_mm[ok] / 1000.0
     return np.stack([LASER_OFFSET_M + r * np.cos(ang[ok]), r * np.sin(ang[ok])], axis=1)
 
@@ -126,13 +171,16 @@ def slam_log(
     pose = (0.0, 0.0, 0.0)
     poses = np.zeros((len(timestamps_s), 3))
     origin = np.array([[LASER_OFFSET_M, 0.0]])
+    max_turn = math.radians(MAX_TURN_CORRECTION_DEG)
     t0 = time.perf_counter()
     for i in range(len(timestamps_s)):
         pts = scan_points(ranges_mm[i])
         fwd, rot = float(odometry[i, 0]), float(odometry[i, 1])
         pose = compose_atan2(pose, (fwd * math.cos(rot / 2), fwd * math.sin(rot / 2), rot))
         if i > 0 and len(pts):
-            pose, _ = match_scan(grid, CELL_M, pts, pose, rng, MATCH)
+            matched, _ = match_scan(grid, CELL_M, pts, pose, rng, MATCH)
+            if abs(wrap_angle_atan2(matched[2] - pose[2])) <= max_turn:
+                pose = matched
         if len(pts):
             origins = np.repeat(origin, len(pts), axis=0)
             update_map(grid, CELL_M, pose, Rays(origins, pts), MAP_UPDATE)
@@ -179,13 +227,29 @@ def main(argv: list[str] | None = None) -> int:
     """``nanoswarm slam-log FILE.dat --out DIR``; 0 on success, 2 on bad input."""
     args = _parser().parse_args(argv)
     path: Path = args.file
-    if not path.is_file():
-        print(f"nanoswarm slam-log: {path}: no such file", file=sys.stderr)
+    out: Path = args.out
+    problem = None
+    if path.is_dir():
+        problem = f"{path}: a directory, not a log"
+    elif not path.is_file():
+        problem = f"{path}: no such file"
+    elif out.exists() and not out.is_dir():
+        problem = f"--out {out}: not a directory"
+    if problem is None:
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            problem = f"--out {out}: cannot create ({exc.strerror or type(exc).__name__})"
+    if problem is not None:
+        print(f"nanoswarm slam-log: {problem}", file=sys.stderr)
         return 2
     try:
-        stats = run_slam_log(path, args.out)
+        stats = run_slam_log(path, out)
     except (LogFormatError, UnicodeDecodeError) as exc:
         print(f"nanoswarm slam-log: {path}: malformed log: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"nanoswarm slam-log: {out}: cannot write ({exc.strerror})", file=sys.stderr)
         return 2
     print(json.dumps(stats))
     return 0

@@ -22,6 +22,7 @@ from deploy.slam_log import (
     run_slam_log,
     scan_points,
 )
+from deploy.slam_log import slam_log as slam_log_run
 from protocol.geometry import compose_atan2
 
 DATA = Path(__file__).resolve().parent / "data"
@@ -29,8 +30,7 @@ DATA = Path(__file__).resolve().parent / "data"
 
 def _log(name: str) -> Path:
     p = DATA / f"{name}.dat"
-    if not p.is_file():
-        pytest.skip(f"{p} not available")
+    assert p.is_file(), f"{p} is part of the repository"
     return p
 
 
@@ -133,3 +133,78 @@ def test_that_main_exits_2_naming_a_missing_or_malformed_file(
     assert main([str(bad), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "bad.dat" in err and len(err.strip().splitlines()) == 1
+
+
+def _lines(name: str, n: int) -> list[list[str]]:
+    return [line.split() for line in _log(name).read_text().splitlines()[:n]]
+
+
+def _write_log(path: Path, rows: list[list[str]]) -> Path:
+    path.write_text("\n".join(" ".join(r) for r in rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize(
+    ("token", "value", "needle"),
+    [
+        (2, "nan", "not finite"),
+        (3, "1e308", "beyond 32 bits"),
+        (2, "1e30", "beyond 32 bits"),
+        (2, "4000000", "the odometry moves"),
+        (100, "nan", "not finite"),
+        (100, "inf", "not finite"),
+        (100, "-5", "negative range"),
+        (0, "nan", "not finite"),
+        (0, "0", "timestamp goes back"),
+    ],
+)
+def test_that_a_log_value_out_of_range_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], token: int, value: str, needle: str
+) -> None:
+    rows = _lines("exp2", 12)
+    rows[7][token] = value
+    log = _write_log(tmp_path / "bad.dat", rows)
+    assert main([str(log), "--out", str(tmp_path / "o")]) == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and "bad.dat" in lines[0] and needle in lines[0], lines
+    assert "scan 8" in lines[0]
+
+
+def test_that_a_directory_or_an_unusable_out_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = _write_log(tmp_path / "ok.dat", _lines("exp2", 3))
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for argv, needle in (
+        ([str(tmp_path), "--out", str(tmp_path / "o")], "a directory, not a log"),
+        ([str(log), "--out", str(a_file)], "not a directory"),
+        ([str(log), "--out", str(a_file / "sub")], "cannot create"),
+    ):
+        assert main(argv) == 2
+        lines = capsys.readouterr().err.strip().splitlines()
+        assert len(lines) == 1 and needle in lines[0], lines
+
+
+def test_that_returns_within_half_the_hole_width_are_dropped() -> None:
+    ranges = np.full(682, 2000, dtype=np.int64)
+    ranges[:100] = 150  # something next to the laser
+    ranges[100:110] = 5  # no return
+    pts = scan_points(ranges)
+    assert len(pts) == 682 - 110
+    r = np.hypot(pts[:, 0] - LASER_OFFSET_M, pts[:, 1])
+    assert np.allclose(r, 2.0)
+
+
+def test_that_a_person_beside_the_laser_does_not_turn_the_heading(tmp_path: Path) -> None:
+    t, odo, ranges = read_log(_log("exp2"))
+    n = 150
+    clean, _, _ = slam_log_run(t[:n], odo[:n], ranges[:n])
+    crowded = ranges[:n].copy()
+    crowded[60:90, 200:400] = 120  # a person 12 cm from the laser for 30 scans
+    poses, _, _ = slam_log_run(t[:n], odo[:n], crowded)
+    jump = np.degrees(np.abs(np.angle(np.exp(1j * np.diff(poses[:, 2])))))
+    odo_turn = np.degrees(np.abs(odo[1:n, 1]))
+    assert (jump <= odo_turn + 15.0 + 1e-9).all()
+    heading_gap = np.degrees(np.abs(np.angle(np.exp(1j * (poses[-1, 2] - clean[-1, 2])))))
+    assert heading_gap < 5.0
