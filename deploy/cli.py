@@ -104,7 +104,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="tell the agents where each UAV starts (for swarms spread over the plan)",
     )
 
-    sub.add_parser("worlds", help="list the built-in worlds")
+    wl = sub.add_parser("worlds", help="list the built-in worlds, or generate a floor plan")
+    wl.add_argument(
+        "--generate", choices=["office", "house"], default=None, help="write a plan of this kind"
+    )
+    wl.add_argument("--seed", type=lambda t: _nonnegative_int("--seed", t), default=0)
+    wl.add_argument(
+        "--area", default=None, help="floor area [m²] (default: 90 for offices, 110 for houses)"
+    )
+    wl.add_argument("--size", type=_plan_size, default=None, help="WIDTHxHEIGHT [m], e.g. 12x7")
+    wl.add_argument("--out", default=None, help="the world file to write (with --generate)")
 
     s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
     s.add_argument("file")
@@ -155,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "run":
             return _run(args)
         if args.command == "worlds":
-            return _worlds()
+            return _worlds() if args.generate is None else _generate(args)
         if args.command == "slam-log":
             from deploy import slam_log
 
@@ -232,6 +241,51 @@ def _worlds() -> int:
         size = f"{x1 - x0:.1f} x {y1 - y0:.1f}"
         print(f"{name:<12} {size:>12} {w.free.area_m2:>10.1f} {len(w.starts):>7}")
     return 0
+
+
+def _generate(args: argparse.Namespace) -> int:
+    import json
+
+    from world.generate import PlanError, generate
+
+    if args.out is None:
+        raise BadInputError("--generate needs --out FILE.json")
+    area = None if args.area is None else _number("--area", args.area, 20.0, 2000.0, hi_open=False)
+    try:
+        plan = generate(args.generate, args.seed, size=args.size, area_m2=area)
+    except PlanError as exc:
+        raise BadInputError(f"--generate {args.generate}: {exc}") from None
+    try:
+        Path(args.out).write_text(json.dumps(plan, indent=1) + "\n")
+    except OSError as exc:
+        raise BadInputError(f"--out {args.out}: cannot write ({exc.strerror})") from None
+    print(
+        f"nanoswarm: wrote {args.out}: {plan['name']}, {len(plan['rooms'])} rooms,"
+        f" {len(plan['starts'])} starts"
+    )
+    return 0
+
+
+def _nonnegative_int(name: str, text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name} must be an integer, not {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"{name} must be 0 or more, not {v}")
+    return v
+
+
+def _plan_size(text: str) -> tuple[float, float]:
+    try:
+        w, h = (float(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--size must be WIDTHxHEIGHT in metres, not {text!r}"
+        ) from None
+    if not (math.isfinite(w) and math.isfinite(h)):
+        raise argparse.ArgumentTypeError(f"--size must be finite, not {text!r}")
+    return w, h
 
 
 def entry() -> None:
