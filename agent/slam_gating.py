@@ -14,9 +14,10 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._slam as _kernels
 from agent.slam_map import MapArray
 from agent.slam_scan import BEAM_ANGLES
-from protocol.geometry import MapFrame, wrap_angle_atan2
+from protocol.geometry import wrap_angle_atan2
 
 FloatArray = NDArray[np.float64]
 
@@ -92,24 +93,15 @@ def constrained_direction(
 
 
 def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:
-    """``J`` of :func:`constrained_direction` (``None`` when fewer than 3 hits lie on walls)."""
-    size = grid.shape[0]
-    rows, cols = MapFrame(size, cell_m).cells_of(points)
-    ix = np.minimum(np.maximum(cols, 2), size - 3)
-    iy = np.minimum(np.maximum(rows, 2), size - 3)
-    off = np.arange(-1, 2)
-    cx = (ix[:, None, None] + off[None, None, :]).repeat(3, axis=1)  # (N, 3, 3)
-    cy = (iy[:, None, None] + off[None, :, None]).repeat(3, axis=2)
-    gx = grid[cy, cx + 1].astype(np.float64) - grid[cy, cx - 1]
-    gy = grid[cy + 1, cx].astype(np.float64) - grid[cy - 1, cx]
-    txx, txy, tyy = (gx * gx).sum((1, 2)), (gx * gy).sum((1, 2)), (gy * gy).sum((1, 2))
-    tr = txx + tyy
-    ok = tr > 9.0 * 4.0  # on average a gradient of more than 2 levels per cell
-    if ok.sum() < 3:
-        return None
-    return np.array(
-        [
-            [(txx[ok] / tr[ok]).sum(), (txy[ok] / tr[ok]).sum()],
-            [(txy[ok] / tr[ok]).sum(), (tyy[ok] / tr[ok]).sum()],
-        ]
+    """``J`` of :func:`constrained_direction` (``None`` when fewer than 3 hits lie on walls):
+    the C kernel ``ns_structure`` (``agent/csrc/slam.c``)."""
+    if grid.dtype != np.uint8 or grid.ndim != 2 or grid.shape[0] != grid.shape[1]:
+        raise ValueError("the map must be a square uint8 array")
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    work = np.empty(3 * len(pts))
+    n_on_walls, (jxx, jxy, jyy) = _kernels.structure(
+        np.ascontiguousarray(grid), grid.shape[0], cell_m, pts, len(pts), work
     )
+    if n_on_walls < 3:
+        return None
+    return np.array([[jxx, jxy], [jxy, jyy]])

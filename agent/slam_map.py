@@ -6,12 +6,14 @@ centred grid of :class:`protocol.geometry.MapFrame`: cell ``grid[iy, ix]`` cover
 map frame.
 
 :func:`update_map` applies the paper's eq. (1) ``n <- ((255 - a) n + a y) // 255`` in integer
-arithmetic along integer-DDA (Bresenham) rays, all rays of a scan at once: a padded
-``(rays, cells)`` index array plus a mask. ``y`` follows tinySLAM's hole function: free (255)
-up to ``hole/2`` before the hit, then a V-shaped trough reaching 0 at the hit and rising back
-to 255 ``hole/2`` behind it. A cell touched by several rays of one scan is updated once, with
-the darkest ``y``. Ranges shorter than ``hole/2`` are kept: the front half of the trough is
-compressed to fit between the sensor and the hit, so the sensor's own cell stays free.
+arithmetic along integer-DDA (Bresenham) rays, in the C kernel ``ns_update_map``
+(``agent/csrc/slam.c``; its numpy reference is in ``tests/reference_slam.py``). ``y`` follows
+tinySLAM's hole function: free (255) up to ``hole/2`` before the hit, then a V-shaped trough
+reaching 0 at the hit and rising back to 255 ``hole/2`` behind it. A cell touched by several
+rays of one scan is updated once, with the darkest ``y`` (a work map per map shape holds the
+darkest ``y`` so far, reused from call to call). Ranges shorter than ``hole/2`` are kept: the
+front half of the trough is compressed to fit between the sensor and the hit, so the sensor's
+own cell stays free.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.geometry import apply_points_f
+import agent._slam as _kernels
 
 FloatArray = NDArray[np.float64]
 MapArray = NDArray[np.uint8]
@@ -67,84 +69,30 @@ def new_map(size: int) -> MapArray:
     return np.full((size, size), UNKNOWN, dtype=np.uint8)
 
 
-def eq1(
-    n: NDArray[np.integer], y: NDArray[np.integer], alpha: int | NDArray[np.integer]
-) -> NDArray[np.uint8]:
-    """The paper's eq. (1) exactly: ``((255 - alpha) n + alpha y) // 255`` in integers
-    (``alpha`` one for all cells, or one per cell)."""
-    n32 = n.astype(np.int32)
-    out = ((255 - alpha) * n32 + alpha * y.astype(np.int32)) // 255
-    return out.astype(np.uint8)
+class _Workspace:
+    """The map update's work map of one shape: ``uint16``, every entry 0xFFFF between calls
+    (``ns_update_map`` leaves it so)."""
+
+    def __init__(self, rows: int, cols: int) -> None:
+        self.ymin = np.full((rows, cols), 0xFFFF, dtype=np.uint16)
 
 
-def _ray_cells(
-    grid_shape: tuple[int, int],
-    cell_m: float,
-    starts: FloatArray,
-    ends: FloatArray,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray, NDArray[np.bool_]]:
-    """Cells of the integer-DDA (Bresenham) line from each start to each end (map frame, m).
-
-    Returns ``(ix, iy, t, mask)``, each ``(R, L)``: cell indices, the distance [m] from the
-    start along the ray of the cell centre's projection (so the hole profile is evaluated
-    where the cell is, without a half-cell bias), and which entries are on the line and
-    inside the map.
-    """
-    h, w = grid_shape
-    off = np.array([w / 2.0, h / 2.0])
-    sc = starts / cell_m + off
-    ec = ends / cell_m + off
-    s = np.floor(sc).astype(np.int64)
-    e = np.floor(ec).astype(np.int64)
-    d = e - s
-    n = np.maximum(np.abs(d[:, 0]), np.abs(d[:, 1]))
-    k = np.arange(int(n.max()) + 1 if len(n) else 1)
-    frac = k[None, :] / np.maximum(n, 1)[:, None]
-    ix = s[:, 0:1] + np.rint(frac * d[:, 0:1]).astype(np.int64)
-    iy = s[:, 1:2] + np.rint(frac * d[:, 1:2]).astype(np.int64)
-    mask = (k[None, :] <= n[:, None]) & (ix >= 0) & (ix < w) & (iy >= 0) & (iy < h)
-    v = ec - sc
-    u = v / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-9)[:, None]
-    t = ((ix + 0.5 - sc[:, 0:1]) * u[:, 0:1] + (iy + 0.5 - sc[:, 1:2]) * u[:, 1:2]) * cell_m
-    return ix, iy, t, mask
+_WORKSPACES: dict[tuple[int, int], _Workspace] = {}
+_NO_RAYS = np.zeros((0, 2))
 
 
-def _apply(
-    grid: MapArray,
-    flat: NDArray[np.int64],
-    y: NDArray[np.int64],
-    alpha: int,
-    contra: Contra | None = None,
-) -> None:
-    """Eq. (1) once per distinct cell of ``flat``, with the darkest ``y`` aimed at it.
-
-    The darkest ``y`` per cell comes from one sort of the keys ``cell * 512 + y`` (``y`` in
-    0..255): the first key of each cell's run holds its minimum.
-    """
-    if len(flat) == 0 or alpha <= 0:
-        return
-    keys = np.sort(flat * 512 + y)
-    cells = keys >> 9
-    first = np.empty(len(keys), dtype=bool)
-    first[0] = True
-    np.not_equal(cells[1:], cells[:-1], out=first[1:])
-    cells, ymin = cells[first], keys[first] & 511
-    g = grid.reshape(-1)
-    n = g[cells]
-    if contra is None:
-        g[cells] = eq1(n, ymin, alpha)
-        return
-    against = (n <= contra.occupied_at) & (ymin > n)
-    g[cells] = eq1(n, ymin, np.where(against, contra.alpha, alpha))
+def _workspace(rows: int, cols: int) -> _Workspace:
+    ws = _WORKSPACES.get((rows, cols))
+    if ws is None:
+        if len(_WORKSPACES) >= 8:  # a few map sizes at most: keep the memory bounded
+            _WORKSPACES.clear()
+        ws = _WORKSPACES[(rows, cols)] = _Workspace(rows, cols)
+    return ws
 
 
-def _hole_profile(t: FloatArray, r: FloatArray, half: float) -> NDArray[np.int64]:
-    """The hole function's ``y`` (0..255) at distances ``t`` [m] along rays whose hits lie
-    at ranges ``r`` [m], for a trough ``2 half`` wide."""
-    front = np.minimum(half, r)[:, None]  # compressed front slope for short ranges
-    dt = t - r[:, None]
-    prof = np.where(dt < 0.0, -dt / np.maximum(front, 1e-6), dt / half)
-    return np.rint(np.minimum(np.maximum(prof, 0.0), 1.0) * FREE).astype(np.int64)
+def _points(a: FloatArray) -> FloatArray:
+    out: FloatArray = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+    return out
 
 
 def update_map(
@@ -162,30 +110,22 @@ def update_map(
     aimed at 255 (free). Hit rays are drawn ``hole/2`` beyond the hit, for the trough's far
     half.
     """
-    half = params.hole_width_m / 2.0
-    n_free = len(free.ends) if free is not None else 0
-    origins_body, hits_body = hits
-    if n_free == 0 and len(hits_body) == 0:
-        return
-    v = hits_body - origins_body
-    r = np.hypot(v[:, 0], v[:, 1])
-    r_safe = np.maximum(r, 1e-6)
-    ends_body = hits_body + v * (half / r_safe)[:, None]
-    if free is not None and n_free:
-        ends_body = np.concatenate([free.ends, ends_body])
-        origins_body = np.concatenate([free.origins, origins_body])
-    # every ray, free ones first, in one pass: a ray's cells do not depend on the others
-    ix, iy, t, mask = _ray_cells(
-        grid.shape, cell_m, apply_points_f(pose, origins_body), apply_points_f(pose, ends_body)
-    )
-    cells = iy * grid.shape[1] + ix
-    if n_free:
-        flat = cells[:n_free][mask[:n_free]]
-        if params.free_floor > 0:
-            flat = flat[grid.reshape(-1)[flat] >= params.free_floor]
-        _apply(grid, flat, np.full(len(flat), FREE, dtype=np.int64), params.alpha // 4)
-    if len(hits_body) == 0:
-        return
-    t, mask, cells = t[n_free:], mask[n_free:], cells[n_free:]
-    y = _hole_profile(t, r, half)
-    _apply(grid, cells[mask], y[mask], params.alpha, params.contra)
+    if grid.dtype != np.uint8 or grid.ndim != 2 or not grid.flags.c_contiguous:
+        raise ValueError("the map must be a C-contiguous 2-D uint8 array")
+    rows, cols = grid.shape
+    h_origins, h_ends = _points(hits.origins), _points(hits.ends)
+    if len(h_origins) != len(h_ends):
+        raise ValueError("as many hit origins as hit ends")
+    f_origins, f_ends = _NO_RAYS, _NO_RAYS
+    if free is not None:
+        f_origins, f_ends = _points(free.origins), _points(free.ends)
+        if len(f_origins) != len(f_ends):
+            raise ValueError("as many free origins as free ends")
+    contra = params.contra
+    _kernels.update_map(
+        grid, rows, cols, cell_m, (float(pose[0]), float(pose[1]), float(pose[2])),
+        h_origins, h_ends, len(h_ends), f_origins, f_ends, len(f_ends),
+        params.alpha, params.hole_width_m, params.free_floor, contra is not None,
+        contra.alpha if contra is not None else 0, contra.occupied_at if contra is not None else 0,
+        _workspace(rows, cols).ymin,
+    )  # fmt: skip

@@ -10,10 +10,11 @@ import pytest
 
 from agent.slam import FourBeamSlam, SlamConfig
 from agent.slam_gating import constrained_direction, grid_phase
-from agent.slam_map import Rays, eq1, new_map, update_map
+from agent.slam_map import Rays, new_map, update_map
 from agent.slam_match import Interp, Scorer, match_scan
 from agent.slam_scan import BEAM_ANGLES, ScanAccumulator
 from protocol.messages import TICK_S
+from tests.reference_slam import eq1
 from world.geometry import cast_rays
 
 #: the map update and the random walk the agents fly

@@ -1,0 +1,414 @@
+/* tinySLAM's per-tick kernels: see slam.h. */
+#include "slam.h"
+
+#include <math.h>
+#include <stddef.h>
+
+#define FREE 255
+#define UNKNOWN 127
+#define NO_Y 0xFFFF /* an entry of the `ymin` work map that no ray aims at */
+#define PAD 2       /* the scorer's border of unknown cells, as agent.slam_match reads it */
+#define PW_BLOCK 128
+
+/* ---- the map update ------------------------------------------------------------------- */
+
+/* One ray in cell units: its start, unit direction, the integer-DDA steps and, for a hit
+ * ray, the range to the hit [m]. */
+typedef struct {
+    double sc[2], u[2];
+    int64_t s[2], d[2], n;
+    double range;
+} ray;
+
+/* `floor(v)` as numpy's `astype(int64)` gives it on x86-64: the minimum when out of range. */
+static int64_t floor_i64(double v)
+{
+    const double f = floor(v);
+    return (f >= -9223372036854775808.0 && f < 9223372036854775808.0) ? (int64_t)f : INT64_MIN;
+}
+
+static void to_map(const double pose[3], double c, double s, const double *p, double out[2])
+{
+    out[0] = pose[0] + c * p[0] - s * p[1];
+    out[1] = pose[1] + s * p[0] + c * p[1];
+}
+
+static void ray_of(const ns_frame *f, const double start[2], const double end[2], ray *r)
+{
+    const double off[2] = {f->cols / 2.0, f->rows / 2.0};
+    double ec[2];
+    r->n = -1; /* a ray with a non-finite end has no cells */
+    for (int i = 0; i < 2; i++) {
+        if (!isfinite(start[i] / f->cell_m + off[i]) || !isfinite(end[i] / f->cell_m + off[i]))
+            return;
+    }
+    for (int i = 0; i < 2; i++) {
+        r->sc[i] = start[i] / f->cell_m + off[i];
+        ec[i] = end[i] / f->cell_m + off[i];
+        r->s[i] = floor_i64(r->sc[i]);
+        r->d[i] = floor_i64(ec[i]) - r->s[i];
+    }
+    const int64_t ax = r->d[0] < 0 ? -r->d[0] : r->d[0];
+    const int64_t ay = r->d[1] < 0 ? -r->d[1] : r->d[1];
+    r->n = ax > ay ? ax : ay;
+    const double vx = ec[0] - r->sc[0], vy = ec[1] - r->sc[1];
+    const double h = hypot(vx, vy);
+    const double norm = h >= 1e-9 ? h : 1e-9;
+    r->u[0] = vx / norm;
+    r->u[1] = vy / norm;
+}
+
+/* Cell `k` of the ray: its column and row; whether it lies on the map. */
+static int ray_cell(const ns_frame *f, const ray *r, int64_t k, int64_t *ix, int64_t *iy)
+{
+    const double frac = (double)k / (double)(r->n > 1 ? r->n : 1);
+    *ix = r->s[0] + (int64_t)rint(frac * (double)r->d[0]);
+    *iy = r->s[1] + (int64_t)rint(frac * (double)r->d[1]);
+    return *ix >= 0 && *ix < f->cols && *iy >= 0 && *iy < f->rows;
+}
+
+/* The distance [m] from the ray's start along it of the projection of cell (ix, iy)'s
+ * centre: the hole profile is evaluated where the cell is. */
+static double ray_t(const ns_frame *f, const ray *r, int64_t ix, int64_t iy)
+{
+    return (((double)ix + 0.5 - r->sc[0]) * r->u[0] + ((double)iy + 0.5 - r->sc[1]) * r->u[1]) *
+           f->cell_m;
+}
+
+/* The hole function's y (0..255) at distance `t` [m] along a ray hitting at `range`. */
+static int32_t hole_y(double t, double range, double half)
+{
+    double front = half < range ? half : range; /* the front slope, compressed when short */
+    if (!(front >= 1e-6))
+        front = 1e-6;
+    const double dt = t - range;
+    double prof = dt < 0.0 ? -dt / front : dt / half;
+    prof = prof >= 0.0 ? prof : 0.0;
+    prof = prof <= 1.0 ? prof : 1.0;
+    return (int32_t)rint(prof * FREE);
+}
+
+static uint8_t eq1(int32_t n, int32_t y, int32_t alpha)
+{
+    return (uint8_t)(((255 - alpha) * n + alpha * y) / 255);
+}
+
+/* The rays of one pass (the no-return ones or the hit ones), in the map frame. */
+typedef struct {
+    const ns_rays *rays;
+    int is_hit;
+    double half; /* half the hole's width [m] */
+} pass_rays;
+
+static void pass_ray(const ns_frame *f, const double pose[3], double c, double s,
+                     const pass_rays *p, int32_t i, ray *r)
+{
+    const double *o = p->rays->origins + 2 * (ptrdiff_t)i;
+    const double *h = p->rays->ends + 2 * (ptrdiff_t)i;
+    double end_b[2], start[2], end[2];
+    r->range = 0.0;
+    if (p->is_hit) { /* drawn half the hole beyond the hit, for the trough's far half */
+        const double v[2] = {h[0] - o[0], h[1] - o[1]};
+        r->range = hypot(v[0], v[1]);
+        const double safe = r->range >= 1e-6 ? r->range : 1e-6;
+        const double q = p->half / safe;
+        end_b[0] = h[0] + v[0] * q;
+        end_b[1] = h[1] + v[1] * q;
+    } else {
+        end_b[0] = h[0];
+        end_b[1] = h[1];
+    }
+    to_map(pose, c, s, o, start);
+    to_map(pose, c, s, end_b, end);
+    ray_of(f, start, end, r);
+}
+
+/* One pass of eq. (1) with `alpha`: first the darkest y aimed at each cell into `ymin`,
+ * then each aimed cell updated once (and its `ymin` entry cleared). */
+static void integrate(uint8_t *cells, const ns_frame *f, const double pose[3],
+                      const pass_rays *p, const ns_map_update *params, int32_t alpha,
+                      uint16_t *ymin)
+{
+    const double c = cos(pose[2]), s = sin(pose[2]);
+    ray r;
+    int64_t ix, iy;
+    /* 1. the darkest y per cell (no-return rays skip cells darker than the floor) */
+    for (int32_t i = 0; i < p->rays->n; i++) {
+        pass_ray(f, pose, c, s, p, i, &r);
+        for (int64_t k = 0; k <= r.n; k++) {
+            if (!ray_cell(f, &r, k, &ix, &iy))
+                continue;
+            const int64_t cell = iy * f->cols + ix;
+            int32_t y = FREE;
+            if (p->is_hit)
+                y = hole_y(ray_t(f, &r, ix, iy), r.range, p->half);
+            else if (params->free_floor > 0 && cells[cell] < params->free_floor)
+                continue;
+            if (y < ymin[cell])
+                ymin[cell] = (uint16_t)y;
+        }
+    }
+    /* 2. eq. (1) once per cell aimed at */
+    for (int32_t i = 0; i < p->rays->n; i++) {
+        pass_ray(f, pose, c, s, p, i, &r);
+        for (int64_t k = 0; k <= r.n; k++) {
+            if (!ray_cell(f, &r, k, &ix, &iy))
+                continue;
+            const int64_t cell = iy * f->cols + ix;
+            if (ymin[cell] == NO_Y)
+                continue;
+            const int32_t n = cells[cell], y = ymin[cell];
+            int32_t a = alpha;
+            if (p->is_hit && params->has_contra && n <= params->contra_occupied && y > n)
+                a = params->contra_alpha;
+            cells[cell] = eq1(n, y, a);
+            ymin[cell] = NO_Y;
+        }
+    }
+}
+
+void ns_update_map(uint8_t *cells, const ns_frame *frame, const double pose[3],
+                   const ns_rays *hits, const ns_rays *free_rays, const ns_map_update *params,
+                   uint16_t *ymin)
+{
+    const double half = params->hole_width_m / 2.0;
+    const pass_rays free_pass = {free_rays, 0, half}, hit_pass = {hits, 1, half};
+    if (free_rays->n > 0 && params->alpha / 4 > 0)
+        integrate(cells, frame, pose, &free_pass, params, params->alpha / 4, ymin);
+    if (hits->n > 0 && params->alpha > 0)
+        integrate(cells, frame, pose, &hit_pass, params, params->alpha, ymin);
+}
+
+/* ---- the score of a pose -------------------------------------------------------------- */
+
+/* numpy's pairwise summation (the `sum` of a float64 array) of `a[0..n)`. */
+static double pairwise(const double *a, ptrdiff_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (ptrdiff_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= PW_BLOCK) {
+        double r[8];
+        ptrdiff_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    ptrdiff_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise(a, n2) + pairwise(a + n2, n - n2);
+}
+
+/* The map in the scorer's padded cell coordinates: unknown off the map. */
+static int32_t padded_at(const ns_scorer *sc, int32_t row, int32_t col)
+{
+    const int32_t r = row - PAD, c = col - PAD;
+    if (r < 0 || r >= sc->frame.rows || c < 0 || c >= sc->frame.cols)
+        return UNKNOWN;
+    return sc->cells[(ptrdiff_t)r * sc->frame.cols + c];
+}
+
+/* A pose as the rows of the matrix that maps a point [cells] to padded cell coordinates,
+ * in float: x = ax[0] px + ax[1] py + ax[2], likewise y. */
+typedef struct {
+    float ax[3], ay[3];
+} pose_f;
+
+/* Bilinear read `i` of the scan at pose `q`: the coordinates as the BLAS product computes
+ * them (a fused multiply-add for the second term; a plain dot product for one point),
+ * clipped to the padded map, then `a + fx b + fy (c + fx d)` over the four cells. */
+static float bilinear_at(const ns_scorer *sc, const pose_f *q, ptrdiff_t i)
+{
+    const int32_t np = sc->n_points, hp = sc->frame.rows + 2 * PAD, wp = sc->frame.cols + 2 * PAD;
+    const float px = sc->points_f[i], py = sc->points_f[np + i];
+    float x, y;
+    if (np == 1) {
+        x = (q->ax[0] * px + q->ax[1] * py) + q->ax[2];
+        y = (q->ay[0] * px + q->ay[1] * py) + q->ay[2];
+    } else {
+        x = q->ax[2] + fmaf(q->ax[1], py, q->ax[0] * px);
+        y = q->ay[2] + fmaf(q->ay[1], py, q->ay[0] * px);
+    }
+    const float xmax = (float)(wp - 2.000001), ymax = (float)(hp - 2.000001);
+    x = x >= 0.0f ? x : 0.0f;
+    x = x <= xmax ? x : xmax;
+    y = y >= 0.0f ? y : 0.0f;
+    y = y <= ymax ? y : ymax;
+    const float x0 = floorf(x), y0 = floorf(y);
+    const float fx = x - x0, fy = y - y0;
+    const int32_t c0 = (int32_t)x0, r0 = (int32_t)y0;
+    const int32_t g00 = padded_at(sc, r0, c0), g01 = padded_at(sc, r0, c0 + 1);
+    const int32_t g10 = padded_at(sc, r0 + 1, c0), g11 = padded_at(sc, r0 + 1, c0 + 1);
+    const float a = (float)g00, b = (float)(g01 - g00), c = (float)(g10 - g00);
+    const float d = (float)((g11 - g10) - (g01 - g00));
+    return a + fx * b + fy * (c + fx * d);
+}
+
+/* The pairwise sum (as float64) of the bilinear reads `lo .. lo + n` at pose `q`. */
+static double bilinear_sum(const ns_scorer *sc, const pose_f *q, ptrdiff_t lo, ptrdiff_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (ptrdiff_t i = 0; i < n; i++)
+            res += (double)bilinear_at(sc, q, lo + i);
+        return res;
+    }
+    if (n <= PW_BLOCK) {
+        double r[8];
+        ptrdiff_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = (double)bilinear_at(sc, q, lo + j);
+        for (i = 8; i < n - (n % 8); i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += (double)bilinear_at(sc, q, lo + i + j);
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += (double)bilinear_at(sc, q, lo + i);
+        return res;
+    }
+    ptrdiff_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return bilinear_sum(sc, q, lo, n2) + bilinear_sum(sc, q, lo + n2, n - n2);
+}
+
+static double score_bilinear(const ns_scorer *sc, const double pose[3])
+{
+    const double ox = sc->frame.cols / 2.0 + PAD - 0.5, oy = sc->frame.rows / 2.0 + PAD - 0.5;
+    const double c = cos(pose[2]), s = sin(pose[2]);
+    const pose_f q = {
+        {(float)c, (float)-s, (float)(pose[0] / sc->frame.cell_m + ox)},
+        {(float)s, (float)c, (float)(pose[1] / sc->frame.cell_m + oy)},
+    };
+    return 0.0 + bilinear_sum(sc, &q, 0, sc->n_points);
+}
+
+/* The nearest-cell reads in double, the coordinates again as the BLAS product's. */
+static double score_nearest(const ns_scorer *sc, const double pose[3])
+{
+    const int32_t np = sc->n_points, hp = sc->frame.rows + 2 * PAD, wp = sc->frame.cols + 2 * PAD;
+    const double ox = sc->frame.cols / 2.0 + PAD - 0.0, oy = sc->frame.rows / 2.0 + PAD - 0.0;
+    const double c = cos(pose[2]), s = sin(pose[2]);
+    const double ax[3] = {c, -s, pose[0] / sc->frame.cell_m + ox};
+    const double ay[3] = {s, c, pose[1] / sc->frame.cell_m + oy};
+    int64_t total = 0;
+    for (int32_t i = 0; i < np; i++) {
+        const double px = sc->points_d[i], py = sc->points_d[np + i];
+        double x, y;
+        if (np == 1) {
+            x = fma(ax[0], px, ax[1] * py) + ax[2];
+            y = fma(ay[0], px, ay[1] * py) + ay[2];
+        } else {
+            x = ax[2] + fma(ax[1], py, ax[0] * px);
+            y = ay[2] + fma(ay[1], py, ay[0] * px);
+        }
+        x = x >= 0.0 ? x : 0.0;
+        x = x <= wp - 1 ? x : wp - 1;
+        y = y >= 0.0 ? y : 0.0;
+        y = y <= hp - 1 ? y : hp - 1;
+        total += padded_at(sc, (int32_t)y, (int32_t)x);
+    }
+    return (double)total;
+}
+
+static double score_one(const ns_scorer *sc, const double pose[3])
+{
+    const double sum =
+        sc->interp == NS_BILINEAR ? score_bilinear(sc, pose) : score_nearest(sc, pose);
+    return sum / (double)(sc->n_points > 1 ? sc->n_points : 1);
+}
+
+void ns_score_poses(const ns_scorer *scorer, const double *poses, int32_t n, double *scores)
+{
+    for (int32_t i = 0; i < n; i++)
+        scores[i] = score_one(scorer, poses + 3 * (ptrdiff_t)i);
+}
+
+/* ---- the random walk ------------------------------------------------------------------ */
+
+double ns_random_walk(const ns_scorer *scorer, const ns_walk *walk, const double *normals,
+                      double pose[3])
+{
+    double best[3] = {pose[0], pose[1], pose[2]};
+    double sig[3] = {walk->sigma_xy_m, walk->sigma_xy_m, walk->sigma_theta_rad};
+    double best_s = score_one(scorer, best);
+    int32_t stalled = 0;
+    for (int32_t r = 0; r < walk->rounds; r++) {
+        /* 1. this round's candidates around the best pose; numpy's argmin of their scores
+         * (the first least, or the first nan) */
+        double kpose[3] = {0.0, 0.0, 0.0}, ks = 0.0;
+        for (int32_t j = 0; j < walk->batch; j++) {
+            const double *z = normals + ((ptrdiff_t)r * walk->batch + j) * 3;
+            const double cand[3] = {best[0] + z[0] * sig[0], best[1] + z[1] * sig[1],
+                                    best[2] + z[2] * sig[2]};
+            const double sj = score_one(scorer, cand);
+            if (j == 0 || (!isnan(ks) && !(sj >= ks))) {
+                ks = sj;
+                kpose[0] = cand[0];
+                kpose[1] = cand[1];
+                kpose[2] = cand[2];
+            }
+        }
+        /* 2. accept the round's best, or count a stall and halve the steps after `patience` */
+        if (ks < best_s) {
+            best[0] = kpose[0];
+            best[1] = kpose[1];
+            best[2] = kpose[2];
+            best_s = ks;
+            stalled = 0;
+        } else if (++stalled >= walk->patience) {
+            for (int i = 0; i < 3; i++)
+                sig[i] *= 0.5;
+            stalled = 0;
+        }
+    }
+    pose[0] = best[0];
+    pose[1] = best[1];
+    pose[2] = best[2];
+    return best_s;
+}
+
+/* ---- the structure tensor ------------------------------------------------------------- */
+
+int32_t ns_structure(const uint8_t *cells, int32_t size, double cell_m, const double *points,
+                     int32_t n, double *work, double J[4])
+{
+    const double half = size / 2.0;
+    int32_t m = 0;
+    for (int32_t i = 0; i < n; i++) {
+        int64_t col = floor_i64(points[2 * i] / cell_m + half);
+        int64_t row = floor_i64(points[2 * i + 1] / cell_m + half);
+        col = col < 2 ? 2 : (col > size - 3 ? size - 3 : col);
+        row = row < 2 ? 2 : (row > size - 3 ? size - 3 : row);
+        /* the 3 x 3 cells' central-difference gradients: integers, so their sums are exact */
+        double txx = 0.0, txy = 0.0, tyy = 0.0;
+        for (int64_t cy = row - 1; cy <= row + 1; cy++) {
+            for (int64_t cx = col - 1; cx <= col + 1; cx++) {
+                const double gx = (double)cells[cy * size + cx + 1] - cells[cy * size + cx - 1];
+                const double gy = (double)cells[(cy + 1) * size + cx] - cells[(cy - 1) * size + cx];
+                txx += gx * gx;
+                txy += gx * gy;
+                tyy += gy * gy;
+            }
+        }
+        const double tr = txx + tyy;
+        if (tr > 9.0 * 4.0) { /* on average a gradient of more than 2 levels per cell */
+            work[m] = txx / tr;
+            work[n + m] = txy / tr;
+            work[2 * (ptrdiff_t)n + m] = tyy / tr;
+            m++;
+        }
+    }
+    J[0] = 0.0 + pairwise(work, m);
+    J[1] = J[2] = 0.0 + pairwise(work + n, m);
+    J[3] = 0.0 + pairwise(work + 2 * (ptrdiff_t)n, m);
+    return m;
+}
