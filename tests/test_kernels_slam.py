@@ -130,6 +130,29 @@ def test_that_a_scan_of_one_point_scores_as_the_reference() -> None:
             assert np.array_equal(got, reference_slam.Scorer(grid, 0.1, pts, interp)(poses))
 
 
+def test_that_a_point_on_a_float_rounding_midpoint_scores_as_the_blas_product() -> None:
+    """The BLAS product fuses ``a1 py + fl(a0 px)``; here that sum lies a hair below the midpoint
+    between two floats, which its double rounding would land on exactly (and round the
+    wrong way)."""
+    f32 = np.float32
+    a1 = f32(0.5 - 2**-24)  # (-sin yaw) as float: 0.5 (1 - 2^-24)
+    yaw = -math.asin(0.5 - 2**-24)
+    py = f32((1 + 2**-23) * 2.0**-20)  # a1 py = 2^-21 (1 - 2^-46): just under half an ulp of q0
+    px = f32(10.0)
+    q0 = f32(math.cos(yaw)) * px  # in [8, 16): an ulp of 2^-20
+    assert f32(-math.sin(yaw)) == a1 and q0.view(np.uint32) & 1  # odd: the tie rounds up
+    cell = 0.125  # points / cell exact
+    pts = np.array([[float(px) * cell, float(py) * cell], [0.3, 0.2]])
+    grid = np.random.default_rng(0).integers(0, 256, (64, 64)).astype(np.uint8)
+    ref = reference_slam.Scorer(grid, cell, pts, "bilinear")
+    pose = np.array([[-ref.ox * cell, 0.0, yaw]])  # x = 0 + that sum, nothing added
+    got, want = Scorer(grid, cell, pts, "bilinear")(pose), ref(pose)
+    assert np.array_equal(got, want)
+    X, Y = ref.coords(pose)
+    X[0, 0] = f32(np.float64(a1) * np.float64(py) + np.float64(q0))  # rounded twice
+    assert X[0, 0] != q0 and ref.bilinear(X, Y, ref.table)[0] / 2 != want[0]
+
+
 def _check_match(
     grid: np.ndarray, cell_m: float, pts: np.ndarray, start: Any, seed: int, config: MatchConfig
 ) -> None:

@@ -3,6 +3,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 #define FREE 255
 #define UNKNOWN 127
@@ -218,62 +219,96 @@ static int32_t padded_at(const ns_scorer *sc, int32_t row, int32_t col)
 }
 
 /* A pose as the rows of the matrix that maps a point [cells] to padded cell coordinates,
- * in float: x = ax[0] px + ax[1] py + ax[2], likewise y. */
+ * in float: x = ax[0] px + ax[1] py + ax[2], likewise y; and the largest coordinates. */
 typedef struct {
     float ax[3], ay[3];
+    float xmax, ymax;
 } pose_f;
 
-/* Bilinear read `i` of the scan at pose `q`: the coordinates as the BLAS product computes
- * them (a fused multiply-add for the second term; a plain dot product for one point),
- * clipped to the padded map, then `a + fx b + fy (c + fx d)` over the four cells. */
-static float bilinear_at(const ns_scorer *sc, const pose_f *q, ptrdiff_t i)
+/* The rare case of `fma_f`: the double sum `s = p + cd` rounded to odd (its exact error
+ * from Knuth's TwoSum), which then rounds to the correctly rounded float. */
+static float fma_f_odd(double p, double cd, double s)
 {
-    const int32_t np = sc->n_points, hp = sc->frame.rows + 2 * PAD, wp = sc->frame.cols + 2 * PAD;
-    const float px = sc->points_f[i], py = sc->points_f[np + i];
-    float x, y;
-    if (np == 1) {
-        x = (q->ax[0] * px + q->ax[1] * py) + q->ax[2];
-        y = (q->ay[0] * px + q->ay[1] * py) + q->ay[2];
-    } else {
-        x = q->ax[2] + fmaf(q->ax[1], py, q->ax[0] * px);
-        y = q->ay[2] + fmaf(q->ay[1], py, q->ay[0] * px);
+    uint64_t bits;
+    memcpy(&bits, &s, sizeof bits);
+    const double bb = s - p;
+    const double e = (p - (s - bb)) + (cd - bb);
+    if (e != 0.0 && (bits & 1u) == 0) { /* even: the odd neighbour on the exact sum's side */
+        bits = (e > 0.0) == (s > 0.0) ? bits + 1u : bits - 1u;
+        memcpy(&s, &bits, sizeof s);
     }
-    const float xmax = (float)(wp - 2.000001), ymax = (float)(hp - 2.000001);
-    x = x >= 0.0f ? x : 0.0f;
-    x = x <= xmax ? x : xmax;
-    y = y >= 0.0f ? y : 0.0f;
-    y = y <= ymax ? y : ymax;
-    const float x0 = floorf(x), y0 = floorf(y);
-    const float fx = x - x0, fy = y - y0;
-    const int32_t c0 = (int32_t)x0, r0 = (int32_t)y0;
-    const int32_t g00 = padded_at(sc, r0, c0), g01 = padded_at(sc, r0, c0 + 1);
-    const int32_t g10 = padded_at(sc, r0 + 1, c0), g11 = padded_at(sc, r0 + 1, c0 + 1);
-    const float a = (float)g00, b = (float)(g01 - g00), c = (float)(g10 - g00);
-    const float d = (float)((g11 - g10) - (g01 - g00));
-    return a + fx * b + fy * (c + fx * d);
+    return (float)s;
+}
+
+/* fmaf(a, b, c) in double arithmetic: the product is exact in double, and the double sum
+ * rounds to the correctly rounded float unless it lies on a midpoint between two floats (or
+ * among the subnormal floats) while the exact sum does not (then `fma_f_odd`). */
+static float fma_f(float a, float b, float c)
+{
+    const double p = (double)a * (double)b, cd = (double)c;
+    const double s = p + cd;
+    uint64_t bits;
+    memcpy(&bits, &s, sizeof bits);
+    if ((bits & 0x1FFFFFFFu) != 0x10000000u &&
+        (bits & 0x7FF0000000000000u) >= (uint64_t)(1023 - 125) << 52)
+        return (float)s;
+    return fma_f_odd(p, cd, s);
+}
+
+/* The bilinear reads of points `lo .. lo + n` (n <= PW_BLOCK) at pose `q` into `v`: first
+ * the coordinates as the BLAS product computes them (a fused multiply-add for the second
+ * term; a plain dot product for a scan of one point), then each clipped to the padded map
+ * and read as `a + fx b + fy (c + fx d)` over the four cells around. */
+static void bilinear_reads(const ns_scorer *sc, const pose_f *q, ptrdiff_t lo, ptrdiff_t n,
+                           double *v)
+{
+    const int32_t np = sc->n_points, rows = sc->frame.rows, cols = sc->frame.cols;
+    const float *xs = sc->points_f + lo, *ys = sc->points_f + np + lo;
+    float X[PW_BLOCK], Y[PW_BLOCK];
+    if (np == 1) {
+        X[0] = (q->ax[0] * xs[0] + q->ax[1] * ys[0]) + q->ax[2];
+        Y[0] = (q->ay[0] * xs[0] + q->ay[1] * ys[0]) + q->ay[2];
+    } else {
+        for (ptrdiff_t i = 0; i < n; i++) {
+            X[i] = q->ax[2] + fma_f(q->ax[1], ys[i], q->ax[0] * xs[i]);
+            Y[i] = q->ay[2] + fma_f(q->ay[1], ys[i], q->ay[0] * xs[i]);
+        }
+    }
+    for (ptrdiff_t i = 0; i < n; i++) {
+        float x = X[i], y = Y[i];
+        x = x >= 0.0f ? x : 0.0f;
+        x = x <= q->xmax ? x : q->xmax;
+        y = y >= 0.0f ? y : 0.0f;
+        y = y <= q->ymax ? y : q->ymax;
+        const int32_t c0 = (int32_t)x, r0 = (int32_t)y; /* x, y >= 0: the floor */
+        const float fx = x - (float)c0, fy = y - (float)r0;
+        int32_t g00, g01, g10, g11;
+        const int32_t r = r0 - PAD, c = c0 - PAD;
+        if (r >= 0 && r + 1 < rows && c >= 0 && c + 1 < cols) {
+            const uint8_t *g = sc->cells + (ptrdiff_t)r * cols + c;
+            g00 = g[0];
+            g01 = g[1];
+            g10 = g[cols];
+            g11 = g[cols + 1];
+        } else {
+            g00 = padded_at(sc, r0, c0);
+            g01 = padded_at(sc, r0, c0 + 1);
+            g10 = padded_at(sc, r0 + 1, c0);
+            g11 = padded_at(sc, r0 + 1, c0 + 1);
+        }
+        const float a = (float)g00, b = (float)(g01 - g00), cc = (float)(g10 - g00);
+        const float d = (float)((g11 - g10) - (g01 - g00));
+        v[i] = (double)(a + fx * b + fy * (cc + fx * d));
+    }
 }
 
 /* The pairwise sum (as float64) of the bilinear reads `lo .. lo + n` at pose `q`. */
 static double bilinear_sum(const ns_scorer *sc, const pose_f *q, ptrdiff_t lo, ptrdiff_t n)
 {
-    if (n < 8) {
-        double res = 0.0;
-        for (ptrdiff_t i = 0; i < n; i++)
-            res += (double)bilinear_at(sc, q, lo + i);
-        return res;
-    }
     if (n <= PW_BLOCK) {
-        double r[8];
-        ptrdiff_t i;
-        for (int j = 0; j < 8; j++)
-            r[j] = (double)bilinear_at(sc, q, lo + j);
-        for (i = 8; i < n - (n % 8); i += 8)
-            for (int j = 0; j < 8; j++)
-                r[j] += (double)bilinear_at(sc, q, lo + i + j);
-        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        for (; i < n; i++)
-            res += (double)bilinear_at(sc, q, lo + i);
-        return res;
+        double v[PW_BLOCK];
+        bilinear_reads(sc, q, lo, n, v);
+        return pairwise(v, n);
     }
     ptrdiff_t n2 = n / 2;
     n2 -= n2 % 8;
@@ -287,6 +322,8 @@ static double score_bilinear(const ns_scorer *sc, const double pose[3])
     const pose_f q = {
         {(float)c, (float)-s, (float)(pose[0] / sc->frame.cell_m + ox)},
         {(float)s, (float)c, (float)(pose[1] / sc->frame.cell_m + oy)},
+        (float)(sc->frame.cols + 2 * PAD - 2.000001),
+        (float)(sc->frame.rows + 2 * PAD - 2.000001),
     };
     return 0.0 + bilinear_sum(sc, &q, 0, sc->n_points);
 }
