@@ -61,3 +61,13 @@ def structure(
     n: int,
     work: NDArray[Any],
 ) -> tuple[int, tuple[float, float, float]]: ...
+def scan(
+    ranges: NDArray[Any],
+    poses: NDArray[Any],
+    beam_angles: NDArray[Any],
+    k: int,
+    n_beams: int,
+    count: int,
+    origins: NDArray[Any],
+    hits: NDArray[Any],
+) -> int: ...

@@ -150,6 +150,8 @@ class FourBeamSlam:
         self.match = c.match()
         self.grid = new_map(c.frame.size)
         self.acc = ScanAccumulator(c.k)
+        #: the beams' origins in the body frame: the sensors sit at the centre
+        self._sensors = np.zeros_like(self.acc.dirs)
         self.rng = default_rng(seed)
         #: where the start frame's origin lies in the map frame [m] (see :func:`grid_phase`)
         self.offset: tuple[float, float] = (0.0, 0.0)
@@ -269,10 +271,10 @@ class FourBeamSlam:
         dirs = self.acc.dirs
         hits_b = dirs[ok] * r[ok][:, None]
         free = None
-        if self.config.clear_no_return and (~ok).any():
+        if self.config.clear_no_return and len(hits_b) < len(r):
             ends = dirs[~ok] * self.clear_range_m
-            free = Rays(np.zeros_like(ends), ends)
-        hits = Rays(np.zeros_like(hits_b), hits_b)
+            free = Rays(self._sensors[: len(ends)], ends)
+        hits = Rays(self._sensors[: len(hits_b)], hits_b)
         update_map(self.grid, self.cell_m, self.pose, hits, self.map_update, free)
 
     def state_bytes(self) -> int:

@@ -11,6 +11,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._slam as _kernels
+
 FloatArray = NDArray[np.float64]
 
 #: Body-frame beam directions of the Multi-ranger's horizontal sensors [rad]:
@@ -30,7 +32,7 @@ class ScanAccumulator:
 
     def __init__(self, k: int, beam_angles: FloatArray = BEAM_ANGLES) -> None:
         self.k = k
-        self.beam_angles = np.asarray(beam_angles, dtype=np.float64)
+        self.beam_angles = np.ascontiguousarray(beam_angles, dtype=np.float64)
         nb = len(self.beam_angles)
         self.ranges = np.full((k, nb), np.nan, dtype=np.float32)
         self.poses = np.zeros((k, 3), dtype=np.float32)
@@ -51,32 +53,14 @@ class ScanAccumulator:
     def scan(self) -> tuple[FloatArray, FloatArray]:
         """The accumulated scan in the latest body frame [m]: ``(origins, hits)``, the
         ``(N, 2)`` sensor positions and hit points of the beams with a return, newest tick
-        first."""
-        n = len(self)
-        if n == 0:
-            z = np.zeros((0, 2))
-            return z, z
-        last = (self.count - 1) % self.k
-        idx = (last - np.arange(n)) % self.k  # newest first
-        poses = self.poses[idx].astype(np.float64)
-        r = self.ranges[idx].astype(np.float64)
-        ref = poses[0]
-        c0, s0 = math.cos(ref[2]), math.sin(ref[2])
-        dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
-        rel_x = c0 * dx + s0 * dy
-        rel_y = -s0 * dx + c0 * dy
-        rel_t = poses[:, 2] - ref[2]
-        ok = np.isfinite(r)
-        tick, beam = np.nonzero(ok)  # row-major: by tick, then by beam
-        ang = rel_t[tick] + self.beam_angles[beam]
-        origins = np.empty((len(tick), 2))
-        origins[:, 0] = rel_x[tick]
-        origins[:, 1] = rel_y[tick]
-        dirs = np.empty((len(tick), 2))
-        dirs[:, 0] = np.cos(ang)
-        dirs[:, 1] = np.sin(ang)
-        hits = origins + dirs * r[ok][:, None]
-        return origins, hits
+        first (the C kernel ``ns_scan``, ``agent/csrc/slam.c``)."""
+        cap = self.k * len(self.beam_angles)
+        origins, hits = np.empty((cap, 2)), np.empty((cap, 2))
+        n = _kernels.scan(
+            self.ranges, self.poses, self.beam_angles, self.k, len(self.beam_angles), self.count,
+            origins, hits,
+        )  # fmt: skip
+        return origins[:n], hits[:n]
 
     def nbytes(self) -> int:
         """Bytes of state held."""

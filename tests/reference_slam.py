@@ -9,6 +9,7 @@ against it, bit for bit.
   every candidate's cell coordinates from one float32 matrix product, four gathers per point.
 - `match_scan`: the batched random walk over `Scorer`, drawing one round's normals at a time.
 - `structure`: the structure tensor of `agent.slam_gating.constrained_direction`.
+- `scan`: `agent.slam_scan.ScanAccumulator.scan`, every stored beam moved at once.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from numpy.typing import NDArray
 
 from agent.slam_map import FREE, UNKNOWN, Contra, MapArray, MapUpdate, Rays
 from agent.slam_match import Interp, MatchConfig
+from agent.slam_scan import ScanAccumulator
 from protocol.geometry import MapFrame, apply_points_f, wrap_angle_atan2
 
 FloatArray = NDArray[np.float64]
@@ -283,3 +285,32 @@ def structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray |
             [(txy[ok] / tr[ok]).sum(), (tyy[ok] / tr[ok]).sum()],
         ]
     )
+
+
+def scan(acc: ScanAccumulator) -> tuple[FloatArray, FloatArray]:
+    """`agent.slam_scan.ScanAccumulator.scan` in numpy: ``(origins, hits)``."""
+    n = len(acc)
+    if n == 0:
+        z = np.zeros((0, 2))
+        return z, z
+    last = (acc.count - 1) % acc.k
+    idx = (last - np.arange(n)) % acc.k  # newest first
+    poses = acc.poses[idx].astype(np.float64)
+    r = acc.ranges[idx].astype(np.float64)
+    ref = poses[0]
+    c0, s0 = math.cos(ref[2]), math.sin(ref[2])
+    dx, dy = poses[:, 0] - ref[0], poses[:, 1] - ref[1]
+    rel_x = c0 * dx + s0 * dy
+    rel_y = -s0 * dx + c0 * dy
+    rel_t = poses[:, 2] - ref[2]
+    ok = np.isfinite(r)
+    tick, beam = np.nonzero(ok)  # row-major: by tick, then by beam
+    ang = rel_t[tick] + acc.beam_angles[beam]
+    origins = np.empty((len(tick), 2))
+    origins[:, 0] = rel_x[tick]
+    origins[:, 1] = rel_y[tick]
+    dirs = np.empty((len(tick), 2))
+    dirs[:, 0] = np.cos(ang)
+    dirs[:, 1] = np.sin(ang)
+    hits = origins + dirs * r[ok][:, None]
+    return origins, hits

@@ -3,6 +3,7 @@ on random maps, poses and beams, and on the inputs a mission gives them."""
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import replace
 from typing import Any
@@ -18,6 +19,7 @@ from agent import slam_gating, slam_map, slam_match
 from agent.slam import SlamConfig
 from agent.slam_map import Contra, MapUpdate, Rays
 from agent.slam_match import MatchConfig, Scorer
+from agent.slam_scan import ScanAccumulator
 from deploy.local import fly_local
 from deploy.slam_log import MAP_UPDATE, MATCH
 from tests import reference_slam
@@ -202,11 +204,29 @@ def test_that_the_structure_tensor_is_the_references_on_random_hits(seed: int) -
         assert np.array_equal(got, want)
 
 
+@settings(max_examples=200, deadline=None)
+@given(SEEDS)
+def test_that_the_scan_is_the_references_bit_for_bit_on_random_windows(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    acc = ScanAccumulator(int(rng.integers(1, 25)))
+    pose = np.zeros(3)
+    for _ in range(int(rng.integers(0, 60))):
+        r = rng.uniform(0.05, 4.0, 4)
+        r[rng.random(4) < 0.3] = np.nan
+        pose += rng.normal(0.0, [0.03, 0.03, 0.1])
+        acc.push(r, (float(pose[0]), float(pose[1]), float(pose[2])))
+    got, want = acc.scan(), reference_slam.scan(acc)
+    assert all(np.array_equal(g, w) for g, w in zip(got, want, strict=True))
+
+
 def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    calls: dict[str, list[tuple[Any, ...]]] = {"update": [], "match": [], "structure": []}
+    calls: dict[str, list[tuple[Any, ...]]] = {
+        "update": [], "match": [], "structure": [], "scan": []
+    }  # fmt: skip
     kernel_structure = slam_gating._structure
+    kernel_scan = ScanAccumulator.scan
 
     def keep(name: str, args: tuple[Any, ...], limit: int = 300) -> None:
         if len(calls[name]) < limit:
@@ -225,6 +245,11 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
         keep("structure", (grid, cell_m, pts))
         return kernel_structure(grid, cell_m, pts)
 
+    def scan(acc: ScanAccumulator) -> Any:
+        keep("scan", (copy.deepcopy(acc),))
+        return kernel_scan(acc)
+
+    monkeypatch.setattr(ScanAccumulator, "scan", scan)
     monkeypatch.setattr(agent.slam, "update_map", update)
     monkeypatch.setattr(agent.slam, "match_scan", match)
     monkeypatch.setattr(agent.slam_gating, "_structure", structure)

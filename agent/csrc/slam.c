@@ -180,6 +180,39 @@ void ns_update_map(uint8_t *cells, const ns_frame *frame, const double pose[3],
         integrate(cells, frame, pose, &hit_pass, params, params->alpha, ymin);
 }
 
+/* ---- the scan window ------------------------------------------------------------------ */
+
+int32_t ns_scan(const ns_window *w, double *origins, double *hits)
+{
+    const int64_t n = w->count < w->k ? w->count : w->k;
+    if (n <= 0)
+        return 0;
+    const int64_t last = (w->count - 1) % w->k;
+    const float *ref_f = w->poses + 3 * last;
+    const double ref[3] = {ref_f[0], ref_f[1], ref_f[2]};
+    const double c0 = cos(ref[2]), s0 = sin(ref[2]);
+    int32_t m = 0;
+    for (int64_t j = 0; j < n; j++) { /* newest first */
+        const int64_t row = ((last - j) % w->k + w->k) % w->k;
+        const float *p = w->poses + 3 * row;
+        const double dx = (double)p[0] - ref[0], dy = (double)p[1] - ref[1];
+        const double rel_x = c0 * dx + s0 * dy, rel_y = -s0 * dx + c0 * dy;
+        const double rel_t = (double)p[2] - ref[2];
+        for (int32_t b = 0; b < w->n_beams; b++) {
+            const double r = w->ranges[row * w->n_beams + b];
+            if (!isfinite(r))
+                continue;
+            const double ang = rel_t + w->beam_angles[b];
+            origins[2 * m] = rel_x;
+            origins[2 * m + 1] = rel_y;
+            hits[2 * m] = rel_x + cos(ang) * r;
+            hits[2 * m + 1] = rel_y + sin(ang) * r;
+            m++;
+        }
+    }
+    return m;
+}
+
 /* ---- the score of a pose -------------------------------------------------------------- */
 
 /* numpy's pairwise summation (the `sum` of a float64 array) of `a[0..n)`. */

@@ -63,6 +63,23 @@ void ns_update_map(uint8_t *cells, const ns_frame *frame, const double pose[3],
                    const ns_rays *hits, const ns_rays *free_rays, const ns_map_update *params,
                    uint16_t *ymin);
 
+/* The scan window: the last `k` ticks of `n_beams` ranges [m] (nan = no return) and the
+ * odometry poses, float as stored, in a ring of `k` rows, `count` ticks pushed so far. */
+typedef struct {
+    const float *ranges; /* (k, n_beams) */
+    const float *poses;  /* (k, 3) */
+    const double *beam_angles; /* (n_beams,) body-frame directions [rad] */
+    int32_t k, n_beams;
+    int64_t count;
+} ns_window;
+
+/*
+ * The accumulated scan: every stored beam with a return, newest tick first and by beam,
+ * moved into the body frame of the latest tick by the odometry, as `(n, 2)` sensor origins
+ * and hit points [m]; each buffer holds `k * n_beams` points. Returns n.
+ */
+int32_t ns_scan(const ns_window *window, double *origins, double *hits);
+
 /* How the map is read between cells. */
 typedef enum { NS_NEAREST = 0, NS_BILINEAR = 1 } ns_interp;
 

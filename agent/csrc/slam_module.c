@@ -154,11 +154,41 @@ static PyObject *structure(PyObject *self, PyObject *args)
     return Py_BuildValue("i(ddd)", (int)m, J[0], J[1], J[3]);
 }
 
+static PyObject *scan(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[5]; /* ranges, poses, beam angles, origins, hits */
+    ns_window w;
+    long long count;
+    if (!PyArg_ParseTuple(args, "y*y*y*iiLw*w*", &b[0], &b[1], &b[2], &w.k, &w.n_beams, &count,
+                          &b[3], &b[4]))
+        return NULL;
+    w.count = count;
+    const Py_ssize_t cells = (Py_ssize_t)w.k * w.n_beams;
+    int ok = check(w.k > 0 && w.n_beams >= 0 && count >= 0, "scan: bad window") &&
+             check_size(&b[0], 4 * cells, "ranges") &&
+             check_size(&b[1], 12 * (Py_ssize_t)w.k, "poses") &&
+             check_size(&b[2], 8 * (Py_ssize_t)w.n_beams, "beam angles") &&
+             check_size(&b[3], 16 * cells, "origins") && check_size(&b[4], 16 * cells, "hits");
+    int32_t n = 0;
+    if (ok) {
+        w.ranges = b[0].buf;
+        w.poses = b[1].buf;
+        w.beam_angles = b[2].buf;
+        n = ns_scan(&w, b[3].buf, b[4].buf);
+    }
+    release(b, 5);
+    if (!ok)
+        return NULL;
+    return PyLong_FromLong(n);
+}
+
 static PyMethodDef methods[] = {
     {"update_map", update_map, METH_VARARGS, "ns_update_map over caller-owned buffers"},
     {"score", score, METH_VARARGS, "ns_score_poses over caller-owned buffers"},
     {"random_walk", random_walk, METH_VARARGS, "ns_random_walk over caller-owned buffers"},
     {"structure", structure, METH_VARARGS, "ns_structure over caller-owned buffers"},
+    {"scan", scan, METH_VARARGS, "ns_scan over caller-owned buffers"},
     {NULL, NULL, 0, NULL},
 };
 
