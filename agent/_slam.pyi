@@ -71,3 +71,6 @@ def scan(
     origins: NDArray[Any],
     hits: NDArray[Any],
 ) -> int: ...
+def eigh2(
+    a: float, b: float, c: float
+) -> tuple[tuple[float, float], tuple[float, float, float, float]] | None: ...

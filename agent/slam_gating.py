@@ -85,11 +85,23 @@ def constrained_direction(
     J = _structure(grid, cell_m, points)
     if J is None:
         return None
-    w, v = np.linalg.eigh(J)  # ascending
+    w, v = _eigh(J)  # ascending
     if w[1] <= 0.0 or w[0] >= ratio * w[1]:
         return None
     out: FloatArray = v[:, 1]
     return out
+
+
+def _eigh(J: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """``numpy.linalg.eigh`` of the symmetric 2 × 2 ``J``, bit for bit: the C kernel
+    ``ns_eigh2`` follows LAPACK's ``dsyevd`` (numpy's for this size), except where LAPACK
+    would first rescale a matrix of huge or tiny entries."""
+    out = _kernels.eigh2(float(J[0, 0]), float(J[1, 0]), float(J[1, 1]))
+    if out is None:
+        w, v = np.linalg.eigh(J)
+        return w, v
+    (w0, w1), (v00, v01, v10, v11) = out
+    return np.array([w0, w1]), np.array([[v00, v01], [v10, v11]])
 
 
 def _structure(grid: MapArray, cell_m: float, points: FloatArray) -> FloatArray | None:

@@ -204,6 +204,40 @@ def test_that_the_structure_tensor_is_the_references_on_random_hits(seed: int) -
         assert np.array_equal(got, want)
 
 
+def _eigh_cases(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Symmetric 2 × 2 matrices: like the structure tensor's (sums of unit-trace rank-one
+    terms), nearly diagonal or degenerate ones, small integers, zero, huge and tiny ones."""
+    out = [np.zeros((2, 2)), np.eye(2), np.array([[1e-300, 1e-301], [1e-301, 2e-300]])]
+    for i in range(n):
+        kind = i % 4
+        if kind == 0:
+            k = int(rng.integers(3, 80))
+            th = rng.normal(rng.uniform(0, math.pi), rng.choice([0.01, 0.1, 1.0]), k)
+            a, b, c = (
+                (np.cos(th) ** 2).sum(),
+                (np.cos(th) * np.sin(th)).sum(),
+                (np.sin(th) ** 2).sum(),
+            )
+        elif kind == 1:
+            a = rng.uniform(0, 80)
+            c = a * (1 + rng.normal(0, 1e-3)) if rng.random() < 0.5 else rng.uniform(0, 1)
+            b = rng.normal(0, 1e-6) * (rng.random() < 0.7)
+        elif kind == 2:
+            a, b, c = (rng.integers(-3, 4, 3) * 0.5).tolist()
+        else:
+            a, c, b = rng.uniform(-80, 80, 3) * 10.0 ** rng.integers(-200, 200)
+        out.append(np.array([[a, b], [b, c]]))
+    return out
+
+
+def test_that_the_2x2_eigen_decomposition_is_numpys_bit_for_bit() -> None:
+    for J in _eigh_cases(np.random.default_rng(12), 20_000):
+        w, v = slam_gating._eigh(J)
+        w_np, v_np = np.linalg.eigh(J)
+        assert np.array_equal(w, w_np) and np.array_equal(v, v_np), J
+        assert np.array_equal(np.signbit(v), np.signbit(v_np)), J  # zeros' signs too
+
+
 @settings(max_examples=200, deadline=None)
 @given(SEEDS)
 def test_that_the_scan_is_the_references_bit_for_bit_on_random_windows(seed: int) -> None:
@@ -268,6 +302,10 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
             reference_slam.structure(grid, cell_m, pts),
         )
         assert (got is None and want is None) or np.array_equal(got, want)
+        if got is not None:  # and the eigen-decomposition that judges it
+            w, v = slam_gating._eigh(got)
+            w_np, v_np = np.linalg.eigh(got)
+            assert np.array_equal(w, w_np) and np.array_equal(v, v_np)
 
 
 def test_that_a_buffer_of_the_wrong_size_is_refused_not_overrun() -> None:

@@ -482,3 +482,107 @@ int32_t ns_structure(const uint8_t *cells, int32_t size, double cell_m, const do
     J[3] = 0.0 + pairwise(work + 2 * (ptrdiff_t)n, m);
     return m;
 }
+
+/* ---- the 2 x 2 eigen-decomposition ---------------------------------------------------- */
+
+#define LAPACK_EPS 0x1p-53     /* dlamch('E') */
+#define LAPACK_SAFMIN 0x1p-1022 /* dlamch('S') */
+
+/* LAPACK's dlaev2: the eigenvalues rt1 (the larger in magnitude), rt2 of [[a, b], [b, c]]
+ * and the unit eigenvector (cs1, sn1) of rt1, in its operation order. */
+static void dlaev2(double a, double b, double c, double *rt1, double *rt2, double *cs1,
+                   double *sn1)
+{
+    const double sm = a + c, df = a - c, adf = fabs(df), tb = b + b, ab = fabs(tb);
+    const double acmx = fabs(a) > fabs(c) ? a : c, acmn = fabs(a) > fabs(c) ? c : a;
+    double rt, t;
+    if (adf > ab) {
+        t = ab / adf;
+        rt = adf * sqrt(1.0 + t * t);
+    } else if (adf < ab) {
+        t = adf / ab;
+        rt = ab * sqrt(1.0 + t * t);
+    } else {
+        rt = ab * sqrt(2.0);
+    }
+    int sgn1, sgn2;
+    if (sm < 0.0) {
+        *rt1 = 0.5 * (sm - rt);
+        sgn1 = -1;
+        *rt2 = (acmx / *rt1) * acmn - (b / *rt1) * b;
+    } else if (sm > 0.0) {
+        *rt1 = 0.5 * (sm + rt);
+        sgn1 = 1;
+        *rt2 = (acmx / *rt1) * acmn - (b / *rt1) * b;
+    } else {
+        *rt1 = 0.5 * rt;
+        *rt2 = -0.5 * rt;
+        sgn1 = 1;
+    }
+    double cs;
+    if (df >= 0.0) {
+        cs = df + rt;
+        sgn2 = 1;
+    } else {
+        cs = df - rt;
+        sgn2 = -1;
+    }
+    if (fabs(cs) > ab) {
+        const double ct = -tb / cs;
+        *sn1 = 1.0 / sqrt(1.0 + ct * ct);
+        *cs1 = ct * *sn1;
+    } else if (ab == 0.0) {
+        *cs1 = 1.0;
+        *sn1 = 0.0;
+    } else {
+        const double tn = -cs / tb;
+        *cs1 = 1.0 / sqrt(1.0 + tn * tn);
+        *sn1 = tn * *cs1;
+    }
+    if (sgn1 == sgn2) {
+        const double tn = *cs1;
+        *cs1 = -*sn1;
+        *sn1 = tn;
+    }
+}
+
+int ns_eigh2(double a, double b, double c, double w[2], double v[4])
+{
+    if (!isfinite(a) || !isfinite(b) || !isfinite(c))
+        return 0;
+    double big = fabs(a) > fabs(b) ? fabs(a) : fabs(b);
+    big = big > fabs(c) ? big : fabs(c);
+    if (big != 0.0 && (big < 0x1p-400 || big > 0x1p480))
+        return 0;
+    double d[2] = {a, c}, e = b;
+    double z[2][2] = {{1.0, 0.0}, {0.0, 1.0}};
+    /* 1. dsteqr's split test, then its deflation test (QL or QR as the diagonal orders) */
+    if (e != 0.0 && fabs(e) <= (sqrt(fabs(d[0])) * sqrt(fabs(d[1]))) * LAPACK_EPS)
+        e = 0.0;
+    if (e != 0.0) {
+        const double eps2 = LAPACK_EPS * LAPACK_EPS, tst = fabs(e) * fabs(e);
+        const int small = fabs(d[1]) < fabs(d[0])
+                              ? tst <= (eps2 * fabs(d[1])) * fabs(d[0]) + LAPACK_SAFMIN
+                              : tst <= (eps2 * fabs(d[0])) * fabs(d[1]) + LAPACK_SAFMIN;
+        if (!small) { /* 2. the 2 x 2 block: dlaev2, its rotation applied to Z = I (dlasr) */
+            double rt1, rt2, cs, sn;
+            dlaev2(d[0], e, d[1], &rt1, &rt2, &cs, &sn);
+            for (int i = 0; i < 2; i++) {
+                const double temp = z[i][1];
+                z[i][1] = cs * temp - sn * z[i][0];
+                z[i][0] = sn * temp + cs * z[i][0];
+            }
+            d[0] = rt1;
+            d[1] = rt2;
+        }
+    }
+    /* 3. ascending, the vectors with their values */
+    const int swap = d[1] < d[0];
+    w[0] = d[swap];
+    w[1] = d[!swap];
+    v[0] = z[0][swap];
+    v[1] = z[0][!swap];
+    v[2] = z[1][swap];
+    v[3] = z[1][!swap];
+    return 1;
+}

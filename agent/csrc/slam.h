@@ -127,4 +127,13 @@ double ns_random_walk(const ns_scorer *scorer, const ns_walk *walk, const double
 int32_t ns_structure(const uint8_t *cells, int32_t size, double cell_m, const double *points,
                      int32_t n, double *work, double J[4]);
 
+/*
+ * The eigen-decomposition of the symmetric 2 x 2 matrix [[a, b], [b, c]] as LAPACK's dsyevd
+ * computes it (numpy's `eigh`): dsteqr's deflation tests, then one dlaev2 rotation.
+ * `w` the eigenvalues ascending, `v` the eigenvectors as columns, row-major. Returns 0
+ * (w and v untouched) when an entry is not finite or the largest is outside
+ * [2^-400, 2^480] while not 0: there LAPACK rescales the matrix first.
+ */
+int ns_eigh2(double a, double b, double c, double w[2], double v[4]);
+
 #endif

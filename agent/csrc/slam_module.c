@@ -183,12 +183,24 @@ static PyObject *scan(PyObject *self, PyObject *args)
     return PyLong_FromLong(n);
 }
 
+static PyObject *eigh2(PyObject *self, PyObject *args)
+{
+    (void)self;
+    double a, b, c, w[2], v[4];
+    if (!PyArg_ParseTuple(args, "ddd", &a, &b, &c))
+        return NULL;
+    if (!ns_eigh2(a, b, c, w, v))
+        Py_RETURN_NONE;
+    return Py_BuildValue("(dd)(dddd)", w[0], w[1], v[0], v[1], v[2], v[3]);
+}
+
 static PyMethodDef methods[] = {
     {"update_map", update_map, METH_VARARGS, "ns_update_map over caller-owned buffers"},
     {"score", score, METH_VARARGS, "ns_score_poses over caller-owned buffers"},
     {"random_walk", random_walk, METH_VARARGS, "ns_random_walk over caller-owned buffers"},
     {"structure", structure, METH_VARARGS, "ns_structure over caller-owned buffers"},
     {"scan", scan, METH_VARARGS, "ns_scan over caller-owned buffers"},
+    {"eigh2", eigh2, METH_VARARGS, "ns_eigh2 of a symmetric 2 x 2 matrix"},
     {NULL, NULL, 0, NULL},
 };
 
