@@ -91,6 +91,7 @@ def _workspace(rows: int, cols: int) -> _Workspace:
 
 
 def _points(a: FloatArray) -> FloatArray:
+    """``a`` as the kernel reads points: C-contiguous ``(N, 2)`` float64."""
     out: FloatArray = np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
     return out
 

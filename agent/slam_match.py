@@ -110,8 +110,8 @@ def match_scan(
     ``start_pose``; ``rng`` draws the candidates.
 
     Returns ``(best_pose, best_score)``; the start pose when nothing scored better. The
-    candidates do not depend on the scores, only on which candidate is best so far, so every
-    round's normals are drawn at once (the generator gives the same numbers as drawing them
+    normal draws do not depend on the scores (only the candidates made of them do), so every
+    round's draws are taken at once (the generator gives the same numbers as drawing them
     round by round) and the walk runs in the C kernel ``ns_random_walk``.
     """
     score = Scorer(grid, cell_m, points_body, config.interp)
