@@ -9,7 +9,8 @@
 #define UNKNOWN 127
 #define NO_Y 0xFFFF /* an entry of the `ymin` work map that no ray aims at */
 #define PAD 2       /* the scorer's border of unknown cells, as agent.slam_match reads it */
-#define PW_BLOCK 128
+#define PW_BLOCK 128 /* numpy's pairwise summation block */
+#define MAX_CELLS 0x1p30 /* a ray ending farther from the map [cells] has no cells */
 
 /* ---- the map update ------------------------------------------------------------------- */
 
@@ -38,16 +39,15 @@ static void ray_of(const ns_frame *f, const double start[2], const double end[2]
 {
     const double off[2] = {f->cols / 2.0, f->rows / 2.0};
     double ec[2];
-    r->n = -1; /* a ray with a non-finite end has no cells */
-    for (int i = 0; i < 2; i++) {
-        if (!isfinite(start[i] / f->cell_m + off[i]) || !isfinite(end[i] / f->cell_m + off[i]))
-            return;
-    }
     for (int i = 0; i < 2; i++) {
         r->sc[i] = start[i] / f->cell_m + off[i];
         ec[i] = end[i] / f->cell_m + off[i];
-        r->s[i] = floor_i64(r->sc[i]);
-        r->d[i] = floor_i64(ec[i]) - r->s[i];
+        if (!(fabs(r->sc[i]) <= MAX_CELLS && fabs(ec[i]) <= MAX_CELLS)) {
+            r->n = -1; /* no cells */
+            return;
+        }
+        r->s[i] = (int64_t)floor(r->sc[i]);
+        r->d[i] = (int64_t)floor(ec[i]) - r->s[i];
     }
     const int64_t ax = r->d[0] < 0 ? -r->d[0] : r->d[0];
     const int64_t ay = r->d[1] < 0 ? -r->d[1] : r->d[1];

@@ -1,13 +1,14 @@
 /*
  * tinySLAM's per-tick kernels, in plain C99 over caller-owned buffers: the 8-bit map's
- * update along rays, the score of candidate poses and the random-walk search over them,
- * and the structure tensor of a scan's hits.
+ * update along rays, the scan window's beams moved into one body frame, the score of
+ * candidate poses and the random-walk search over them, and the structure tensor of a
+ * scan's hits with its 2 x 2 eigen-decomposition.
  *
  * Written as the Crazyflie's firmware would run them: no allocation, no globals that
  * change, no library beyond <math.h>, <stdint.h>, <stddef.h> and <string.h>; every buffer
  * belongs to the caller, who states its size. The Python binding (agent/csrc/slam_module.c,
- * agent/slam_map.py, agent/slam_match.py, agent/slam_gating.py) only turns numpy arrays
- * into these buffers.
+ * agent/slam_map.py, agent/slam_match.py, agent/slam_scan.py, agent/slam_gating.py) only
+ * turns numpy arrays into these buffers.
  *
  * The map is `rows x cols` uint8, row-major (`cells[row * cols + col]`), 0 occupied, 255
  * free, 127 unknown, on the centred grid: column `floor(x / cell_m + cols / 2)`, row
@@ -16,8 +17,9 @@
  *
  * The arithmetic is numpy's, operation for operation (the Python reference in
  * tests/reference_slam.py gives the same bits): double where it uses float64, float where
- * it uses float32, its pairwise summation where it sums floats, and the fused multiply-adds
- * of the BLAS matrix product that turns a pose into the scan's cell coordinates.
+ * it uses float32, its pairwise summation where it sums floats, the fused multiply-adds of
+ * the BLAS matrix product that turns a pose into the scan's cell coordinates, and LAPACK's
+ * steps for the eigen-decomposition.
  */
 #ifndef NANOSWARM_SLAM_H
 #define NANOSWARM_SLAM_H
@@ -54,7 +56,8 @@ typedef struct {
  * `n <- ((255 - a) n + a y) / 255` along integer-DDA (Bresenham) rays, the no-return rays
  * `free` (may have n = 0) first, aimed at 255, then the hit rays `hits`, drawn half the hole
  * beyond the hit with the hole function's `y`. A cell several rays of one pass cross is
- * updated once, with the darkest `y`.
+ * updated once, with the darkest `y`. A ray with an end more than 2^30 cells away (or not
+ * finite) has no cells.
  *
  * `ymin` is a work map of `rows * cols` uint16, every entry 0xFFFF on entry; it is so again
  * on return.
