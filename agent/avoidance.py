@@ -21,9 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._sight as _sight
 from agent.control import XY, FloatArray, apply_yaw_mode, exploration_command_one, saturate_norm
 from agent.params import ExplorationParams
-from protocol.geometry import MapFrame, axis_centre
+from protocol.geometry import MapFrame
 
 #: Body-frame unit vectors of the four horizontal LRFs: front, back, left, right.
 LRF_DIRS = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
@@ -59,7 +60,7 @@ def map_obstacle(
 
     The four LRFs miss wall ends and corners between their beams; the map does not. Returns
     (world unit vector from the UAV towards that cell centre, distance [m]), or ``None``.
-    The search is one numpy expression over the cells of the ``radius_m`` window.
+    The search over the cells of the ``radius_m`` window is the kernel ``ns_nearest_occupied``.
     """
     size = grid.shape[0]
     frame = MapFrame(size, cell_m)
@@ -70,16 +71,14 @@ def map_obstacle(
     cs, ce = max(c0 - k, 0), min(c0 + k + 1, size)
     if rs >= re or cs >= ce:
         return None
-    rr, cc = np.nonzero(grid[rs:re, cs:ce] <= occupied_threshold)
-    if rr.size == 0:
+    g = np.ascontiguousarray(grid, dtype=np.uint8)
+    hit = _sight.nearest_occupied(g, size, cell_m, ux, uy, (rs, re, cs, ce), occupied_threshold)
+    if hit is None:
         return None
-    dx = axis_centre(frame, cc + cs) - ux
-    dy = axis_centre(frame, rr + rs) - uy
-    d = np.hypot(dx, dy)
-    i = int(np.argmin(d))
-    if d[i] > radius_m or d[i] < 1e-9:
+    dx, dy, d = hit
+    if d > radius_m or d < 1e-9:
         return None
-    return np.array([dx[i], dy[i]]) / d[i], float(d[i])
+    return np.array([dx, dy]) / d, d
 
 
 def agent_repulsion(own_xy: XY, others_xy: ArrayLike, p: ExplorationParams) -> FloatArray:

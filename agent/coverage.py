@@ -7,9 +7,10 @@ cell was last seen (the paper's landscape of time-stamps, "The camera coverage m
 
 The camera footprint (paper, "Model") of a pose (x, y, θ) is the rectangle centred at
 x_c = x + r_c [cos θ, sin θ], extent w along v1 = [cos θ, sin θ] and l along
-v2 = [−sin θ, cos θ]. `footprint_mask` tests all cells of the rectangle's bounding box in one
-numpy expression (projections onto v1 and v2); the optional occlusion test samples every
-ray from the UAV to a footprint cell at once as an (cells × samples) index array.
+v2 = [−sin θ, cos θ]. `footprint_mask` tests the cells of the rectangle's bounding box
+(projections onto v1 and v2); the optional occlusion test samples the ray from the UAV to
+each footprint cell. Both are C kernels (``agent/csrc/sight.c``) on the ``uint8`` maps; their
+numpy reference is ``tests/reference_sight.py``.
 """
 
 from __future__ import annotations
@@ -20,8 +21,9 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._sight as _kernels
 from agent.params import ExplorationParams
-from protocol.geometry import MapFrame, axis_centre, axis_index
+from protocol.geometry import MapFrame
 
 BoolGrid = NDArray[np.bool_]
 U8Grid = NDArray[np.uint8]
@@ -102,8 +104,7 @@ def visible_cells(
 
     A ray from the origin to a cell centre is blocked when a sample strictly before the
     target cell (and outside the origin's own cell) falls in a cell of value
-    ≤ ``occupied_threshold``. All rays are sampled at
-    once at a quarter-cell spacing ((cells, samples) index arrays).
+    ≤ ``occupied_threshold``. The rays are sampled at a quarter-cell spacing.
     """
     rows, cols = np.nonzero(mask)
     out = np.zeros_like(mask)
@@ -136,45 +137,26 @@ def _visible_each(
     occupied_threshold: int,
 ) -> NDArray[np.bool_]:
     """Which of the ``cells`` ``(rows, cols, owner)`` are in line of sight from the origin
-    ``origins[owner]`` (x, y) [m] of each (see `visible_cells`).
+    ``origins[owner]`` (x, y) [m] of each (see `visible_cells`): the kernel
+    ``ns_visible_each``.
 
     Each origin's rays are sampled at ``n`` points, ``n`` set by its farthest cell (a quarter
-    cell apart at most); the rays of all origins go in one ``(cells, max n)`` array, samples
-    past a ray's own ``n`` never blocking. Samples are compared by flat cell index
-    ``row * size + col``; a sample outside the map (where flat indices would alias other
-    cells) never blocks, and an origin outside the map owns no cell.
+    cell apart at most); a sample off the map never blocks, and an origin off the map owns
+    no cell. An origin with no believed-occupied cell between it and its cells traces no ray
+    (none could block).
     """
     rows, cols, owner = cells
-    size = grid.shape[0]
-    frame = MapFrame(size, cell_m)
-    ox, oy = origins[:, 0], origins[:, 1]
-    tx, ty = axis_centre(frame, cols), axis_centre(frame, rows)
-    o_x, o_y = ox[owner], oy[owner]
-    dist = np.hypot(tx - o_x, ty - o_y)
-    far = np.zeros(len(ox))
-    np.maximum.at(far, owner, dist)
-    n = np.maximum(np.ceil(far / (0.25 * cell_m)), 1.0)  # (origins,) samples per ray
-    n_cell = n[owner]
-    j = np.arange(int(n.max()), dtype=np.float64)
-    f = j[None, :] / n_cell[:, None]  # (cells, S) in [0, 1) up to each ray's n
-    px = o_x[:, None] + f * (tx - o_x)[:, None]
-    py = o_y[:, None] + f * (ty - o_y)[:, None]
-    pc = axis_index(frame, px).astype(np.intp)
-    pr = axis_index(frame, py).astype(np.intp)
-    # unsigned view: negative indices become huge, so one compare per axis tests both bounds
-    inside = (pc.view(np.uintp) < size) & (pr.view(np.uintp) < size)
-    flat = pr * size + pc
-    occ = grid.reshape(-1).take(flat, mode="clip") <= occupied_threshold
-    occ &= inside
-    occ &= j[None, :] < n_cell[:, None]
-    # Samples in the target cell itself or in the origin's cell never block.
-    occ &= flat != (rows * size + cols)[:, None]
-    o_r, o_c = axis_index(frame, oy), axis_index(frame, ox)
-    o_in = (o_r >= 0) & (o_r < size) & (o_c >= 0) & (o_c < size)  # (false for nan)
-    o_cell = (np.where(o_in, o_r, 0) * size + np.where(o_in, o_c, 0)).astype(np.intp)
-    o_flat = np.where(o_in, o_cell, -1)[owner]  # -1: no cell (outside samples never block)
-    occ &= flat != o_flat[:, None]
-    keep: NDArray[np.bool_] = ~occ.any(axis=1)
+    n = int(rows.size)
+    ws = _cells(n)
+    ws.rows[:n], ws.cols[:n], ws.owner[:n] = rows, cols, owner
+    o = np.ascontiguousarray(origins, dtype=np.float64)
+    g = np.ascontiguousarray(grid, dtype=np.uint8)
+    far = np.empty(len(o))
+    _kernels.visible_each(
+        g, g.shape[0], cell_m, occupied_threshold, o, len(o), ws.rows, ws.cols, ws.owner,
+        ws.keep, n, far,
+    )  # fmt: skip
+    keep: NDArray[np.bool_] = ws.keep[:n].copy()
     return keep
 
 
@@ -190,58 +172,82 @@ def stamp_poses(
 
     Used for the agent itself (K = 1) and for the other agents, whose received poses the
     caller has carried into this agent's frame through the transform chain. The cells of
-    every `footprint_mask` at once: all K bounding boxes in one array, all rays of the
-    occlusion test in another (each pose's rays sampled as `visible_cells` samples them).
+    every `footprint_mask` at once, each pose's occlusion rays sampled as `visible_cells`
+    samples them (the kernel ``ns_stamp``); ``occlusion_grid`` lies on ``m``'s grid.
     """
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    value = np.uint8(min(max(int(k), K_MIN), K_MAX))
-    cells = _footprints_cells(MapFrame(m.shape[0], cell_m), poses, p)
-    rows, cols, _ = cells
-    if occlusion_grid is not None and rows.size:
-        keep = _visible_each(occlusion_grid, cell_m, poses[:, :2], cells, p.occupied_threshold)
-        rows, cols = rows[keep], cols[keep]
-    m[rows, cols] = value
+    value = min(max(int(k), K_MIN), K_MAX)
+    size = m.shape[0]
+    half_w, half_l, half_diag, side = _camera(p, cell_m)
+    K = len(poses)
+    ws = _cells(K * side * side)
+    grid = None if occlusion_grid is None else np.ascontiguousarray(occlusion_grid, np.uint8)
+    _kernels.stamp(
+        m, value, size, cell_m, half_w, half_l, half_diag, _centres(poses, p.r_c),
+        np.ascontiguousarray(poses[:, :2]), K, grid, p.occupied_threshold,
+        ws.rows, ws.cols, ws.owner, ws.keep, np.empty(K),
+    )  # fmt: skip
 
 
 def _footprints_cells(
     frame: MapFrame, poses: FloatArray, p: ExplorationParams
 ) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.intp]]:
     """The cells whose centre lies in the footprint of each of ``poses`` ``(K, 3)``:
-    ``(rows, cols, owner)``, ``owner`` the index of the pose whose footprint holds the cell.
+    ``(rows, cols, owner)``, ``owner`` the index of the pose whose footprint holds the cell
+    (the kernel ``ns_footprint_cells``).
 
-    Only each rectangle's bounding box (clipped to the map) is tested, all K boxes in one
-    expression on boxes padded to the widest. A pose with a non-finite number has none."""
-    size, w, l = frame.size, p.w, p.l  # noqa: E741
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    xc, yc = poses[:, 0] + p.r_c * c, poses[:, 1] + p.r_c * s
-    half_diag = 0.5 * math.hypot(w, l)
-    box = np.stack(
-        [
-            axis_index(frame, xc - half_diag),
-            axis_index(frame, xc + half_diag) + 1,
-            axis_index(frame, yc - half_diag),
-            axis_index(frame, yc + half_diag) + 1,
-        ]
+    Only each rectangle's bounding box (clipped to the map) is tested. A pose with a
+    non-finite number has none."""
+    half_w, half_l, half_diag, side = _camera(p, frame.cell_m)
+    K = len(poses)
+    ws = _cells(K * side * side)
+    n = _kernels.footprint_cells(
+        _centres(poses, p.r_c), K, frame.size, frame.cell_m, half_w, half_l, half_diag,
+        ws.rows, ws.cols, ws.owner, ws.keep,
+    )  # fmt: skip
+    return (
+        ws.rows[:n].astype(np.intp),
+        ws.cols[:n].astype(np.intp),
+        ws.owner[:n].astype(np.intp),
     )
-    # clipped to the map (a box off it is then empty), non-finite ones emptied before the cast
-    box = np.where(np.isfinite(box).all(axis=0), np.clip(box, 0, size), 0).astype(np.intp)
-    c0, c1, r0, r1 = box
-    some = (c0 < c1) & (r0 < r1)
-    empty = np.zeros(0, dtype=np.intp)
-    if not some.any():
-        return empty, empty, empty
-    idx = np.nonzero(some)[0]
-    c0, c1, r0, r1 = c0[idx], c1[idx], r0[idx], r1[idx]
-    c, s, xc, yc = c[idx, None, None], s[idx, None, None], xc[idx], yc[idx]
-    bw, bh = int((c1 - c0).max()), int((r1 - r0).max())
-    col = c0[:, None] + np.arange(bw)  # (K, bw)
-    row = r0[:, None] + np.arange(bh)  # (K, bh)
-    dx = (axis_centre(frame, col) - xc[:, None])[:, None, :]  # (K, 1, bw)
-    dy = (axis_centre(frame, row) - yc[:, None])[:, :, None]  # (K, bh, 1)
-    a1 = dx * c + dy * s
-    a2 = -dx * s + dy * c
+
+
+def _centres(poses: FloatArray, r_c: float) -> FloatArray:
+    """Per pose the footprint centre x_c (x, y) and the heading's cosine and sine: ``(K, 4)``."""
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    out = np.empty((len(poses), 4))
+    out[:, 0] = poses[:, 0] + r_c * c
+    out[:, 1] = poses[:, 1] + r_c * s
+    out[:, 2] = c
+    out[:, 3] = s
+    return out
+
+
+def _camera(p: ExplorationParams, cell_m: float) -> tuple[float, float, float, int]:
+    """The footprint's half extents with the inclusion tolerance, its half diagonal [m], and
+    the side [cells] no footprint's bounding box exceeds."""
     eps = 1e-9
-    inside = (np.abs(a1) <= 0.5 * w + eps) & (np.abs(a2) <= 0.5 * l + eps)
-    inside &= (col < c1[:, None])[:, None, :] & (row < r1[:, None])[:, :, None]
-    kk, rr, cc = np.nonzero(inside)
-    return row[kk, rr], col[kk, cc], idx[kk]
+    half_diag = 0.5 * math.hypot(p.w, p.l)
+    return 0.5 * p.w + eps, 0.5 * p.l + eps, half_diag, int(2.0 * half_diag / cell_m) + 3
+
+
+class _Cells:
+    """The kernels' cell buffers: rows, columns, owners (int32) and kept flags."""
+
+    def __init__(self, cap: int) -> None:
+        self.cap = cap
+        self.rows = np.empty(cap, dtype=np.int32)
+        self.cols = np.empty(cap, dtype=np.int32)
+        self.owner = np.empty(cap, dtype=np.int32)
+        self.keep = np.empty(cap, dtype=bool)
+
+
+_CELLS = [_Cells(1024)]
+
+
+def _cells(cap: int) -> _Cells:
+    """Buffers for ``cap`` cells, reused from call to call (grown to the largest asked for)."""
+    ws = _CELLS[0]
+    if ws.cap < cap:
+        ws = _CELLS[0] = _Cells(cap)
+    return ws

@@ -3,9 +3,9 @@
 Grids and points as in `agent.traversable` (map frame, metres, `protocol.geometry.MapFrame`
 cells). A path is Dijkstra on the 8-connected traversable grid (`agent.grid.path_lengths`,
 a wavefront at a time), then line-of-sight string pulling. Line of sight samples a segment
-at a quarter-cell spacing against a bool mask. Near a thin line of grey cells
-(`agent.traversable.near_grey`) a step costs ``grey_cost`` times its length and the sight
-lines of the string pulling and of the steering keep out.
+at a quarter-cell spacing against a bool mask (a C kernel, ``agent/csrc/sight.c``). Near a
+thin line of grey cells (`agent.traversable.near_grey`) a step costs ``grey_cost`` times its
+length and the sight lines of the string pulling and of the steering keep out.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+import agent._sight as _sight
 from agent.grid import descend, path_lengths
 from agent.params import ExplorationParams
 from agent.traversable import (
@@ -28,7 +29,7 @@ from agent.traversable import (
     snap_to_mask,
     traversable_mask,
 )
-from protocol.geometry import MapFrame, axis_centre, axis_index
+from protocol.geometry import MapFrame, axis_centre
 
 
 def distance_field(trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]) -> FloatArray:
@@ -50,50 +51,24 @@ def distance_field(trav: BoolGrid, cell_m: float, start_rc: tuple[int, int]) -> 
 def visible_from(mask: BoolGrid, cell_m: float, p0: XY, points: FloatArray) -> BoolGrid:
     """Line of sight from ``p0`` to each of ``points`` ``(N, 2)`` [m] through ``mask``.
 
-    A segment is clear when every sample (quarter-cell spacing) lies in a ``True`` cell,
-    except samples in the start or end cell, which never block. Outside the map blocks.
-    All segments are sampled at once as an ``(N, samples)`` index array.
+    A segment is clear when every sample lies in a ``True`` cell, except samples in the
+    start or end cell, which never block. Outside the map blocks. Every segment is sampled
+    at the same number of points, a quarter cell apart on the longest (the kernel
+    ``ns_visible_from``; its numpy reference is ``tests/reference_sight.py``).
     """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if pts.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    size = mask.shape[0]
-    frame = MapFrame(size, cell_m)
-    x0, y0 = float(p0[0]), float(p0[1])
-    dx, dy = pts[:, 0] - x0, pts[:, 1] - y0
-    dist = np.hypot(dx, dy)
-    n = max(math.ceil(float(dist.max()) / (0.25 * cell_m)), 1) + 1
-    f = _fractions(n)
-    pc = axis_index(frame, x0 + f * dx[:, None]).astype(np.intp)
-    pr = axis_index(frame, y0 + f * dy[:, None]).astype(np.intp)
-    inside = (pc >= 0) & (pc < size) & (pr >= 0) & (pr < size)
-    ok = (
-        inside
-        & mask[np.minimum(np.maximum(pr, 0), size - 1), np.minimum(np.maximum(pc, 0), size - 1)]
-    )
-    r0, c0 = frame.cell_of(x0, y0)
-    ends = ((pr == r0) & (pc == c0)) | ((pr == pr[:, -1:]) & (pc == pc[:, -1:]))
-    clear: BoolGrid = (ok | ends).all(axis=1)
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 2)
+    n = pts.shape[0]
+    clear: BoolGrid = np.empty(n, dtype=bool)
+    if n:
+        m = np.ascontiguousarray(mask, dtype=bool)
+        _sight.visible_from(m, m.shape[0], cell_m, float(p0[0]), float(p0[1]), pts, n, clear)
     return clear
-
-
-_FRACTIONS: dict[int, FloatArray] = {}
-
-
-def _fractions(n: int) -> FloatArray:
-    """``linspace(0, 1, n)`` as a ``(1, n)`` row, kept per ``n`` (the sampling of segments)."""
-    f = _FRACTIONS.get(n)
-    if f is None:
-        if len(_FRACTIONS) >= 512:
-            _FRACTIONS.clear()
-        f = _FRACTIONS[n] = np.linspace(0.0, 1.0, n)[None, :]
-        f.setflags(write=False)
-    return f
 
 
 def line_of_sight(mask: BoolGrid, cell_m: float, p0: XY, p1: XY) -> bool:
     """Whether the segment ``p0 → p1`` [m] stays in ``mask`` (see `visible_from`)."""
-    return bool(visible_from(mask, cell_m, p0, np.asarray([p1], dtype=np.float64))[0])
+    end = np.array([[float(p1[0]), float(p1[1])]])
+    return bool(visible_from(mask, cell_m, p0, end)[0])
 
 
 def _string_pull(path: FloatArray, mask: BoolGrid, cell_m: float) -> FloatArray:

@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._sight as _sight
 from agent.params import ExplorationParams
 from protocol.geometry import MapFrame, axis_centre
 
@@ -115,45 +116,50 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
 
     The same cells as ``distance_transform_edt(~mask) * cell_m <= radius_m`` (an offset
     (dr, dc) counts when ``sqrt(dr² + dc²) · cell_m <= radius_m``, the transform's own
-    arithmetic), by dilation with that disk: one shifted OR per row run of the disk, a few
-    microseconds each, instead of a whole transform when only a threshold is wanted.
+    arithmetic), by dilation with that disk (the kernel ``ns_within``: each cell's distance
+    to the nearest mask cell along its row, then one comparison per row of the disk).
     """
     reach = max(int(radius_m / cell_m) + 1, 0)
-    rows, cols = mask.shape
-    padded = pad(np.asarray(mask, dtype=bool), reach)
-    half = _disk_rows(radius_m, cell_m, reach)
-    # horizontal dilations by 0 … max half-width, built up one shift at a time
-    wide = [padded]
-    for w in range(1, max(half.values(), default=0) + 1):
-        cur = wide[-1].copy()
-        cur[:, w:] |= padded[:, :-w]
-        cur[:, :-w] |= padded[:, w:]
-        wide.append(cur)
-    out: BoolGrid = np.zeros(mask.shape, dtype=bool)
-    for dr, w in half.items():
-        out |= wide[w][reach - dr : reach - dr + rows, reach : reach + cols]
+    m = np.ascontiguousarray(mask, dtype=bool)
+    rows, cols = m.shape
+    out: BoolGrid = np.empty((rows, cols), dtype=bool)
+    _sight.within(m, rows, cols, _disk_half(radius_m, cell_m, reach), reach, _run(rows * cols), out)
     return out
 
 
 def _disk_rows(radius_m: float, cell_m: float, reach: int) -> dict[int, int]:
     """The rows of `within`'s disk: half-width w(dr) = the largest dc with the offset inside."""
-    key = (radius_m, cell_m, reach)
-    half = _DISK_ROWS.get(key)
-    if half is None:
-        half = {}
-        for dr in range(-reach, reach + 1):
-            ws = [
-                dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m
-            ]
-            if ws:
-                half[dr] = max(ws)
-        if len(_DISK_ROWS) >= 64:
-            _DISK_ROWS.clear()
-        _DISK_ROWS[key] = half
+    half = {}
+    for dr in range(-reach, reach + 1):
+        ws = [dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m]
+        if ws:
+            half[dr] = max(ws)
     return half
 
 
-_DISK_ROWS: dict[tuple[float, float, int], dict[int, int]] = {}
+def _disk_half(radius_m: float, cell_m: float, reach: int) -> NDArray[np.int32]:
+    """`_disk_rows` as the kernel takes it: w(dr) for dr = −reach … reach, −1 for none."""
+    key = (radius_m, cell_m, reach)
+    half = _DISK_HALF.get(key)
+    if half is None:
+        rows = _disk_rows(radius_m, cell_m, reach)
+        half = np.array([rows.get(dr, -1) for dr in range(-reach, reach + 1)], dtype=np.int32)
+        half.setflags(write=False)
+        if len(_DISK_HALF) >= 64:
+            _DISK_HALF.clear()
+        _DISK_HALF[key] = half
+    return half
+
+
+_DISK_HALF: dict[tuple[float, float, int], NDArray[np.int32]] = {}
+_RUN = [np.empty(0, dtype=np.int32)]
+
+
+def _run(n: int) -> NDArray[np.int32]:
+    """`within`'s work buffer of ``n`` int32, reused (grown to the largest asked for)."""
+    if _RUN[0].size < n:
+        _RUN[0] = np.empty(n, dtype=np.int32)
+    return _RUN[0][:n]
 
 
 def pad(mask: BoolGrid, n: int) -> BoolGrid:
