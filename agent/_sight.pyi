@@ -67,7 +67,7 @@ def within(
     cols: int,
     half: NDArray[Any],
     reach: int,
-    run: NDArray[Any],
+    wide: NDArray[Any],
     out: NDArray[Any],
 ) -> None: ...
 def nearest_occupied(

@@ -24,6 +24,7 @@ from agent import target as tg
 from agent.avoidance import Surroundings, exploration_setpoint
 from agent.control import scan_turn_due
 from agent.params import ExplorationParams
+from agent.traversable import Memo, memo_scope
 from agent.window import WINDOW_MARGIN, Window, known_window
 from protocol.geometry import MapFrame
 
@@ -61,6 +62,7 @@ class Explorer:
         self._tick = 0
         self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
+        self._memo = Memo()
         self._win: Window | None = None
         self._win_grid: NDArray[np.uint8] = np.zeros((0, 0), dtype=np.uint8)
         self._bumps = np.zeros((size, size), dtype=bool)
@@ -110,7 +112,19 @@ class Explorer:
 
         ``others_xy``: ``(K, 2)`` the other agents' positions in this map [m];
         ``right_of_way_xy``: those of them this UAV gives way to (`_give_way`; the agents of
-        lower id), ``None``: none."""
+        lower id), ``None``: none. The planners' masks are memoised in this agent's memo."""
+        with memo_scope(self._memo):
+            return self._step(t_s, pose, beams_m, grid, others_xy, right_of_way_xy)
+
+    def _step(
+        self,
+        t_s: float,
+        pose: NDArray[np.float64],
+        beams_m: NDArray[np.float64],
+        grid: NDArray[np.uint8],
+        others_xy: NDArray[np.float64],
+        right_of_way_xy: NDArray[np.float64] | None,
+    ) -> tuple[float, float, float]:
         self._tick += 1
         # 1. get unstuck, or give way to a neighbour that has held this UAV up
         if self._escape_until > t_s:
@@ -149,6 +163,7 @@ class Explorer:
         computed once per snapshot, `agent.traversable` memoises them): the map, with the
         places where the UAV got stuck as obstacles and the walls it remembers held."""
         p = self.p
+        self._memo.clear()  # the last snapshot's masks make room for this one's
         self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
         if p.wall_guard_m > 0.0 or p.wall_release > 0:
             if self._walls_grid is None:

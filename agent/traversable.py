@@ -14,13 +14,14 @@ cells near a *thin* line of grey cells form a soft clearance (`near_grey`) that 
 sight lines avoid where they can.
 
 The planners evaluate these masks on one map snapshot several times a tick: the results are
-memoised on the map's bytes (`memo_get`, `memo_put`).
+memoised on the map's bytes (`memo_get`, `memo_put`), in each agent's own `Memo`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,9 +50,40 @@ THIN_GREY_MAX = 3
 
 # --------------------------------------------------------------------------- memo
 
-_TRAV_CACHE: dict[tuple[object, ...], BoolGrid] = {}
-_MEMO: dict[tuple[object, ...], object] = {}
-_MEMO_SIZE = 16
+
+class Memo:
+    """Results computed on one agent's map snapshots (the planners evaluate the same masks
+    several times a tick), keyed on the map's content; the oldest goes when full."""
+
+    def __init__(self, size: int = 24) -> None:
+        self.size = size
+        self._kept: dict[tuple[object, ...], object] = {}
+
+    def get(self, key: tuple[object, ...]) -> object | None:
+        return self._kept.get(key)
+
+    def put(self, key: tuple[object, ...], value: object) -> None:
+        if len(self._kept) >= self.size:
+            self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = value
+
+    def clear(self) -> None:
+        self._kept.clear()
+
+
+_ACTIVE = [Memo()]
+
+
+@contextmanager
+def memo_scope(memo: Memo) -> Iterator[None]:
+    """Memoise in ``memo`` within the block: each agent its own, so that the agents flown
+    in one process do not evict each other's snapshot."""
+    before = _ACTIVE[0]
+    _ACTIVE[0] = memo
+    try:
+        yield
+    finally:
+        _ACTIVE[0] = before
 
 
 def grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
@@ -60,15 +92,13 @@ def grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
 
 
 def memo_get(key: tuple[object, ...]) -> object | None:
-    """A result `memo_put` kept under ``key``, or ``None``."""
-    return _MEMO.get(key)
+    """A result `memo_put` kept under ``key`` in the memo in use, or ``None``."""
+    return _ACTIVE[0].get(key)
 
 
 def memo_put(key: tuple[object, ...], value: object) -> None:
-    """Keep the last ``_MEMO_SIZE`` results (planners reuse one map snapshot for a tick)."""
-    if len(_MEMO) >= _MEMO_SIZE:
-        _MEMO.pop(next(iter(_MEMO)))
-    _MEMO[key] = value
+    """Keep ``value`` in the memo in use (`memo_scope`)."""
+    _ACTIVE[0].put(key, value)
 
 
 # --------------------------------------------------------------------------- traversable
@@ -81,15 +111,13 @@ def traversable_mask(grid: U8Grid, cell_m: float, p: ExplorationParams) -> BoolG
     The result is memoised on the map's bytes and is read-only.
     """
     ft, ot, inflate = p.free_threshold, p.occupied_threshold, p.inflate_m
-    key = (hash(grid.tobytes()), grid.shape, cell_m, ft, ot, inflate)
-    hit = _TRAV_CACHE.get(key)
-    if hit is not None:
+    key = ("trav", hash(grid.tobytes()), grid.shape, cell_m, ft, ot, inflate)
+    hit = memo_get(key)
+    if isinstance(hit, np.ndarray):
         return hit
     trav = _traversable(grid, cell_m, ft, ot, inflate)
     trav.setflags(write=False)
-    if len(_TRAV_CACHE) >= 8:
-        _TRAV_CACHE.pop(next(iter(_TRAV_CACHE)))
-    _TRAV_CACHE[key] = trav
+    memo_put(key, trav)
     return trav
 
 
@@ -116,14 +144,15 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
 
     The same cells as ``distance_transform_edt(~mask) * cell_m <= radius_m`` (an offset
     (dr, dc) counts when ``sqrt(dr² + dc²) · cell_m <= radius_m``, the transform's own
-    arithmetic), by dilation with that disk (the kernel ``ns_within``: each cell's distance
-    to the nearest mask cell along its row, then one comparison per row of the disk).
+    arithmetic), by dilation with that disk (the kernel ``ns_within``: one shifted OR per
+    row run of the disk).
     """
     reach = max(int(radius_m / cell_m) + 1, 0)
     m = np.ascontiguousarray(mask, dtype=bool)
     rows, cols = m.shape
     out: BoolGrid = np.empty((rows, cols), dtype=bool)
-    _sight.within(m, rows, cols, _disk_half(radius_m, cell_m, reach), reach, _run(rows * cols), out)
+    half = _disk_half(radius_m, cell_m, reach)
+    _sight.within(m, rows, cols, half, reach, _wide(rows * cols), out)
     return out
 
 
@@ -152,14 +181,14 @@ def _disk_half(radius_m: float, cell_m: float, reach: int) -> NDArray[np.int32]:
 
 
 _DISK_HALF: dict[tuple[float, float, int], NDArray[np.int32]] = {}
-_RUN = [np.empty(0, dtype=np.int32)]
+_WIDE = [np.empty(0, dtype=np.uint8)]
 
 
-def _run(n: int) -> NDArray[np.int32]:
-    """`within`'s work buffer of ``n`` int32, reused (grown to the largest asked for)."""
-    if _RUN[0].size < n:
-        _RUN[0] = np.empty(n, dtype=np.int32)
-    return _RUN[0][:n]
+def _wide(n: int) -> NDArray[np.uint8]:
+    """`within`'s work buffer of ``n`` bytes, reused (grown to the largest asked for)."""
+    if _WIDE[0].size < n:
+        _WIDE[0] = np.empty(n, dtype=np.uint8)
+    return _WIDE[0][:n]
 
 
 def pad(mask: BoolGrid, n: int) -> BoolGrid:

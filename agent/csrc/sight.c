@@ -242,37 +242,49 @@ int32_t ns_visible_from(const uint8_t *mask, const ns_frame *f, double x0, doubl
 
 /* ---------------------------------------------------------------------- dilation */
 
-void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
-               int32_t reach, int32_t *run, uint8_t *out)
+/* dst[i] |= src[i] for i < n (the buffers do not overlap), eight bytes at a time. */
+static void or_into(uint8_t *restrict dst, const uint8_t *restrict src, size_t n)
 {
-    const int32_t none = INT32_MAX / 2;
-    /* 1. each cell's distance along its row to the nearest mask cell */
-    for (int32_t r = 0; r < rows; r++) {
-        const uint8_t *mr = mask + (size_t)r * (size_t)cols;
-        int32_t *rr = run + (size_t)r * (size_t)cols;
-        int32_t d = none;
-        for (int32_t c = 0; c < cols; c++) {
-            d = mr[c] ? 0 : (d < none ? d + 1 : none);
-            rr[c] = d;
-        }
-        d = none;
-        for (int32_t c = cols - 1; c >= 0; c--) {
-            d = mr[c] ? 0 : (d < none ? d + 1 : none);
-            if (d < rr[c])
-                rr[c] = d;
-        }
+    size_t i = 0;
+    for (; i + 8 <= n; i += 8) {
+        uint64_t a, b;
+        memcpy(&a, dst + i, 8);
+        memcpy(&b, src + i, 8);
+        a |= b;
+        memcpy(dst + i, &a, 8);
     }
-    /* 2. a cell is within when a row of the disk holds a mask cell close enough */
-    memset(out, 0, (size_t)rows * (size_t)cols);
-    for (int32_t r = 0; r < rows; r++) {
-        uint8_t *o = out + (size_t)r * (size_t)cols;
+    for (; i < n; i++)
+        dst[i] |= src[i];
+}
+
+void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
+               int32_t reach, uint8_t *wide, uint8_t *out)
+{
+    const size_t n = (size_t)rows * (size_t)cols;
+    int32_t widest = -1;
+    for (int32_t i = 0; i <= 2 * reach; i++)
+        widest = half[i] > widest ? half[i] : widest;
+    memset(out, 0, n);
+    memcpy(wide, mask, n);
+    /* the horizontal dilations by 0 ... widest, one shift at a time, each ORed into the
+     * rows of the disk that are that wide */
+    for (int32_t w = 0; w <= widest; w++) {
+        if (w > 0 && w < cols) {
+            for (int32_t r = 0; r < rows; r++) {
+                uint8_t *row = wide + (size_t)r * (size_t)cols;
+                const uint8_t *m = mask + (size_t)r * (size_t)cols;
+                or_into(row + w, m, (size_t)(cols - w));
+                or_into(row, m + w, (size_t)(cols - w));
+            }
+        }
         for (int32_t dr = -reach; dr <= reach; dr++) {
-            const int32_t w = half[dr + reach], src = r + dr;
-            if (w < 0 || src < 0 || src >= rows)
+            if (half[dr + reach] != w)
                 continue;
-            const int32_t *rr = run + (size_t)src * (size_t)cols;
-            for (int32_t c = 0; c < cols; c++)
-                o[c] |= (uint8_t)(rr[c] <= w);
+            /* out row r takes wide row r + dr, where that row exists */
+            const int32_t lo = dr < 0 ? -dr : 0, hi = dr > 0 ? rows - dr : rows;
+            if (lo < hi)
+                or_into(out + (size_t)lo * (size_t)cols, wide + (size_t)(lo + dr) * (size_t)cols,
+                        (size_t)(hi - lo) * (size_t)cols);
         }
     }
 }

@@ -102,13 +102,13 @@ int32_t ns_visible_from(const uint8_t *mask, const ns_frame *f, double x0, doubl
                         const double *points, int32_t n, uint8_t *clear);
 
 /*
- * The dilation of a rows x cols mask by a disk: out[r][c] = 1 when some mask cell
- * (r + dr, c + dc) has |dc| <= half[dr + reach] (half < 0: no cell of that row offset;
- * dr = -reach ... reach). `run` is rows * cols int32 of work (each cell's distance to the
- * nearest mask cell in its row); `out` rows * cols bytes.
+ * The dilation of a rows x cols mask (bytes 0 or 1) by a disk: out[r][c] = 1 when some mask
+ * cell (r + dr, c + dc) has |dc| <= half[dr + reach] (half < 0: no cell of that row offset;
+ * dr = -reach ... reach), else 0. `wide` is rows * cols bytes of work (the mask dilated along
+ * its rows); `out` rows * cols bytes.
  */
 void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
-               int32_t reach, int32_t *run, uint8_t *out);
+               int32_t reach, uint8_t *wide, uint8_t *out);
 
 /*
  * The nearest cell of value <= `occupied_threshold` to (x, y) [m] (straight distance to its

@@ -191,14 +191,14 @@ static PyObject *visible_from(PyObject *self, PyObject *args)
 static PyObject *within(PyObject *self, PyObject *args)
 {
     (void)self;
-    Py_buffer b[4]; /* mask, half, run, out */
+    Py_buffer b[4]; /* mask, half, wide, out */
     int rows, cols, reach;
     if (!PyArg_ParseTuple(args, "y*iiy*iw*w*", &b[0], &rows, &cols, &b[1], &reach, &b[2], &b[3]))
         return NULL;
     const Py_ssize_t n = (Py_ssize_t)rows * cols;
     int ok = rows >= 0 && cols >= 0 && reach >= 0 && check_size(&b[0], n, "mask") &&
              check_size(&b[1], (Py_ssize_t)(2 * reach + 1) * 4, "half") &&
-             check_size(&b[2], n * 4, "run") && check_size(&b[3], n, "out");
+             check_size(&b[2], n, "wide") && check_size(&b[3], n, "out");
     if (ok)
         ns_within(b[0].buf, rows, cols, b[1].buf, reach, b[2].buf, b[3].buf);
     else if (!PyErr_Occurred())
