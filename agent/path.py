@@ -178,14 +178,10 @@ def steer_point(
     r_c = p.r_c
     tx, ty = float(target_xy[0]), float(target_xy[1])
     ux, uy = float(uav_xy[0]), float(uav_xy[1])
-    trav = traversable_mask(grid, cell_m, p)
-    near = near_grey(grid, trav, cell_m, p)
-    if near.any():
-        trav = trav & ~near
+    trav, clear = _sight_masks(grid, cell_m, p)
     d = math.hypot(tx - ux, ty - uy)
     stop = max(d - r_c, 0.0)
     sx, sy = (ux + (tx - ux) * stop / d, uy + (ty - uy) * stop / d) if d > 0 else (ux, uy)
-    clear = grid > p.occupied_threshold
     if line_of_sight(trav, cell_m, (ux, uy), (sx, sy)) and line_of_sight(
         clear, cell_m, (ux, uy), (tx, ty)
     ):
@@ -204,3 +200,24 @@ def steer_point(
     if b < 1e-9:
         return float(wp[0]), float(wp[1])
     return float(wp[0]) + r_c * bx / b, float(wp[1]) + r_c * by / b
+
+
+def _sight_masks(grid: U8Grid, cell_m: float, p: ExplorationParams) -> tuple[BoolGrid, BoolGrid]:
+    """`steer_point`'s two masks: the traversable cells away from thin grey ones (the body's
+    sight lines) and the cells not believed occupied; memoised on the map (read-only)."""
+    key = (
+        "sight", grid_key(grid), cell_m, p.free_threshold, p.occupied_threshold, p.inflate_m,
+        p.grey_clear_m,
+    )  # fmt: skip
+    hit = memo_get(key)
+    if isinstance(hit, tuple):
+        return hit
+    trav = traversable_mask(grid, cell_m, p)
+    near = near_grey(grid, trav, cell_m, p)
+    if near.any():
+        trav = trav & ~near
+    clear = grid > p.occupied_threshold
+    trav.setflags(write=False)
+    clear.setflags(write=False)
+    memo_put(key, (trav, clear))
+    return trav, clear
