@@ -70,6 +70,27 @@ def within(
     wide: NDArray[Any],
     out: NDArray[Any],
 ) -> None: ...
+def wall_ends(
+    occ: NDArray[Any],
+    rows: int,
+    cols: int,
+    radius: int,
+    end_rows: NDArray[Any],
+    end_cols: NDArray[Any],
+    ahead: NDArray[Any],
+) -> int: ...
+def extend_wall_ends(
+    grid: NDArray[Any],
+    rows: int,
+    cols: int,
+    end_rows: NDArray[Any],
+    end_cols: NDArray[Any],
+    ahead: NDArray[Any],
+    n: int,
+    free_threshold: int,
+    max_cells: int,
+    out: NDArray[Any],
+) -> None: ...
 def nearest_occupied(
     grid: NDArray[Any],
     size: int,

@@ -214,41 +214,20 @@ def box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
 def wall_ends_and_directions(
     occ: BoolGrid, radius: int = 3
 ) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
-    """The occupied cells at the end of a mapped wall, as ``(rows, cols)``, and per end the
-    unit ``(drow, dcol)`` pointing away from the wall's body.
+    """The occupied cells at the end of a mapped wall, as ``(rows, cols)`` in row-major
+    order, and per end the unit ``(drow, dcol)`` pointing away from the wall's body.
 
-    An end is an occupied cell whose occupied neighbours within ``radius`` cells lie mostly
-    to one side: their centroid is more than a cell away; the direction runs from that
-    centroid through the end.
+    An end is an occupied cell with at least 3 occupied cells within ``radius`` cells
+    (itself included) whose centroid is more than a cell away; the direction runs from that
+    centroid through the end (the kernel ``ns_wall_ends``).
     """
-    # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
-    dr, dc = _disk_offsets(radius)
-    rows, cols = np.nonzero(occ)
-    padded = pad(occ, radius)
-    win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
-    cnt = win.sum(axis=1)
-    vec = np.stack([win @ dr, win @ dc], axis=1) / cnt[:, None]  # the centroid; cnt >= 1
-    off = np.hypot(vec[:, 0], vec[:, 1])
-    end = (cnt >= 3) & (off > 1.0)
-    ahead: FloatArray = -vec[end] / off[end, None]
-    return (rows[end], cols[end]), ahead
-
-
-def _disk_offsets(radius: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """The ``(drow, dcol)`` offsets of the cells within ``radius`` cells (row-major order)."""
-    hit = _DISKS.get(radius)
-    if hit is None:
-        r = np.arange(-radius, radius + 1)
-        dr, dc = np.meshgrid(r, r, indexing="ij")
-        disk = dr * dr + dc * dc <= radius * radius
-        hit = (dr[disk], dc[disk])
-        for a in hit:
-            a.setflags(write=False)  # shared by every call
-        _DISKS[radius] = hit
-    return hit
-
-
-_DISKS: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+    m = np.ascontiguousarray(occ, dtype=bool)
+    rows, cols = m.shape
+    cap = int(np.count_nonzero(m))
+    end_r, end_c = np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32)
+    ahead = np.empty((cap, 2))
+    n = _sight.wall_ends(m, rows, cols, radius, end_r, end_c, ahead)
+    return (end_r[:n].astype(np.intp), end_c[:n].astype(np.intp)), ahead[:n].copy()
 
 
 def extend_wall_ends(
@@ -262,20 +241,18 @@ def extend_wall_ends(
     not believe them free (below ``free_threshold``): a wall seen edge-on (a door jamb) maps
     short, its last decimetres grey, and the path through the door otherwise grazes its
     true end. A continuation stops at the first free cell (the door itself) or the map's
-    edge. ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
+    edge; cell k ahead is the one nearest ``end + k · ahead`` (the kernel
+    ``ns_extend_wall_ends``). ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
     """
-    out: BoolGrid = np.zeros(grid.shape, dtype=bool)
-    rows, cols = ends
-    going = np.ones(len(rows), dtype=bool)
-    for k in range(1, max_cells + 1):
-        r = np.rint(rows + k * ahead[:, 0]).astype(np.intp)
-        c = np.rint(cols + k * ahead[:, 1]).astype(np.intp)
-        inside = (r >= 0) & (r < grid.shape[0]) & (c >= 0) & (c < grid.shape[1])
-        going &= inside
-        going[going] &= grid[r[going], c[going]] < free_threshold
-        if not going.any():
-            break
-        out[r[going], c[going]] = True
+    g = np.ascontiguousarray(grid, dtype=np.uint8)
+    rows, cols = g.shape
+    out: BoolGrid = np.zeros((rows, cols), dtype=bool)
+    end_r = np.ascontiguousarray(ends[0], dtype=np.int32)
+    end_c = np.ascontiguousarray(ends[1], dtype=np.int32)
+    a = np.ascontiguousarray(ahead, dtype=np.float64).reshape(-1, 2)
+    _sight.extend_wall_ends(
+        g, rows, cols, end_r, end_c, a, len(end_r), free_threshold, max_cells, out
+    )
     return out
 
 

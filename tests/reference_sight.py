@@ -9,6 +9,8 @@ check each kernel against it, bit for bit.
 - `visible_from`: lines of sight through a mask, all segments sampled at once.
 - `within`: the dilation by a disk, one shifted OR per row run of the disk.
 - `nearest_occupied`: the nearest believed-occupied cell of a window, one expression.
+- `wall_ends`, `extend_wall_ends`: the ends of mapped walls (each occupied cell's disk of
+  neighbours gathered at once) and their continuation, all ends a step at a time.
 """
 
 from __future__ import annotations
@@ -206,3 +208,71 @@ def nearest_occupied(
     if d[i] > radius_m or d[i] < 1e-9:
         return None
     return np.array([dx[i], dy[i]]) / d[i], float(d[i])
+
+
+def wall_ends(
+    occ: BoolGrid, radius: int = 3
+) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
+    """The occupied cells at the end of a mapped wall, as ``(rows, cols)``, and per end the
+    unit ``(drow, dcol)`` pointing away from the wall's body.
+
+    An end is an occupied cell whose occupied neighbours within ``radius`` cells lie mostly
+    to one side: their centroid is more than a cell away; the direction runs from that
+    centroid through the end.
+    """
+    # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
+    dr, dc = _disk_offsets(radius)
+    rows, cols = np.nonzero(occ)
+    padded = pad(occ, radius)
+    win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
+    cnt = win.sum(axis=1)
+    vec = np.stack([win @ dr, win @ dc], axis=1) / cnt[:, None]  # the centroid; cnt >= 1
+    off = np.hypot(vec[:, 0], vec[:, 1])
+    end = (cnt >= 3) & (off > 1.0)
+    ahead: FloatArray = -vec[end] / off[end, None]
+    return (rows[end], cols[end]), ahead
+
+
+def _disk_offsets(radius: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """The ``(drow, dcol)`` offsets of the cells within ``radius`` cells (row-major order)."""
+    hit = _DISKS.get(radius)
+    if hit is None:
+        r = np.arange(-radius, radius + 1)
+        dr, dc = np.meshgrid(r, r, indexing="ij")
+        disk = dr * dr + dc * dc <= radius * radius
+        hit = (dr[disk], dc[disk])
+        for a in hit:
+            a.setflags(write=False)  # shared by every call
+        _DISKS[radius] = hit
+    return hit
+
+
+_DISKS: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+
+
+def extend_wall_ends(
+    grid: U8Grid,
+    ends: tuple[NDArray[np.intp], NDArray[np.intp]],
+    ahead: FloatArray,
+    free_threshold: int,
+    max_cells: int,
+) -> BoolGrid:
+    """Cells continuing each wall end straight ahead, up to ``max_cells``, while the map does
+    not believe them free (below ``free_threshold``): a wall seen edge-on (a door jamb) maps
+    short, its last decimetres grey, and the path through the door otherwise grazes its
+    true end. A continuation stops at the first free cell (the door itself) or the map's
+    edge. ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
+    """
+    out: BoolGrid = np.zeros(grid.shape, dtype=bool)
+    rows, cols = ends
+    going = np.ones(len(rows), dtype=bool)
+    for k in range(1, max_cells + 1):
+        r = np.rint(rows + k * ahead[:, 0]).astype(np.intp)
+        c = np.rint(cols + k * ahead[:, 1]).astype(np.intp)
+        inside = (r >= 0) & (r < grid.shape[0]) & (c >= 0) & (c < grid.shape[1])
+        going &= inside
+        going[going] &= grid[r[going], c[going]] < free_threshold
+        if not going.any():
+            break
+        out[r[going], c[going]] = True
+    return out

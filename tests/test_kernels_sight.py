@@ -205,6 +205,28 @@ def test_that_within_is_the_references_on_random_masks() -> None:
         ), (shape, cell, radius)
 
 
+# --------------------------------------------------------------------------- wall ends
+
+
+def test_that_wall_ends_and_their_continuations_are_the_references() -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(300):
+        size = int(rng.integers(1, 60))
+        g = _random_grid(rng, size, int(rng.integers(0, 15)))
+        if rng.random() < 0.5:  # rectangular grids too
+            g = g[:, : int(rng.integers(1, size + 1))].copy()
+        occ = g <= P.occupied_threshold
+        radius = int(rng.choice([1, 2, 3, 4]))
+        (rows, cols), ahead = traversable.wall_ends_and_directions(occ, radius)
+        (r_want, c_want), a_want = ref.wall_ends(occ, radius)
+        assert np.array_equal(rows, r_want) and np.array_equal(cols, c_want)
+        assert np.array_equal(ahead, a_want)
+        cells = int(rng.integers(0, 6))
+        got = traversable.extend_wall_ends(g, (rows, cols), ahead, P.free_threshold, cells)
+        want = ref.extend_wall_ends(g, (rows, cols), ahead, P.free_threshold, cells)
+        assert np.array_equal(got, want)
+
+
 # --------------------------------------------------------------------------- nearest wall
 
 
@@ -303,7 +325,8 @@ def mission_calls() -> Iterator[dict[str, list[tuple[Any, ...]]]]:
     """The calls of a short in-process mission to each kernel's Python function (the first
     200 of each), copied before the call."""
     calls: dict[str, list[tuple[Any, ...]]] = {
-        k: [] for k in ("stamp_poses", "visible_from", "within", "map_obstacle")
+        k: []
+        for k in ("stamp_poses", "visible_from", "within", "map_obstacle", "wall_ends", "extend")
     }
 
     def record(name: str, fn: Any) -> Any:
@@ -323,6 +346,11 @@ def mission_calls() -> Iterator[dict[str, list[tuple[Any, ...]]]]:
         mp.setattr(agent.traversable, "within", wrapped_within)
         mp.setattr(agent.target, "within", wrapped_within)
         mp.setattr(agent.avoidance, "map_obstacle", record("map_obstacle", map_obstacle))
+        ends = record("wall_ends", traversable.wall_ends_and_directions)
+        mp.setattr(agent.traversable, "wall_ends_and_directions", ends)
+        mp.setattr(
+            agent.traversable, "extend_wall_ends", record("extend", traversable.extend_wall_ends)
+        )
         fly_local(load_world("two_rooms"), 3, 0, 40.0)
     yield calls
 
@@ -370,6 +398,19 @@ def test_that_a_missions_nearest_walls_are_the_references(
             found += 1
             assert np.array_equal(got[0], want[0]) and got[1] == want[1]
     assert found > 0
+
+
+def test_that_a_missions_wall_ends_are_the_references(
+    mission_calls: dict[str, list[tuple[Any, ...]]],
+) -> None:
+    assert len(mission_calls["wall_ends"]) >= 50 and len(mission_calls["extend"]) >= 20
+    for args in mission_calls["wall_ends"]:
+        (rows, cols), ahead = traversable.wall_ends_and_directions(*args)
+        (r_want, c_want), a_want = ref.wall_ends(*args)
+        assert np.array_equal(rows, r_want) and np.array_equal(cols, c_want)
+        assert np.array_equal(ahead, a_want)
+    for args in mission_calls["extend"]:
+        assert np.array_equal(traversable.extend_wall_ends(*args), ref.extend_wall_ends(*args))
 
 
 # --------------------------------------------------------------------------- the binding

@@ -289,6 +289,69 @@ void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *h
     }
 }
 
+/* ---------------------------------------------------------------------- wall ends */
+
+int32_t ns_wall_ends(const uint8_t *occ, int32_t rows, int32_t cols, int32_t radius,
+                     ns_ends *out)
+{
+    out->n = 0;
+    for (int32_t r = 0; r < rows; r++) {
+        for (int32_t c = 0; c < cols; c++) {
+            if (!occ[(size_t)r * (size_t)cols + (size_t)c])
+                continue;
+            /* 1. the count and the summed offsets of the mask cells of its disk (integers:
+             * exact in any order) */
+            int64_t cnt = 0, sr = 0, sc = 0;
+            for (int32_t dr = -radius; dr <= radius; dr++) {
+                const int32_t rr = r + dr;
+                if (rr < 0 || rr >= rows)
+                    continue;
+                const uint8_t *row = occ + (size_t)rr * (size_t)cols;
+                for (int32_t dc = -radius; dc <= radius; dc++) {
+                    const int32_t cc = c + dc;
+                    if (dr * dr + dc * dc > radius * radius || cc < 0 || cc >= cols || !row[cc])
+                        continue;
+                    cnt++;
+                    sr += dr;
+                    sc += dc;
+                }
+            }
+            /* 2. an end when its centroid lies more than a cell away */
+            const double vr = (double)sr / (double)cnt, vc = (double)sc / (double)cnt;
+            const double off = hypot(vr, vc);
+            if (!(cnt >= 3 && off > 1.0))
+                continue;
+            if (out->n >= out->cap)
+                return -1;
+            out->rows[out->n] = r;
+            out->cols[out->n] = c;
+            out->ahead[2 * out->n] = -vr / off;
+            out->ahead[2 * out->n + 1] = -vc / off;
+            out->n++;
+        }
+    }
+    return 0;
+}
+
+void ns_extend_wall_ends(const uint8_t *grid, int32_t rows, int32_t cols, const ns_ends *ends,
+                         int32_t free_threshold, int32_t max_cells, uint8_t *out)
+{
+    for (int32_t i = 0; i < ends->n; i++) {
+        const double r0 = ends->rows[i], c0 = ends->cols[i];
+        const double ar = ends->ahead[2 * i], ac = ends->ahead[2 * i + 1];
+        for (int32_t k = 1; k <= max_cells; k++) {
+            const int64_t r = to_index(rint(r0 + (double)k * ar));
+            const int64_t c = to_index(rint(c0 + (double)k * ac));
+            if (r < 0 || r >= rows || c < 0 || c >= cols)
+                break;
+            const size_t at = (size_t)r * (size_t)cols + (size_t)c;
+            if (grid[at] >= free_threshold)
+                break;
+            out[at] = 1;
+        }
+    }
+}
+
 /* ---------------------------------------------------------------------- nearest wall */
 
 int32_t ns_nearest_occupied(const uint8_t *grid, const ns_frame *f, double x, double y,

@@ -110,6 +110,35 @@ int32_t ns_visible_from(const uint8_t *mask, const ns_frame *f, double x0, doubl
 void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
                int32_t reach, uint8_t *wide, uint8_t *out);
 
+/* Wall ends: cells (row, col) and per end the unit (drow, dcol) `ahead` (2 doubles each)
+ * pointing away from the wall's body; `cap` entries each, `n` of them set. */
+typedef struct {
+    int32_t *rows;
+    int32_t *cols;
+    double *ahead;
+    int32_t cap;
+    int32_t n;
+} ns_ends;
+
+/*
+ * The ends of the walls of a rows x cols mask of occupied cells (nonzero): in row-major
+ * order, each mask cell whose mask cells within `radius` cells (offsets dr^2 + dc^2 <=
+ * radius^2, off the grid none) number at least 3 and have their centroid more than a cell
+ * away; `ahead` runs from that centroid through the end. Sets `out->n` and returns 0, or
+ * returns -1 when `out->cap` is too small.
+ */
+int32_t ns_wall_ends(const uint8_t *occ, int32_t rows, int32_t cols, int32_t radius,
+                     ns_ends *out);
+
+/*
+ * Marks in `out` (rows x cols bytes, not cleared) the cells continuing each of `ends`
+ * straight ahead: cell k = 1 ... max_cells at (rint(row + k * ahead_r), rint(col + k *
+ * ahead_c)), stopping at the grid's edge or at the first cell of `grid` (rows x cols) not
+ * below `free_threshold`.
+ */
+void ns_extend_wall_ends(const uint8_t *grid, int32_t rows, int32_t cols, const ns_ends *ends,
+                         int32_t free_threshold, int32_t max_cells, uint8_t *out);
+
 /*
  * The nearest cell of value <= `occupied_threshold` to (x, y) [m] (straight distance to its
  * centre, the first in row-major order of equally near ones) among the cells

@@ -209,6 +209,55 @@ static PyObject *within(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static PyObject *wall_ends(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[4]; /* occ, rows, cols, ahead */
+    int rows, cols, radius;
+    if (!PyArg_ParseTuple(args, "y*iiiw*w*w*", &b[0], &rows, &cols, &radius, &b[1], &b[2],
+                          &b[3]))
+        return NULL;
+    const Py_ssize_t cap = b[1].len / 4;
+    ns_ends ends = {b[1].buf, b[2].buf, b[3].buf, (int32_t)cap, 0};
+    int ok = rows >= 0 && cols >= 0 && radius >= 0 && radius < 1024 && cap <= INT32_MAX &&
+             check_size(&b[0], (Py_ssize_t)rows * cols, "occ") &&
+             check_size(&b[1], cap * 4, "rows") && check_size(&b[2], cap * 4, "cols") &&
+             check_size(&b[3], cap * 16, "ahead");
+    if (ok && ns_wall_ends(b[0].buf, rows, cols, radius, &ends) < 0) {
+        PyErr_SetString(PyExc_ValueError, "wall_ends: the end buffers are too small");
+        ok = 0;
+    } else if (!ok && !PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "wall_ends: bad shape or radius");
+    }
+    release(b, 4);
+    return ok ? PyLong_FromLong(ends.n) : NULL;
+}
+
+static PyObject *extend_wall_ends(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[5]; /* grid, rows, cols, ahead, out */
+    int rows, cols, n, free_threshold, max_cells;
+    if (!PyArg_ParseTuple(args, "y*iiy*y*y*iiiw*", &b[0], &rows, &cols, &b[1], &b[2], &b[3], &n,
+                          &free_threshold, &max_cells, &b[4]))
+        return NULL;
+    const Py_ssize_t cells = (Py_ssize_t)rows * cols;
+    int ok = rows >= 0 && cols >= 0 && n >= 0 && check_size(&b[0], cells, "grid") &&
+             check_size(&b[1], (Py_ssize_t)n * 4, "rows") &&
+             check_size(&b[2], (Py_ssize_t)n * 4, "cols") &&
+             check_size(&b[3], (Py_ssize_t)n * 16, "ahead") && check_size(&b[4], cells, "out");
+    if (ok) {
+        const ns_ends ends = {b[1].buf, b[2].buf, b[3].buf, n, n};
+        ns_extend_wall_ends(b[0].buf, rows, cols, &ends, free_threshold, max_cells, b[4].buf);
+    } else if (!PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "extend_wall_ends: bad shape or count");
+    }
+    release(b, 5);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *nearest_occupied(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -244,6 +293,8 @@ static PyMethodDef methods[] = {
     {"stamp", stamp, METH_VARARGS, "ns_stamp"},
     {"visible_from", visible_from, METH_VARARGS, "ns_visible_from"},
     {"within", within, METH_VARARGS, "ns_within"},
+    {"wall_ends", wall_ends, METH_VARARGS, "ns_wall_ends"},
+    {"extend_wall_ends", extend_wall_ends, METH_VARARGS, "ns_extend_wall_ends"},
     {"nearest_occupied", nearest_occupied, METH_VARARGS, "ns_nearest_occupied"},
     {NULL, NULL, 0, NULL},
 };
