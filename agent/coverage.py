@@ -175,6 +175,8 @@ def stamp_poses(
     every `footprint_mask` at once, each pose's occlusion rays sampled as `visible_cells`
     samples them (the kernel ``ns_stamp``); ``occlusion_grid`` lies on ``m``'s grid.
     """
+    if m.dtype != np.uint8 or not m.flags.c_contiguous:
+        raise ValueError("the coverage map must be a C-contiguous uint8 grid")
     poses = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     value = min(max(int(k), K_MIN), K_MAX)
     size = m.shape[0]

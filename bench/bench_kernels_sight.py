@@ -2,11 +2,11 @@
 (``tests/reference_sight.py``) on the calls a mission makes.
 
 The calls are captured from short in-process missions: the paper's (two_rooms, 3 UAVs) and a
-64-UAV warehouse one, whose stamps carry 63 others' footprints. Each figure is the mean time
-of one call [µs] over all captured calls, the best of a few repeats; ``*_speedup`` is
-reference over kernel. ``mission_agent_cpu_*`` is the agents' CPU time [s] over the paper
-mission's first minute with the kernels and with the reference in their place (the same
-flight: the results are the same bit for bit).
+64-UAV warehouse one, whose stamps of the others carry 64 footprints (``64_stamp_poses``).
+Each figure is the mean time of one call [µs] over all captured calls, the best of a few
+repeats; ``*_speedup`` is reference over kernel. ``mission_agent_cpu_*`` is the agents' CPU
+time [s] over the paper mission's first minute with the kernels and with the reference in
+their place (the same flight: the results are the same bit for bit).
 """
 
 from __future__ import annotations
@@ -35,6 +35,8 @@ TARGETS: dict[str, tuple[list[Any], Callable[..., Any]]] = {
     "visible_from": ([agent.path], ref.visible_from),
     "within": ([agent.traversable, agent.target], ref.within),
     "map_obstacle": ([agent.avoidance], ref.nearest_occupied),
+    "wall_ends_and_directions": ([agent.traversable], ref.wall_ends),
+    "extend_wall_ends": ([agent.traversable], ref.extend_wall_ends),
 }
 KEEP = 300  # calls kept of each
 
@@ -111,7 +113,8 @@ def run() -> dict[str, float]:
     out: dict[str, float] = {}
     paper = _capture(lambda: fly_local(load_world("two_rooms"), 3, 0, 40.0))
     many = _capture(_fly_64)
-    for label, calls in (("", paper), ("64_", {"stamp_poses": many["stamp_poses"]})):
+    others = [c for c in many["stamp_poses"] if len(c[1]) > 1]  # own and 63 others' footprints
+    for label, calls in (("", paper), ("64_", {"stamp_poses": others})):
         for name, found in calls.items():
             kernel = getattr(TARGETS[name][0][0], name)
             k_us, r_us = _us_per_call(kernel, found), _us_per_call(TARGETS[name][1], found)

@@ -157,14 +157,14 @@ int32_t ns_visible_each(const ns_occlusion *occ, const ns_frame *f, const ns_pos
             c1 = fmax(c1, cells->cols[end]);
         }
         const double ox = origins[2 * o], oy = origins[2 * o + 1];
-        if (!isfinite(far[o]) || !isfinite(ox) || !isfinite(oy))
+        const double samples = fmax(ceil(far[o] / (0.25 * f->cell_m)), 1.0);
+        if (!isfinite(ox) || !isfinite(oy) || !(samples < 1e9))  /* also nan */
             return -1;
         const double orow = axis_index(f, oy), ocol = axis_index(f, ox);
-        int blockable = any_occupied(grid, f, fmin(r0, orow) - 1.0, fmax(r1, orow) + 1.0,
-                                     fmin(c0, ocol) - 1.0, fmax(c1, ocol) + 1.0,
-                                     occupied_threshold);
+        const int blockable =
+            any_occupied(grid, f, fmin(r0, orow) - 1.0, fmax(r1, orow) + 1.0,
+                         fmin(c0, ocol) - 1.0, fmax(c1, ocol) + 1.0, occupied_threshold);
         /* 3. the rays: the origin's own cell never blocks (nor, off the map, any cell) */
-        const double samples = fmax(ceil(far[o] / (0.25 * f->cell_m)), 1.0);
         const int o_in = orow >= 0.0 && orow < f->size && ocol >= 0.0 && ocol < f->size;
         const int64_t o_r = o_in ? (int64_t)orow : -1, o_c = o_in ? (int64_t)ocol : -1;
         for (; i < end; i++)

@@ -76,7 +76,7 @@ int32_t ns_footprint_cells(const ns_frame *f, const ns_camera *cam, const ns_pos
  * that blocks, other than the target cell and the origin's cell. An origin whose cells'
  * bounding box (with the origin, one cell of margin) holds no blocking cell sees all of
  * them without a ray. Writes `cells->keep` (1: visible); `far` is poses->k doubles of work.
- * Returns 0, or -1 when an origin with cells is not finite.
+ * Returns 0, or -1 when an origin with cells is not finite or too far to sample.
  */
 int32_t ns_visible_each(const ns_occlusion *occ, const ns_frame *f, const ns_poses *poses,
                         const ns_cells *cells, int32_t n, double *far);
