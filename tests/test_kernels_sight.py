@@ -439,5 +439,9 @@ def test_that_a_buffer_of_the_wrong_size_is_refused_not_overrun() -> None:
             np.zeros((10, 10), np.uint8), 10, 0.1, 127, np.zeros((1, 2)), 1, bad, bad,
             np.zeros(1, np.int32), np.empty(1, bool), 1, np.empty(1),
         )  # fmt: skip
+    with pytest.raises(ValueError, match="not finite or too far"):
+        one = np.zeros((10, 10), dtype=bool)
+        one[5, 5] = True
+        coverage.visible_cells(np.zeros((10, 10), np.uint8), 0.1, (1e12, 0.0), one, 127)
     with pytest.raises(ValueError, match="window"):
         _sight.nearest_occupied(np.zeros((10, 10), np.uint8), 10, 0.1, 0.0, 0.0, (0, 11, 0, 5), 127)

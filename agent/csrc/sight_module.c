@@ -105,7 +105,8 @@ static PyObject *visible_each(PyObject *self, PyObject *args)
         const ns_occlusion occ = {b[0].buf, threshold};
         const ns_poses poses = {NULL, b[1].buf, k};
         if (ns_visible_each(&occ, &f, &poses, &cells, n, b[6].buf) < 0) {
-            PyErr_SetString(PyExc_ValueError, "visible_each: an origin is not finite");
+            PyErr_SetString(PyExc_ValueError,
+                            "visible_each: an origin is not finite or too far to sample");
             ok = 0;
         }
     } else if (!PyErr_Occurred()) {
@@ -151,7 +152,8 @@ static PyObject *stamp(PyObject *self, PyObject *args)
                            &work, b[7].buf);
         if (stamped < 0)
             PyErr_SetString(PyExc_ValueError,
-                            "stamp: the cell buffers are too small or an origin is not finite");
+                            "stamp: the cell buffers are too small, or an origin is not "
+                            "finite or too far to sample");
     } else if (!PyErr_Occurred()) {
         PyErr_SetString(PyExc_ValueError, "stamp: bad count or value");
     }
