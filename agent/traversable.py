@@ -14,17 +14,19 @@ cells near a *thin* line of grey cells form a soft clearance (`near_grey`) that 
 sight lines avoid where they can.
 
 The planners evaluate these masks on one map snapshot several times a tick: the results are
-memoised on the map's bytes (`memo_get`, `memo_put`).
+memoised on the map's bytes (`memo_get`, `memo_put`), in each agent's own `Memo`.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._sight as _sight
 from agent.params import ExplorationParams
 from protocol.geometry import MapFrame, axis_centre
 
@@ -48,9 +50,40 @@ THIN_GREY_MAX = 3
 
 # --------------------------------------------------------------------------- memo
 
-_TRAV_CACHE: dict[tuple[object, ...], BoolGrid] = {}
-_MEMO: dict[tuple[object, ...], object] = {}
-_MEMO_SIZE = 16
+
+class Memo:
+    """Results computed on one agent's map snapshots (the planners evaluate the same masks
+    several times a tick), keyed on the map's content; the oldest goes when full."""
+
+    def __init__(self, size: int = 24) -> None:
+        self.size = size
+        self._kept: dict[tuple[object, ...], object] = {}
+
+    def get(self, key: tuple[object, ...]) -> object | None:
+        return self._kept.get(key)
+
+    def put(self, key: tuple[object, ...], value: object) -> None:
+        if len(self._kept) >= self.size:
+            self._kept.pop(next(iter(self._kept)))
+        self._kept[key] = value
+
+    def clear(self) -> None:
+        self._kept.clear()
+
+
+_ACTIVE = [Memo()]
+
+
+@contextmanager
+def memo_scope(memo: Memo) -> Iterator[None]:
+    """Memoise in ``memo`` within the block: each agent its own, so that the agents flown
+    in one process do not evict each other's snapshot."""
+    before = _ACTIVE[0]
+    _ACTIVE[0] = memo
+    try:
+        yield
+    finally:
+        _ACTIVE[0] = before
 
 
 def grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
@@ -59,15 +92,13 @@ def grid_key(grid: NDArray[np.generic]) -> tuple[object, ...]:
 
 
 def memo_get(key: tuple[object, ...]) -> object | None:
-    """A result `memo_put` kept under ``key``, or ``None``."""
-    return _MEMO.get(key)
+    """A result `memo_put` kept under ``key`` in the memo in use, or ``None``."""
+    return _ACTIVE[0].get(key)
 
 
 def memo_put(key: tuple[object, ...], value: object) -> None:
-    """Keep the last ``_MEMO_SIZE`` results (planners reuse one map snapshot for a tick)."""
-    if len(_MEMO) >= _MEMO_SIZE:
-        _MEMO.pop(next(iter(_MEMO)))
-    _MEMO[key] = value
+    """Keep ``value`` in the memo in use (`memo_scope`)."""
+    _ACTIVE[0].put(key, value)
 
 
 # --------------------------------------------------------------------------- traversable
@@ -80,15 +111,13 @@ def traversable_mask(grid: U8Grid, cell_m: float, p: ExplorationParams) -> BoolG
     The result is memoised on the map's bytes and is read-only.
     """
     ft, ot, inflate = p.free_threshold, p.occupied_threshold, p.inflate_m
-    key = (hash(grid.tobytes()), grid.shape, cell_m, ft, ot, inflate)
-    hit = _TRAV_CACHE.get(key)
-    if hit is not None:
+    key = ("trav", hash(grid.tobytes()), grid.shape, cell_m, ft, ot, inflate)
+    hit = memo_get(key)
+    if isinstance(hit, np.ndarray):
         return hit
     trav = _traversable(grid, cell_m, ft, ot, inflate)
     trav.setflags(write=False)
-    if len(_TRAV_CACHE) >= 8:
-        _TRAV_CACHE.pop(next(iter(_TRAV_CACHE)))
-    _TRAV_CACHE[key] = trav
+    memo_put(key, trav)
     return trav
 
 
@@ -115,45 +144,51 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
 
     The same cells as ``distance_transform_edt(~mask) * cell_m <= radius_m`` (an offset
     (dr, dc) counts when ``sqrt(dr² + dc²) · cell_m <= radius_m``, the transform's own
-    arithmetic), by dilation with that disk: one shifted OR per row run of the disk, a few
-    microseconds each, instead of a whole transform when only a threshold is wanted.
+    arithmetic), by dilation with that disk (the kernel ``ns_within``: one shifted OR per
+    row run of the disk).
     """
     reach = max(int(radius_m / cell_m) + 1, 0)
-    rows, cols = mask.shape
-    padded = pad(np.asarray(mask, dtype=bool), reach)
-    half = _disk_rows(radius_m, cell_m, reach)
-    # horizontal dilations by 0 … max half-width, built up one shift at a time
-    wide = [padded]
-    for w in range(1, max(half.values(), default=0) + 1):
-        cur = wide[-1].copy()
-        cur[:, w:] |= padded[:, :-w]
-        cur[:, :-w] |= padded[:, w:]
-        wide.append(cur)
-    out: BoolGrid = np.zeros(mask.shape, dtype=bool)
-    for dr, w in half.items():
-        out |= wide[w][reach - dr : reach - dr + rows, reach : reach + cols]
+    m = np.ascontiguousarray(mask, dtype=bool)
+    rows, cols = m.shape
+    out: BoolGrid = np.empty((rows, cols), dtype=bool)
+    half = _disk_half(radius_m, cell_m, reach)
+    _sight.within(m, rows, cols, half, reach, _wide(rows * cols), out)
     return out
 
 
 def _disk_rows(radius_m: float, cell_m: float, reach: int) -> dict[int, int]:
     """The rows of `within`'s disk: half-width w(dr) = the largest dc with the offset inside."""
-    key = (radius_m, cell_m, reach)
-    half = _DISK_ROWS.get(key)
-    if half is None:
-        half = {}
-        for dr in range(-reach, reach + 1):
-            ws = [
-                dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m
-            ]
-            if ws:
-                half[dr] = max(ws)
-        if len(_DISK_ROWS) >= 64:
-            _DISK_ROWS.clear()
-        _DISK_ROWS[key] = half
+    half = {}
+    for dr in range(-reach, reach + 1):
+        ws = [dc for dc in range(reach + 1) if math.sqrt(dr * dr + dc * dc) * cell_m <= radius_m]
+        if ws:
+            half[dr] = max(ws)
     return half
 
 
-_DISK_ROWS: dict[tuple[float, float, int], dict[int, int]] = {}
+def _disk_half(radius_m: float, cell_m: float, reach: int) -> NDArray[np.int32]:
+    """`_disk_rows` as the kernel takes it: w(dr) for dr = −reach … reach, −1 for none."""
+    key = (radius_m, cell_m, reach)
+    half = _DISK_HALF.get(key)
+    if half is None:
+        rows = _disk_rows(radius_m, cell_m, reach)
+        half = np.array([rows.get(dr, -1) for dr in range(-reach, reach + 1)], dtype=np.int32)
+        half.setflags(write=False)
+        if len(_DISK_HALF) >= 64:
+            _DISK_HALF.clear()
+        _DISK_HALF[key] = half
+    return half
+
+
+_DISK_HALF: dict[tuple[float, float, int], NDArray[np.int32]] = {}
+_WIDE = [np.empty(0, dtype=np.uint8)]
+
+
+def _wide(n: int) -> NDArray[np.uint8]:
+    """`within`'s work buffer of ``n`` bytes, reused (grown to the largest asked for)."""
+    if _WIDE[0].size < n:
+        _WIDE[0] = np.empty(n, dtype=np.uint8)
+    return _WIDE[0][:n]
 
 
 def pad(mask: BoolGrid, n: int) -> BoolGrid:
@@ -179,41 +214,20 @@ def box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
 def wall_ends_and_directions(
     occ: BoolGrid, radius: int = 3
 ) -> tuple[tuple[NDArray[np.intp], NDArray[np.intp]], FloatArray]:
-    """The occupied cells at the end of a mapped wall, as ``(rows, cols)``, and per end the
-    unit ``(drow, dcol)`` pointing away from the wall's body.
+    """The occupied cells at the end of a mapped wall, as ``(rows, cols)`` in row-major
+    order, and per end the unit ``(drow, dcol)`` pointing away from the wall's body.
 
-    An end is an occupied cell whose occupied neighbours within ``radius`` cells lie mostly
-    to one side: their centroid is more than a cell away; the direction runs from that
-    centroid through the end.
+    An end is an occupied cell with at least 3 occupied cells within ``radius`` cells
+    (itself included) whose centroid is more than a cell away; the direction runs from that
+    centroid through the end (the kernel ``ns_wall_ends``).
     """
-    # only occupied cells can be ends: gather each one's disk of neighbours (K, D) at once
-    dr, dc = _disk_offsets(radius)
-    rows, cols = np.nonzero(occ)
-    padded = pad(occ, radius)
-    win = padded[rows[:, None] + radius + dr, cols[:, None] + radius + dc].astype(np.float64)
-    cnt = win.sum(axis=1)
-    vec = np.stack([win @ dr, win @ dc], axis=1) / cnt[:, None]  # the centroid; cnt >= 1
-    off = np.hypot(vec[:, 0], vec[:, 1])
-    end = (cnt >= 3) & (off > 1.0)
-    ahead: FloatArray = -vec[end] / off[end, None]
-    return (rows[end], cols[end]), ahead
-
-
-def _disk_offsets(radius: int) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-    """The ``(drow, dcol)`` offsets of the cells within ``radius`` cells (row-major order)."""
-    hit = _DISKS.get(radius)
-    if hit is None:
-        r = np.arange(-radius, radius + 1)
-        dr, dc = np.meshgrid(r, r, indexing="ij")
-        disk = dr * dr + dc * dc <= radius * radius
-        hit = (dr[disk], dc[disk])
-        for a in hit:
-            a.setflags(write=False)  # shared by every call
-        _DISKS[radius] = hit
-    return hit
-
-
-_DISKS: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+    m = np.ascontiguousarray(occ, dtype=bool)
+    rows, cols = m.shape
+    cap = int(np.count_nonzero(m))
+    end_r, end_c = np.empty(cap, dtype=np.int32), np.empty(cap, dtype=np.int32)
+    ahead = np.empty((cap, 2))
+    n = _sight.wall_ends(m, rows, cols, radius, end_r, end_c, ahead)
+    return (end_r[:n].astype(np.intp), end_c[:n].astype(np.intp)), ahead[:n].copy()
 
 
 def extend_wall_ends(
@@ -227,20 +241,18 @@ def extend_wall_ends(
     not believe them free (below ``free_threshold``): a wall seen edge-on (a door jamb) maps
     short, its last decimetres grey, and the path through the door otherwise grazes its
     true end. A continuation stops at the first free cell (the door itself) or the map's
-    edge. ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
+    edge; cell k ahead is the one nearest ``end + k · ahead`` (the kernel
+    ``ns_extend_wall_ends``). ``ends`` and ``ahead`` as `wall_ends_and_directions` gives them.
     """
-    out: BoolGrid = np.zeros(grid.shape, dtype=bool)
-    rows, cols = ends
-    going = np.ones(len(rows), dtype=bool)
-    for k in range(1, max_cells + 1):
-        r = np.rint(rows + k * ahead[:, 0]).astype(np.intp)
-        c = np.rint(cols + k * ahead[:, 1]).astype(np.intp)
-        inside = (r >= 0) & (r < grid.shape[0]) & (c >= 0) & (c < grid.shape[1])
-        going &= inside
-        going[going] &= grid[r[going], c[going]] < free_threshold
-        if not going.any():
-            break
-        out[r[going], c[going]] = True
+    g = np.ascontiguousarray(grid, dtype=np.uint8)
+    rows, cols = g.shape
+    out: BoolGrid = np.zeros((rows, cols), dtype=bool)
+    end_r = np.ascontiguousarray(ends[0], dtype=np.int32)
+    end_c = np.ascontiguousarray(ends[1], dtype=np.int32)
+    a = np.ascontiguousarray(ahead, dtype=np.float64).reshape(-1, 2)
+    _sight.extend_wall_ends(
+        g, rows, cols, end_r, end_c, a, len(end_r), free_threshold, max_cells, out
+    )
     return out
 
 
