@@ -24,6 +24,7 @@ import zenoh
 
 from agent.onboard import AgentParams, Onboard
 from protocol import keys
+from protocol.access import agent_name
 from protocol.layout import parse_layout
 from protocol.lifecycle import (
     OneLineParser,
@@ -33,7 +34,14 @@ from protocol.lifecycle import (
     stop_on_signals,
 )
 from protocol.messages import MessageError, SensorFrame, Telemetry, decode_as
-from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
+from protocol.zconfig import (
+    PEER_LISTEN_HELP,
+    TLS_HELP,
+    direct,
+    open_client,
+    tls_option,
+    wait_matching,
+)
 
 IDLE_TIMEOUT_S = 30.0
 _yield_cpu = getattr(os, "sched_yield", lambda: None)  # POSIX; elsewhere a no-op
@@ -187,6 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="nanoswarm agent", description="one UAV's onboard software")
     p.add_argument("--connect", required=True)
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
+    p.add_argument("--tls", default=None, help=TLS_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--id", type=int, required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -208,11 +217,14 @@ def _layout_arg(text: str) -> tuple[tuple[float, float, float], ...]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    name = agent_name(args.id)
+    tls = tls_option(parser, args.tls, name, [args.id], [args.connect, args.peer_listen])
     die_with_parent()
     batch_scheduling()
     stop = stop_on_signals()
-    with profiled("agent"), open_client(args.connect, args.peer_listen) as session:
+    with profiled("agent"), open_client(args.connect, args.peer_listen, tls) as session:
         params = AgentParams(map_size=args.map_size, layout=args.layout)
         return AgentLoop(session, AgentRole(args.run, args.id, args.seed, params), stop).run()
 

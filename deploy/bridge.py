@@ -61,9 +61,10 @@ from deploy.bridge_link import (
 )
 from deploy.bridge_options import BridgeOptions, build_parser, options
 from protocol import keys
+from protocol.access import BRIDGE
 from protocol.lifecycle import die_with_parent, stop_on_signals
 from protocol.messages import MAX_RADIO_ITEMS, TICK_S
-from protocol.zconfig import open_client
+from protocol.zconfig import open_client, tls_option
 from world.medium import Medium, MediumParams
 from world.sim import flight_heights
 
@@ -300,8 +301,9 @@ def wait_agents(session: zenoh.Session, opt: BridgeOptions, stop: threading.Even
 
 def main(argv: list[str] | None = None) -> int:
     """``nanoswarm bridge``: see the module docstring."""
+    parser = build_parser()
     try:
-        args = build_parser().parse_args(argv)
+        args = parser.parse_args(argv)
     except SystemExit as exc:
         return int(exc.code) if isinstance(exc.code, int) else 2
     try:
@@ -309,6 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"nanoswarm bridge: {exc}", file=sys.stderr)
         return 2
+    try:
+        tls = tls_option(parser, args.tls, BRIDGE, opt.ids, [opt.connect, args.peer_listen])
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
     die_with_parent()
     stop = stop_on_signals()
     kill = threading.Event()
@@ -320,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGQUIT, on_quit)
     # old firmware makes cflib warn on every legacy setpoint: once is enough
     warnings.filterwarnings("once", category=DeprecationWarning, module=r"cflib\..*")
-    with open_client(opt.connect, args.peer_listen) as session:
+    with open_client(opt.connect, args.peer_listen, tls) as session:
         return run_bridge(session, opt, stop, kill)
 
 

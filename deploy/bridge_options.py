@@ -11,7 +11,7 @@ from deploy.bridge_commander import Limits
 from protocol import keys
 from protocol.lifecycle import OneLineParser
 from protocol.messages import MAX_UAVS
-from protocol.zconfig import PEER_LISTEN_HELP
+from protocol.zconfig import PEER_LISTEN_HELP, TLS_HELP
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--uri", action="append", required=True, help="cflib URI, once per UAV")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
+    p.add_argument("--tls", default=None, help=TLS_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--ids", type=int, nargs="+", default=None, help="agent ids (default 0..N-1)")
     p.add_argument("--height", type=float, default=d.height_m, help="height of the first UAV [m]")

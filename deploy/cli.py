@@ -1,8 +1,9 @@
 """The ``nanoswarm`` command line.
 
 Subcommands: ``run`` (a whole mission), ``worlds`` (the built-in worlds), ``slam-log``
-(tinySLAM on a recorded laser log), and one per process role (``router``, ``world``,
-``agent``, ``monitor``) so that a run can be spread over several machines.
+(tinySLAM on a recorded laser log), ``certs`` (certificates for a swarm across machines),
+and one per process role (``router``, ``world``, ``agent``, ``monitor``, ``bridge``) so that
+a run can be spread over several machines.
 Bad input exits with status 2 and a one-line message naming the input.
 """
 
@@ -103,6 +104,16 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="tell the agents where each UAV starts (for swarms spread over the plan)",
     )
+    r.add_argument(
+        "--certs",
+        default=None,
+        help="use these certificates (nanoswarm certs) instead of a set made for the run",
+    )
+    r.add_argument(
+        "--insecure",
+        action="store_true",
+        help="plain TCP on loopback: no TLS, no access control",
+    )
 
     sub.add_parser("worlds", help="list the built-in worlds")
 
@@ -112,6 +123,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     for role in ("router", "world", "agent", "monitor", "bridge"):
         sub.add_parser(role, help=f"run the {role} process alone", add_help=False)
+    sub.add_parser("certs", help="certificates for a swarm across machines", add_help=False)
     return p
 
 
@@ -143,6 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         "agent": "agent.process",
         "monitor": "deploy.monitor",
         "bridge": "deploy.bridge",
+        "certs": "deploy.certs",
     }
     if argv and argv[0] in roles:
         import importlib
@@ -192,6 +205,19 @@ def _run(args: argparse.Namespace) -> int:
             load_faults(faults, agents)
         except FaultError as exc:
             raise BadInputError(f"--faults {exc}") from None
+    certs = None
+    if args.certs is not None:
+        if args.insecure:
+            raise BadInputError("--certs and --insecure: one or the other")
+        from protocol.access import role_names
+        from protocol.zconfig import Tls, TlsError
+
+        certs = Path(args.certs)
+        try:
+            for name in role_names(agents):
+                Tls.of(certs, name, ())
+        except TlsError as exc:
+            raise BadInputError(str(exc).replace("--tls", "--certs", 1)) from None
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     opts = RunOptions(
         world=args.world,
@@ -208,6 +234,8 @@ def _run(args: argparse.Namespace) -> int:
         crtp=args.crtp,
         map_size=_map_size(args.map_size) if args.map_size else None,
         known_starts=args.known_starts,
+        tls=not args.insecure,
+        certs=certs,
     )
     status = run_mission(opts)
     summary = out / "summary.json"

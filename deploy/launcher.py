@@ -1,7 +1,10 @@
 """``nanoswarm run``: start a router, the monitor, the world and N agents; supervise; tear down.
 
 Every child is its own OS process in one process group (the router's), dies with the
-launcher (``PR_SET_PDEATHSIG``), and logs its stderr to ``<out>/logs/<role>.log``. The
+launcher (``PR_SET_PDEATHSIG``), and logs its stderr to ``<out>/logs/<role>.log``. Their
+links are mutual TLS with certificates made for the run in a private temporary folder
+(removed at its end; ``--certs DIR`` takes a set from ``nanoswarm certs``), and each
+enforces the run's access control (:mod:`protocol.access`), unless ``--insecure``. The
 launcher keeps going when an agent dies and reports it; on Ctrl-C, or when the world, the
 monitor or the router fails, it stops them all — world first, so the monitor still scores
 what happened and writes the summary — and kills whatever is left by process group.
@@ -31,6 +34,7 @@ from pathlib import Path
 from types import FrameType
 from typing import IO, Any
 
+from deploy.certs import run_certs
 from deploy.children import (
     Child,
     Children,
@@ -43,6 +47,8 @@ from deploy.children import (
 from deploy.forkserver import become_subreaper
 from deploy.process_faults import ProcessFaults
 from deploy.specs import (
+    PEER_LISTEN,
+    PEER_LISTEN_TLS,
     AgentSpec,
     BridgeSpec,
     MonitorSpec,
@@ -82,7 +88,13 @@ class Mission:
         self.map_size = opts.map_size or min(self.world.map_cells_needed(opts.agents), MAX_MAP_SIDE)
         self.logs = opts.out / "logs"
         self.logs.mkdir(parents=True, exist_ok=True)
-        self.link = RunLink(endpoint(free_port()), f"r{os.getpid()}{secrets.token_hex(3)}")
+        self._certs = contextlib.ExitStack()  # the run's own certificates, gone at its end
+        certs = None
+        if opts.tls:
+            certs = opts.certs or Path(self._certs.enter_context(run_certs(opts.agents)))
+        peer = PEER_LISTEN_TLS if opts.tls else PEER_LISTEN
+        run = f"r{os.getpid()}{secrets.token_hex(3)}"
+        self.link = RunLink(endpoint(free_port(), tls=opts.tls), run, peer, certs)
         self.interrupted = threading.Event()
         self.children = Children()
         self.supervisor = Supervisor(opts, self.link, stream, self.interrupted)
@@ -115,6 +127,7 @@ class Mission:
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, prev_term)
             self.children.close_files()
+            self._certs.close()
         self.collect(t0)
         return 130 if self.interrupted.is_set() else status
 
@@ -124,7 +137,7 @@ class Mission:
         (a client retries its connection to the router for a few seconds)."""
         o, link = self.opts, self.link
         # 1. the router, whose process group every other child joins
-        router = self._start(RouterSpec(link.connect), subprocess.PIPE)
+        router = self._start(RouterSpec(link.connect, link.tls, o.agents), subprocess.PIPE)
         self.pgid = router.proc.pid
         # 2. the fork server the agents fork from, once it has imported their code
         if become_subreaper():

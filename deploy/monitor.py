@@ -4,7 +4,8 @@ It subscribes to truth and to every agent's telemetry, scores them (`deploy.scor
 feeds the recording (`deploy.outputs`), publishes progress for the launcher, and at the end
 (the world's final tick, the world vanishing, or SIGTERM/SIGINT) writes ``summary.json``
 (`deploy.summary`: every key, null where nothing defines it yet), then finishes the Rerun
-recording and draws ``report.png``. Malformed messages are counted and dropped.
+recording and draws ``report.png``. Malformed messages, and telemetry whose UAV is not its
+key's, are counted and dropped.
 
 With ``--faults FILE`` the summary's ``faults`` section lists what the schedule injects and
 what the monitor observed (`deploy.fault_observer`); the launcher adds what it did.
@@ -29,9 +30,10 @@ from deploy.outputs import Outputs
 from deploy.scoring import Mission, Scorer
 from deploy.summary import Summary, write_summary
 from protocol import keys
+from protocol.access import MONITOR
 from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
 from protocol.messages import TICK_S, MessageError, Telemetry, Truth, decode_as
-from protocol.zconfig import PEER_LISTEN_HELP, open_client
+from protocol.zconfig import PEER_LISTEN_HELP, TLS_HELP, open_client, tls_option
 from world.faults import FaultError, load_faults
 from world.worldfile import WorldError, load_world
 
@@ -106,7 +108,7 @@ class Monitor:
         self.queue.put(("truth", sample.payload.to_bytes()))
 
     def _on_tel(self, sample: zenoh.Sample) -> None:
-        self.queue.put(("tel", sample.payload.to_bytes()))
+        self.queue.put(("tel", (keys.uav_of(str(sample.key_expr)), sample.payload.to_bytes())))
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
         parsed = keys.parse_alive(str(sample.key_expr))
@@ -170,8 +172,9 @@ class Monitor:
         elif self.world_seen.is_set():
             self.world_gone.set()
 
-    def _message(self, kind: str, item: bytes, now: float) -> None:
-        """Decode and score one message; raise `MessageError` for a malformed one."""
+    def _message(self, kind: str, item: Any, now: float) -> None:
+        """Decode and score one message; raise `MessageError` for a malformed one, or for
+        telemetry whose UAV is not its key's."""
         if kind == "truth":
             msg = decode_as(item, Truth)
             self.scorer.on_truth(msg)
@@ -182,7 +185,10 @@ class Monitor:
                 self.final_at = now
                 self.done.put(str(msg.tick))
         else:
-            tel = decode_as(item, Telemetry)
+            key_uav, data = item
+            tel = decode_as(data, Telemetry)
+            if tel.uav != key_uav:
+                raise MessageError(f"telemetry of uav {tel.uav} on uav {key_uav}'s key")
             self.scorer.on_telemetry(tel)
             if self.outputs is not None and tel.uav < self.scorer.n:
                 self.outputs.telemetry(tel, tel.tick * TICK_S, self.scorer.agents[tel.uav])
@@ -211,6 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="nanoswarm monitor", description="metrics, recording, summary")
     p.add_argument("--connect", required=True)
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
+    p.add_argument("--tls", default=None, help=TLS_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--world", default="two_rooms")
     p.add_argument("--agents", type=int, default=3)
@@ -228,7 +235,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    uavs = range(max(args.agents, 0))
+    tls = tls_option(parser, args.tls, MONITOR, uavs, [args.connect, args.peer_listen])
     die_with_parent()
     stop = stop_on_signals()
     # the monitor is off the lockstep's critical path (its queue absorbs a lag): let the
@@ -242,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     mission = Mission(world, args.agents, args.seed, faults, args.link)
     config = MonitorConfig(args.run, mission, args.out, args.viewer_url)
-    with profiled("monitor"), open_client(args.connect, args.peer_listen) as session:
+    with profiled("monitor"), open_client(args.connect, args.peer_listen, tls) as session:
         return Monitor(session, config, stop).run()
 
 

@@ -16,6 +16,7 @@ from pathlib import Path
 PEER_AGENTS_MAX = 8
 #: every process of a run on one host links directly to the others on loopback
 PEER_LISTEN = "tcp/127.0.0.1:0"
+PEER_LISTEN_TLS = "tls/127.0.0.1:0"
 
 
 @dataclass(frozen=True)
@@ -34,6 +35,8 @@ class RunOptions:
     crtp: bool = False
     map_size: int | None = None  # SLAM map side [cells]; None: 100, or what the world needs
     known_starts: bool = False  # tell every agent the start layout (agent.swarm.layout_prior)
+    tls: bool = True  # mutual TLS and access control between the run's processes
+    certs: Path | None = None  # certificates from `nanoswarm certs`; None: made for the run
 
     def fault_args(self) -> list[str]:
         return ["--faults", str(self.faults)] if self.faults is not None else []
@@ -41,33 +44,39 @@ class RunOptions:
 
 @dataclass(frozen=True)
 class RunLink:
-    """Where a role finds the run: the router's locator, the run's id, and (as a Zenoh peer)
-    the locator it listens on (see protocol.zconfig)."""
+    """Where a role finds the run: the router's locator, the run's id, (as a Zenoh peer) the
+    locator it listens on (see protocol.zconfig), and the folder of the certificates."""
 
     connect: str
     run: str
     peer_listen: str | None = PEER_LISTEN
+    tls: Path | None = None
 
     def args(self) -> list[str]:
         peer = ["--peer-listen", self.peer_listen] if self.peer_listen else []
-        return ["--connect", self.connect, "--run", self.run, *peer]
+        tls = ["--tls", str(self.tls)] if self.tls is not None else []
+        return ["--connect", self.connect, "--run", self.run, *peer, *tls]
 
     def for_agents(self, n_agents: int) -> RunLink:
         """The agents' link: a swarm larger than `PEER_AGENTS_MAX` stays a client of the
         router."""
         if n_agents <= PEER_AGENTS_MAX:
             return self
-        return RunLink(self.connect, self.run, None)
+        return RunLink(self.connect, self.run, None, self.tls)
 
 
 @dataclass(frozen=True)
 class RouterSpec:
     listen: str
+    tls: Path | None = None
+    agents: int = 0  # whose rights the access control lists (with ``tls``)
     name = "router"
     module = "deploy.router"
 
     def args(self) -> list[str]:
-        return ["--listen", self.listen]
+        if self.tls is None:
+            return ["--listen", self.listen]
+        return ["--listen", self.listen, "--tls", str(self.tls), "--agents", str(self.agents)]
 
 
 @dataclass(frozen=True)

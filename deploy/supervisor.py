@@ -26,9 +26,9 @@ from deploy.monitor import progress_key
 from deploy.process_faults import ProcessFaults
 from deploy.specs import RunLink, RunOptions
 from deploy.terminal import Progress
-from protocol import keys
+from protocol import access, keys
 from protocol.messages import MessageError, Truth, decode_as
-from protocol.zconfig import open_client
+from protocol.zconfig import Tls, open_client
 
 #: once the monitor has finished, the world's last duties: its final acknowledgement and
 #: (``--crtp``) serving the Crazyflies while the bridge lands (world.process's 5 s and 10 s)
@@ -150,7 +150,10 @@ class Supervisor:
         self._t0 = time.monotonic()
         budget = 120.0 + (o.duration / o.speed * 2.0 if o.speed > 0 else o.duration * 5.0)
         self._deadline = self._t0 + budget
-        with open_client(self.link.connect) as session:
+        tls = None
+        if self.link.tls is not None:
+            tls = Tls.of(self.link.tls, access.LAUNCHER, range(o.agents))
+        with open_client(self.link.connect, tls=tls) as session:
             subs = self._subscribe(session, follow_truth=faults is not None)
             try:
                 status = self._follow(roles, faults, bar, subs)

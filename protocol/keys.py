@@ -8,7 +8,8 @@
 | ``truth`` | world → monitor (observers only) | :class:`~protocol.messages.Truth` |
 | ``alive/<role>/<id>`` | liveliness tokens | (none) |
 
-An agent subscribes only to its own ``uav/<id>/sensor``: it cannot reach truth.
+An agent subscribes only to its own ``uav/<id>/sensor``: it cannot reach truth. A receiver
+takes a message only if the id in it is the id in its key (:func:`uav_of`).
 """
 
 from __future__ import annotations
@@ -64,6 +65,16 @@ def parse_alive(key: str) -> tuple[str, str] | None:
     if len(parts) != 5 or parts[0] != ROOT or parts[2] != "alive":
         return None
     return parts[3], parts[4]
+
+
+def uav_of(key: str) -> int | None:
+    """The UAV id in a ``uav/<id>/...`` or ``telemetry/<id>`` key, or None if it has none."""
+    parts = key.split("/")
+    if len(parts) >= 4 and parts[0] == ROOT and parts[2] in ("uav", "telemetry"):
+        ident = parts[3]
+        if ident.isascii() and ident.isdigit() and len(ident) < 8:
+            return int(ident)
+    return None
 
 
 def monitor_done(run: str) -> str:

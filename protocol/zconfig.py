@@ -8,29 +8,90 @@ router's hop (`nanoswarm run` does this on loopback). Multicast scouting is alwa
 would send to a multicast group off this machine) and the link lease is about one second, so
 a frozen process is noticed within about a second. Nothing else in the project calls
 ``zenoh.Config()`` or ``zenoh.open()``.
+
+With :class:`Tls` every link is mutual TLS (``tls/`` locators) with the swarm's certificates
+and every process enforces the access control of :mod:`protocol.access`: a process without a
+certificate of the swarm's authority cannot link, and one with a certificate may say only
+what its role may.
 """
 
 from __future__ import annotations
 
+import argparse
+import ipaddress
 import json
 import socket
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import zenoh
+
+from protocol.access import CA_FILE, cert_file, key_file, policy
 
 DEFAULT_HOST = "127.0.0.1"
 LEASE_MS = 1000
 
 
-def endpoint(port: int, host: str = DEFAULT_HOST) -> str:
-    """The Zenoh TCP locator of a router on ``host:port`` (loopback by default)."""
+def endpoint(port: int, host: str = DEFAULT_HOST, tls: bool = False) -> str:
+    """The Zenoh TCP (or TLS) locator of a router on ``host:port`` (loopback by default)."""
     if ":" in host and not host.startswith("["):
         host = f"[{host}]"
-    return f"tcp/{host}:{port}"
+    return f"{'tls' if tls else 'tcp'}/{host}:{port}"
+
+
+def is_loopback(locator: str) -> bool:
+    """Whether ``locator`` (``proto/host:port``) names this machine's loopback only."""
+    _, _, address = locator.partition("/")
+    host = address.rsplit(":", 1)[0].strip("[]").split("#")[0]
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class TlsError(ValueError):
+    """Certificates that are not there, or a locator that is not TLS."""
+
+
+@dataclass(frozen=True)
+class Tls:
+    """One process's mutual TLS: the folder of the swarm's certificates (`deploy.certs`), the
+    name of its own (its role, `protocol.access.role_names`), and the UAVs whose agents its
+    access control lists."""
+
+    folder: Path
+    name: str
+    uavs: tuple[int, ...] = ()
+
+    @classmethod
+    def of(cls, folder: str | Path, name: str, uavs: Iterable[int]) -> Tls:
+        """This process's TLS; raises `TlsError` naming a file that is missing."""
+        tls = cls(Path(folder), name, tuple(uavs))
+        for f in (tls.folder / CA_FILE, cert_file(tls.folder, name), key_file(tls.folder, name)):
+            if not f.is_file():
+                raise TlsError(f"--tls {folder}: no {f.name} (certificates from nanoswarm certs)")
+        return tls
+
+    def section(self) -> dict[str, Any]:
+        """The ``transport/link/tls`` section: this certificate at both ends of a link, the
+        other end's checked against the authority (and, connecting, against its address)."""
+        cert, key = str(cert_file(self.folder, self.name)), str(key_file(self.folder, self.name))
+        return {
+            "root_ca_certificate": str(self.folder / CA_FILE),
+            "listen_certificate": cert,
+            "listen_private_key": key,
+            "connect_certificate": cert,
+            "connect_private_key": key,
+            "enable_mtls": True,
+            "verify_name_on_connect": True,
+        }
 
 
 def make_config(
@@ -39,6 +100,7 @@ def make_config(
     connect: list[str] | None = None,
     listen: list[str] | None = None,
     lease_ms: int = LEASE_MS,
+    tls: Tls | None = None,
 ) -> zenoh.Config:
     """Build a Zenoh config.
 
@@ -48,9 +110,14 @@ def make_config(
         connect: locators to connect to, e.g. ``["tcp/127.0.0.1:7447"]``.
         listen: locators to listen on (router and peer).
         lease_ms: link lease [ms]; a peer silent for this long is considered gone.
+        tls: mutual TLS and access control (every locator must then be ``tls/``).
     """
     if mode not in ("router", "client", "peer"):
         raise ValueError(f"unknown zenoh mode {mode!r}")
+    if tls is not None:
+        for loc in [*(connect or []), *(listen or [])]:
+            if not loc.startswith("tls/"):
+                raise TlsError(f"{loc}: with --tls, a locator is tls/HOST:PORT")
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
@@ -76,20 +143,26 @@ def make_config(
     cfg.insert_json5("transport/shared_memory/enabled", "false")
     cfg.insert_json5("timestamping/enabled", "false")
     cfg.insert_json5("adminspace/enabled", "false")
+    if tls is not None:
+        cfg.insert_json5("transport/link/protocols", json.dumps(["tls"]))
+        cfg.insert_json5("transport/link/tls", json.dumps(tls.section()))
+        cfg.insert_json5("access_control", json.dumps(policy(tls.uavs)))
     return cfg
 
 
-def open_client(connect: str, peer_listen: str | None = None) -> zenoh.Session:
+def open_client(
+    connect: str, peer_listen: str | None = None, tls: Tls | None = None
+) -> zenoh.Session:
     """Open a session to the router at ``connect`` (use it in a ``with`` block): a client, or
     with ``peer_listen`` (e.g. ``tcp/127.0.0.1:0``, any free port) a peer listening there."""
     if peer_listen:
-        return zenoh.open(make_config("peer", connect=[connect], listen=[peer_listen]))
-    return zenoh.open(make_config("client", connect=[connect]))
+        return zenoh.open(make_config("peer", connect=[connect], listen=[peer_listen], tls=tls))
+    return zenoh.open(make_config("client", connect=[connect], tls=tls))
 
 
-def open_router(listen: str) -> zenoh.Session:
+def open_router(listen: str, tls: Tls | None = None) -> zenoh.Session:
     """Open a router session listening on ``listen`` (use it in a ``with`` block)."""
-    return zenoh.open(make_config("router", listen=[listen]))
+    return zenoh.open(make_config("router", listen=[listen], tls=tls))
 
 
 def direct(callback: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback[zenoh.Sample]:
@@ -142,6 +215,33 @@ def free_port(host: str = DEFAULT_HOST) -> int:
         s.bind((host, 0))
         port: int = s.getsockname()[1]
         return port
+
+
+TLS_HELP = (
+    "folder of the swarm's certificates (nanoswarm certs): mutual TLS and access control; "
+    "every locator is then tls/HOST:PORT"
+)
+
+
+def tls_option(
+    parser: argparse.ArgumentParser,
+    folder: str | None,
+    name: str,
+    uavs: Iterable[int],
+    locators: Sequence[str | None],
+) -> Tls | None:
+    """This role's `Tls` from its ``--tls`` option (None without one); missing certificates,
+    or a locator that is not TLS, are the parser's one-line error."""
+    if folder is None:
+        return None
+    try:
+        tls = Tls.of(folder, name, uavs)
+        for loc in locators:
+            if loc is not None and not loc.startswith("tls/"):
+                raise TlsError(f"{loc}: with --tls, a locator is tls/HOST:PORT")
+    except TlsError as exc:
+        parser.error(str(exc))
+    return tls
 
 
 PEER_LISTEN_HELP = (

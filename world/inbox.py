@@ -35,7 +35,8 @@ class Alive:
 
 class Inbox:
     """Setpoints and liveliness changes from Zenoh's threads, in arrival order; the count of
-    messages rejected as malformed (or because the queue was full)."""
+    messages rejected as malformed, as another UAV's than their key's, or because the queue
+    was full."""
 
     def __init__(self) -> None:
         self._q: queue.Queue[Setpoint | Alive] = queue.Queue(maxsize=INBOX_SIZE)
@@ -51,6 +52,9 @@ class Inbox:
         try:
             msg = decode_as(sample.payload.to_bytes(), Setpoint)
         except MessageError:
+            self.reject()
+            return
+        if msg.uav != keys.uav_of(str(sample.key_expr)):  # one agent's key, another's setpoint
             self.reject()
             return
         try:

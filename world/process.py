@@ -34,9 +34,17 @@ import numpy as np
 import zenoh
 
 from protocol import keys
+from protocol.access import WORLD
 from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
 from protocol.messages import SensorFrame, Truth
-from protocol.zconfig import PEER_LISTEN_HELP, direct, open_client, wait_matching
+from protocol.zconfig import (
+    PEER_LISTEN_HELP,
+    TLS_HELP,
+    direct,
+    open_client,
+    tls_option,
+    wait_matching,
+)
 from world.estimator import EstimatorParams
 from world.faults import FaultError, FaultSchedule, load_faults
 from world.inbox import Alive, Inbox, Roster
@@ -333,6 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = OneLineParser(prog="nanoswarm world", description="the world process")
     p.add_argument("--connect", required=True, help="router locator, e.g. tcp/127.0.0.1:7447")
     p.add_argument("--peer-listen", default=None, help=PEER_LISTEN_HELP)
+    p.add_argument("--tls", default=None, help=TLS_HELP)
     p.add_argument("--run", required=True)
     p.add_argument("--world", default="two_rooms")
     p.add_argument("--agents", type=int, default=d.n_agents)
@@ -354,7 +363,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    uavs = range(max(args.agents, 0))
+    tls = tls_option(parser, args.tls, WORLD, uavs, [args.connect, args.peer_listen])
     die_with_parent()
     stop = stop_on_signals()
     try:
@@ -376,7 +388,7 @@ def main(argv: list[str] | None = None) -> int:
         faults=faults,
         crtp_ports=tuple(int(p) for p in args.crtp_ports.split(",")) if args.crtp_ports else (),
     )
-    with profiled("world"), open_client(args.connect, args.peer_listen) as session:
+    with profiled("world"), open_client(args.connect, args.peer_listen, tls) as session:
         return run_world(session, config, stop)
 
 
