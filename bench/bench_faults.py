@@ -143,7 +143,9 @@ def _garbage(rng: np.random.Generator, k: int) -> bytes:
 def _flood(result: dict[str, float], total: int = 10_000) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "out"
+        # plain TCP: the garbage stands for a member of the swarm's (TLS keeps strangers out)
         cmd = [sys.executable, "-m", "deploy.cli", "run", "--duration", "60", "--speed", "2"]
+        cmd.append("--insecure")
         with subprocess.Popen(
             [*cmd, "--out", str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         ) as proc:

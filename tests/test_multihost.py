@@ -2,8 +2,10 @@
 
 Two network namespaces made by the test stand for two hosts, joined by a veth pair
 (10.77.0.1 ↔ 10.77.0.2); no traffic leaves them. Host A runs the router, the world and the
-monitor; host B runs the agents, which connect to the router on host A. The mission must
-behave exactly as on one host (same seed, same summary). Needs root; skipped otherwise.
+monitor; host B runs the agents, which connect to the router on host A with certificates from
+``nanoswarm certs``, and an attacker (`tests.attacker`). The router refuses host A's address
+without TLS; the mission must behave exactly as on one host (same seed, same summary, but
+for the attacker's forgeries that the receivers counted). Needs root; skipped otherwise.
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.conftest import child_env, nanoswarm_cmd
+from tests.attacker import assert_same_but_counted
+from tests.conftest import child_env, nanoswarm_cmd, read_until
 
 NS_A, NS_B = f"nsw_a{os.getpid()}", f"nsw_b{os.getpid()}"
 VETH_A, VETH_B = f"vwa{os.getpid() % 10000}", f"vwb{os.getpid() % 10000}"
@@ -74,27 +77,49 @@ def _wait_ready(proc: subprocess.Popen[bytes], timeout: float = 20.0) -> None:
     while b"READY" not in seen and time.monotonic() < deadline:
         r, _, _ = select.select([proc.stdout], [], [], 0.5)
         if r:
-            seen += os.read(proc.stdout.fileno(), 1024)
-    assert b"READY" in seen, "router did not come up"
+            seen += os.read(proc.stdout.fileno(), 1)  # never read past the line
+    assert b"READY" in seen, f"{proc.args} did not come up"
 
 
-def _strip(summary: dict[str, object]) -> dict[str, object]:
-    timing = ("wall_seconds", "realtime_factor", "wall_phases")
-    return {k: v for k, v in summary.items() if k not in timing}
+def _refused_off_loopback() -> None:
+    """Without TLS host A's router does not start; with --insecure it warns."""
+    plain = ["ip", "netns", "exec", NS_A, sys.executable, "-m", "deploy.router"]
+    plain += ["--listen", f"tcp/{IP_A}:17448", "--max-seconds", "0"]
+    r = subprocess.run(plain, capture_output=True, text=True, timeout=60, env=child_env())
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--tls" in r.stderr, r.stderr
+    r = subprocess.run(
+        [*plain, "--insecure"], capture_output=True, text=True, timeout=60, env=child_env()
+    )
+    assert r.returncode == 0 and "warning" in r.stderr and "READY router" in r.stdout, r.stderr
 
 
-def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
+def test_that_a_mission_split_over_two_hosts_behaves_as_on_one_and_keeps_strangers_out(
     two_hosts: None, tmp_path: Path
 ) -> None:
     seed, duration, agents = "3", "12", 2
     procs: list[subprocess.Popen[bytes]] = []
-    loc = f"tcp/{IP_A}:17447"
+    certs, foreign = tmp_path / "certs", tmp_path / "foreign"
+    make = [*nanoswarm_cmd(), "certs", "--agents", str(agents), "--hosts", IP_A, IP_B]
+    for folder in (certs, foreign):
+        subprocess.run([*make, "--out", str(folder)], check=True, timeout=60, env=child_env())
+    _refused_off_loopback()
+    loc = f"tls/{IP_A}:17447"
     run = "multihost"
     try:
-        router = _start(NS_A, "deploy.router", "--listen", loc, stdout=subprocess.PIPE)
+        tls = ["--tls", str(certs)]
+        router = _start(
+            NS_A,
+            "deploy.router",
+            "--listen",
+            loc,
+            *tls,
+            "--agents",
+            str(agents),
+            stdout=subprocess.PIPE,
+        )
         procs.append(router)
         _wait_ready(router)
-        common = ["--connect", loc, "--run", run]
+        common = ["--connect", loc, "--run", run, *tls]
         procs.append(
             _start(
                 NS_A,
@@ -112,6 +137,14 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
             _start(NS_B, "agent.process", *common, "--id", str(i), "--seed", seed)
             for i in range(agents)
         ]
+        mallory = _start(
+            NS_B,
+            "tests.attacker",
+            *("--connect", loc, "--certs", str(certs), "--foreign", str(foreign)),
+            stdout=subprocess.PIPE,
+        )
+        procs.append(mallory)
+        _wait_ready(mallory, 30.0)
         world = _start(
             NS_A,
             "world.process",
@@ -126,6 +159,9 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
         procs.append(world)
         assert world.wait(timeout=120) == 0
         assert procs[1].wait(timeout=60) == 0  # the monitor writes the summary and exits
+        assert mallory.stdout is not None
+        attack = json.loads(read_until(mallory.stdout, b"}\n", 60.0).split(b"\n")[-2])
+        assert mallory.wait(timeout=30) == 0
     finally:
         for p in procs:
             with contextlib.suppress(ProcessLookupError):
@@ -133,6 +169,7 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
             p.wait(timeout=10)
             if p.stdout is not None:
                 p.stdout.close()
+    assert all(attack["refused"].values()) and attack["sniffed"] == 0, attack
     split = json.loads((tmp_path / "split" / "summary.json").read_text())
     single = subprocess.run(
         [
@@ -154,7 +191,6 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one(
         env=child_env(),
     )
     assert single.returncode == 0, single.stderr
-    one = json.loads((tmp_path / "single" / "summary.json").read_text())
     assert split["sim_seconds"] == pytest.approx(float(duration))
     assert all(a["alive_at_end"] for a in split["per_agent"])
-    assert _strip(split) == _strip(one)
+    assert_same_but_counted(tmp_path / "split", tmp_path / "single", attack["counted"])
