@@ -2,9 +2,10 @@
 
 Per call [µs], reference and kernel, on the inputs a short in-process mission gives them
 (two_rooms, 3 agents, 40 s): the map update of one tick, one batch of candidate poses
-scored, one whole random-walk match, one structure tensor. And the slam-log replay of
-``tests/data/exp2.dat`` through :func:`deploy.slam_log.slam_log` with the reference and with
-the kernels: scans per second and candidate poses scored per second of matching.
+scored, one whole random-walk match, one structure tensor and its eigen-decomposition. And the
+slam-log replay of ``tests/data/exp2.dat`` through :func:`deploy.slam_log.slam_log` with the
+reference and with the kernels: scans per second and candidate poses scored per second of
+matching. All times are CPU times.
 """
 
 from __future__ import annotations
@@ -61,13 +62,14 @@ def _capture(n: int = 200) -> dict[str, list[tuple[Any, ...]]]:
 
 
 def _us_per_call(fn: Callable[[Any], object], inputs: list[Any], repeat: int = 5) -> float:
-    """The least over ``repeat`` passes of the mean time of ``fn`` over ``inputs`` [µs]."""
+    """The least over ``repeat`` passes of the mean CPU time of ``fn`` over ``inputs`` [µs]
+    (CPU time: the figure a shared machine disturbs least)."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for a in inputs:
             fn(a)
-        best = min(best, (time.perf_counter() - t0) / len(inputs))
+        best = min(best, (time.process_time() - t0) / len(inputs))
     return best * 1e6
 
 
@@ -107,15 +109,16 @@ def _scoring(calls: list[tuple[Any, ...]]) -> list[tuple[Any, ...]]:
 
 
 def _slam_log(reference: bool) -> tuple[float, float, int]:
-    """``(scans per s, candidate poses scored per s of matching, scans)`` on exp2.dat."""
+    """``(scans per CPU s, candidate poses scored per CPU s of matching, scans)`` on
+    exp2.dat."""
     t, odo, r = read_log(EXP2)
     spent = [0.0]
     match = reference_slam.match_scan if reference else slam_match.match_scan
 
     def timed(*args: Any) -> Any:
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = match(*args)
-        spent[0] += time.perf_counter() - t0
+        spent[0] += time.process_time() - t0
         return out
 
     update = reference_slam.update_map if reference else slam_map.update_map
@@ -123,7 +126,9 @@ def _slam_log(reference: bool) -> tuple[float, float, int]:
         mock.patch.object(deploy.slam_log, "match_scan", timed),
         mock.patch.object(deploy.slam_log, "update_map", update),
     ):
-        _poses, _grid, seconds = slam_log(t, odo, r)
+        t0 = time.process_time()
+        slam_log(t, odo, r)
+        seconds = time.process_time() - t0
     c = deploy.slam_log.MATCH
     per_match = 1 + -(-(c.n_steps - 1) // c.batch) * c.batch
     return len(t) / seconds, (len(t) - 1) * per_match / spent[0], len(t)
@@ -153,6 +158,12 @@ def run() -> dict[str, float]:
         out, "structure",
         _us_per_call(lambda a: reference_slam.structure(*a), calls["structure"]),
         _us_per_call(lambda a: slam_gating._structure(*a), calls["structure"]),
+    )  # fmt: skip
+    tensors = [J for a in calls["structure"] if (J := slam_gating._structure(*a)) is not None]
+    _pair(
+        out, "eigh_2x2",
+        _us_per_call(np.linalg.eigh, tensors),
+        _us_per_call(slam_gating._eigh, tensors),
     )  # fmt: skip
     if EXP2.is_file():
         for name, ref in (("reference", True), ("kernel", False)):
