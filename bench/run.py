@@ -34,6 +34,7 @@ MODULES = [
     "bench.scale",
     "bench.parallel",
     "bench.firmware",
+    "bench.bench_kernels_slam",
 ]
 
 
