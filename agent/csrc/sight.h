@@ -1,18 +1,20 @@
 /*
  * The exploration's per-tick geometry on the 8-bit maps, in plain C99 over caller-owned
  * buffers: camera footprints, their occlusion rays and the stamping of the coverage map;
- * lines of sight through a mask; the dilation of a mask by a disk; the nearest occupied cell.
+ * lines of sight through a mask; the dilation of a mask by a disk; the ends of mapped walls;
+ * the nearest occupied cell.
  *
  * Written as the Crazyflie's firmware would run them: no allocation, no globals that
- * change, no library beyond <math.h>, <stddef.h> and <stdint.h>; every buffer belongs to
- * the caller, who states its size. The Python binding (agent/csrc/sight_module.c) only
- * turns numpy arrays into these buffers.
+ * change, no library beyond <math.h>, <stddef.h>, <stdint.h> and <string.h>; every buffer
+ * belongs to the caller, who states its size. The Python binding (agent/csrc/sight_module.c)
+ * only turns numpy arrays into these buffers.
  *
  * Maps are square, `size` x `size` cells of `cell_m` metres, row-major, centred on the map
  * frame's origin: the cell of (x, y) is row floor(y / cell_m + size / 2), column
  * floor(x / cell_m + size / 2), and its centre is ((col - size / 2 + 0.5) * cell_m, ...)
- * (protocol.geometry.MapFrame). The arithmetic is that of the numpy reference, operation for
- * operation, so the results are the same bit for bit.
+ * (protocol.geometry.MapFrame); the masks of the dilation and of the wall ends may be
+ * rectangular. The arithmetic is that of the numpy reference, operation for operation, so
+ * the results are the same bit for bit.
  */
 #ifndef NANOSWARM_SIGHT_H
 #define NANOSWARM_SIGHT_H
