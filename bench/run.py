@@ -35,6 +35,7 @@ MODULES = [
     "bench.parallel",
     "bench.firmware",
     "bench.bench_kernels_slam",
+    "bench.bench_kernels_sight",
 ]
 
 
