@@ -231,7 +231,8 @@ def run_processes(marker: str) -> list[int]:
 
 def test_that_a_flooded_swarm_keeps_flying_and_counts_every_rejection(tmp_path: Path) -> None:
     out = tmp_path / "flood"
-    cmd = [*nanoswarm_cmd(), "run", "--duration", "40", "--speed", "2", "--out", str(out)]
+    # 30 s of wall time: the flood (a few hundred MB of oversize junk) must end while it flies
+    cmd = [*nanoswarm_cmd(), "run", "--duration", "60", "--speed", "2", "--out", str(out)]
     cmd.append("--insecure")  # plain TCP: the garbage stands for a member of the swarm's
     with subprocess.Popen(
         cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=child_env()
