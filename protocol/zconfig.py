@@ -231,8 +231,12 @@ def tls_option(
     locators: Sequence[str | None],
 ) -> Tls | None:
     """This role's `Tls` from its ``--tls`` option (None without one); missing certificates,
-    or a locator that is not TLS, are the parser's one-line error."""
+    a locator that is not TLS with it, or a TLS one without it, are the parser's one-line
+    error."""
     if folder is None:
+        for loc in locators:
+            if loc is not None and loc.startswith("tls/"):
+                parser.error(f"{loc}: a tls/ locator needs --tls DIR (nanoswarm certs)")
         return None
     try:
         tls = Tls.of(folder, name, uavs)

@@ -97,10 +97,15 @@ def test_that_a_router_off_loopback_needs_tls_or_insecure(
         ["--listen", "tls/127.0.0.1:7447", "--tls", str(certs[0])],  # no --agents
         ["--listen", "tcp/127.0.0.1:7447", "--tls", str(certs[0]), "--agents", "2"],
         ["--listen", "tls/127.0.0.1:7447", "--tls", str(certs[0] / "none"), "--agents", "2"],
+        ["--listen", "tls/127.0.0.1:7447"],  # TLS without certificates
     ):
         code, err = _cli(capsys, "router", *args)
         assert code == 2, (args, err)
         assert err.count("\n") == 1 and "Traceback" not in err, err
+    agent = ["agent", "--connect", "tls/127.0.0.1:7447", "--run", "r", "--id", "3"]
+    for args in (agent, [*agent, "--tls", str(certs[0])]):  # a swarm of two has no agent 3
+        code, err = _cli(capsys, *args)
+        assert code == 2 and err.count("\n") == 1, err
 
 
 def test_that_only_the_swarm_authority_certificates_can_link(certs: tuple[Path, Path]) -> None:
