@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from agent.explorer import Explorer
+from agent.interface import ExplorationStep, ExplorerFactory, OnboardConfig
 from agent.params import ExplorationParams
 from agent.slam import FourBeamSlam, SlamConfig
 from agent.swarm import Swarm
@@ -43,39 +44,46 @@ def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float
 
 
 @dataclass(frozen=True)
-class AgentParams:
-    """The agent's configuration: its map's geometry and each step's config.
+class AgentParams(OnboardConfig):
+    """The built-in onboard's configuration: what every onboard is told (its map's geometry,
+    the start layout: `agent.interface.OnboardConfig`) and each step's config.
 
     ``map_size`` × ``map_size`` cells of ``cell_m`` make the frame of every map the agent
-    holds (`Onboard` sets it in the SLAM's config)."""
+    holds (`Onboard` sets it in the SLAM's config). ``explorer``: what builds the exploration
+    step (``--explorer``); None: :class:`agent.explorer.Explorer`."""
 
-    map_size: int = 100
-    cell_m: float = 0.1
     slam: SlamConfig = field(default_factory=SlamConfig)
     swarm: SwarmConfig = field(default_factory=SwarmConfig)
     exploration: ExplorationParams = field(default_factory=ExplorationParams)
-    #: start poses (x, y [m], yaw [rad]) of agents 0, 1, … in one frame, when the operator
-    #: put the UAVs down at known places (`agent.swarm.Swarm.layout_prior`); None: unknown
-    layout: tuple[tuple[float, float, float], ...] | None = None
+    explorer: ExplorerFactory | None = None
+
+    @classmethod
+    def told(cls, config: OnboardConfig | None) -> AgentParams:
+        """The flown defaults with what the platform told (``config``)."""
+        if isinstance(config, AgentParams):
+            return config
+        if config is None:
+            return cls()
+        return cls(map_size=config.map_size, cell_m=config.cell_m, layout=config.layout)
 
 
 class Onboard:
     """The agent's algorithm state and its per-tick step."""
 
-    def __init__(self, uav: int, seed: int, params: AgentParams | None = None) -> None:
+    def __init__(self, uav: int, seed: int, params: OnboardConfig | None = None) -> None:
         self.uav = uav
-        self.p = params or AgentParams()
+        self.p = AgentParams.told(params)
         size, cell = self.p.map_size, self.p.cell_m
         frame = MapFrame(size, cell)
         self.slam = FourBeamSlam(replace(self.p.slam, frame=frame), seed=int(seed) * 1000 + uav)
         self.swarm = Swarm(uav, frame, self.p.layout, self.p.swarm)
         self._first_frame = True
-        self.explorer = Explorer(size, cell, self.p.exploration)
+        make: ExplorerFactory = self.p.explorer or Explorer
+        self.explorer: ExplorationStep = make(size, cell, self.p.exploration)
         self.pose = np.zeros(3)
         self.radio_sent = 0
         self.radio_bytes = 0
         self.radio_received = 0
-        self.rejected = 0
         self.synced = False
         self._others: dict[int, tuple[float, float, float]] = {}
         self._poses: NDArray[np.float64] | None = None
@@ -174,7 +182,7 @@ class Onboard:
             radio_bytes_sent=self.radio_bytes,
             radio_packets_received=self.radio_received,
             target=(float(target[0]), float(target[1])) if target is not None else None,
-            rejected_messages=self.rejected + self.swarm.rejected,
+            rejected_messages=self.swarm.rejected,
             map_offset=self.slam.offset,
         )
 

@@ -6,6 +6,11 @@ resends one it has no answer to) gets the same setpoint again, without a second 
 It stops when the world's liveliness token has been gone for ``WORLD_GONE_GRACE_S``, on
 SIGTERM/SIGINT, or after ``IDLE_TIMEOUT_S`` without a frame.
 Malformed frames are counted and dropped.
+
+The onboard is the one ``--onboard`` names (and ``--explorer``, `agent.loader`), run by an
+`agent.host.OnboardHost`. One that cannot be built exits with status 2 and one line before
+the agent joins the run; one that fails in flight (`agent.host.OnboardError`) sends its
+line in a last telemetry, logs it and exits with status 1: the world flies on without it.
 """
 
 from __future__ import annotations
@@ -22,7 +27,9 @@ from dataclasses import dataclass
 import numpy.ma  # noqa: F401 -- np.unique's first call imports it: load it before agents fork
 import zenoh
 
-from agent.onboard import AgentParams, Onboard
+from agent.host import OnboardError, OnboardHost
+from agent.interface import OnboardConfig
+from agent.loader import LoadError, OnboardChoice, resolve
 from protocol import keys
 from protocol.layout import parse_layout
 from protocol.lifecycle import (
@@ -43,12 +50,10 @@ WORLD_GONE_GRACE_S = 2.0  # two leases: a process frozen past its lease reconnec
 
 @dataclass(frozen=True)
 class AgentRole:
-    """Who this process is in which run: the keys it uses and the onboard it builds."""
+    """Who this process is in which run: the keys it uses."""
 
     run: str
     uav: int
-    seed: int
-    params: AgentParams
 
 
 class AgentLoop:
@@ -56,13 +61,15 @@ class AgentLoop:
     (and notices the world gone), :meth:`answer` decides and publishes the setpoint, then
     the telemetry; :meth:`close` logs the loop's counters and leaves the session clean."""
 
-    def __init__(self, session: zenoh.Session, role: AgentRole, stop: threading.Event) -> None:
-        self.role, self.stop = role, stop
+    def __init__(
+        self, session: zenoh.Session, role: AgentRole, host: OnboardHost, stop: threading.Event
+    ) -> None:
+        self.role, self.host, self.stop = role, host, stop
         self.frames: queue.Queue[bytes] = queue.Queue(maxsize=256)
         self.dropped = 0  # frames lost to a full queue
         self.repeats = 0  # frames sent again by the world, answered with the same setpoint
         self.world_gone = threading.Event()
-        self.onboard = Onboard(role.uav, role.seed, role.params)
+        self.failed: str | None = None  # the onboard's error, once it has failed
         self.last_tick = -1  # the last tick answered, and its answer (for a repeated frame)
         self.last_sp: bytes | None = None
         self.tel_matched = False
@@ -97,13 +104,14 @@ class AgentLoop:
             self.world_gone.clear()
 
     def run(self) -> int:
-        """Answer frames until stopped, idle for ``IDLE_TIMEOUT_S`` or the world is gone."""
+        """Answer frames until stopped, idle for ``IDLE_TIMEOUT_S``, the world is gone (0) or
+        the onboard has failed (1)."""
         try:
-            while (data := self.next_frame()) is not None:
+            while self.failed is None and (data := self.next_frame()) is not None:
                 self.answer(data)
         finally:
             self.close()
-        return 0
+        return 0 if self.failed is None else 1
 
     def next_frame(self) -> bytes | None:
         """The next frame's bytes, or None when the loop is to end."""
@@ -133,10 +141,10 @@ class AgentLoop:
         try:
             frame = decode_as(data, SensorFrame)
         except MessageError:
-            self.onboard.rejected += 1
+            self.host.rejected += 1
             return
         if frame.uav != self.role.uav:
-            self.onboard.rejected += 1
+            self.host.rejected += 1
             return
         if frame.tick == self.last_tick and self.last_sp is not None:
             self.sp_pub.put(self.last_sp)  # the world sent it again (lockstep): the same answer
@@ -144,19 +152,33 @@ class AgentLoop:
             return
         self.last_tick = frame.tick
         t0 = time.perf_counter()
-        sp = self.onboard.decide(frame)
+        try:
+            sp = self.host.decide(frame)
+        except OnboardError as exc:
+            self._fail(frame, str(exc))
+            return
         t1 = time.perf_counter()
         self.last_sp = sp.encode()
         self.sp_pub.put(self.last_sp)  # the world waits for this; the rest can follow
         # ... after the agents still deciding: with more agents than cores, one waiting for
         # a core decides before this one maps
         _yield_cpu()
-        tel = self.onboard.finish(frame)
+        try:
+            tel = self.host.finish(frame)
+        except OnboardError as exc:
+            self._fail(frame, str(exc))
+            return
         if tel is not None:
             self._publish_telemetry(tel)
         self.timing["tick_s"] += t1 - t0
         self.timing["publish_s"] += time.perf_counter() - t1
         self.timing["ticks"] += 1
+
+    def _fail(self, frame: SensorFrame, line: str) -> None:
+        """The onboard failed: say so in the log and in a last telemetry; the loop ends."""
+        self.failed = line
+        print(f"agent {self.role.uav} failed: {line}", file=sys.stderr)
+        self._publish_telemetry(Telemetry(frame.tick, self.role.uav, frame.est, error=line))
 
     def _publish_telemetry(self, tel: Telemetry) -> None:
         try:
@@ -192,6 +214,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--map-size", type=int, default=100, help="SLAM map side [cells of 10 cm]")
     p.add_argument(
+        "--onboard",
+        default="paper",
+        help="the onboard software: a registered name or module:Class (agent.loader)",
+    )
+    p.add_argument(
+        "--explorer",
+        default=None,
+        help="replace the paper onboard's exploration step: a name or module:Class",
+    )
+    p.add_argument(
         "--layout",
         type=_layout_arg,
         default=None,
@@ -212,9 +244,15 @@ def main(argv: list[str] | None = None) -> int:
     die_with_parent()
     batch_scheduling()
     stop = stop_on_signals()
+    config = OnboardConfig(map_size=args.map_size, layout=args.layout)
+    try:  # before the agent joins the run: what is wrong with the onboard is bad input
+        resolved = resolve(OnboardChoice(args.onboard, args.explorer))
+        host = OnboardHost(resolved, args.id, args.seed, config)
+    except (LoadError, OnboardError) as exc:
+        print(f"nanoswarm agent: {exc}", file=sys.stderr)
+        return 2
     with profiled("agent"), open_client(args.connect, args.peer_listen) as session:
-        params = AgentParams(map_size=args.map_size, layout=args.layout)
-        return AgentLoop(session, AgentRole(args.run, args.id, args.seed, params), stop).run()
+        return AgentLoop(session, AgentRole(args.run, args.id), host, stop).run()
 
 
 if __name__ == "__main__":

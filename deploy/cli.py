@@ -103,6 +103,17 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="tell the agents where each UAV starts (for swarms spread over the plan)",
     )
+    r.add_argument(
+        "--onboard",
+        default=d.onboard,
+        help="the agents' software: paper, frontier, random_walk, a registered name, "
+        "module:Class or file.py:Class (docs/onboard.md)",
+    )
+    r.add_argument(
+        "--explorer",
+        default=None,
+        help="replace only the paper onboard's exploration step: module:Class or file.py:Class",
+    )
 
     sub.add_parser("worlds", help="list the built-in worlds")
 
@@ -208,8 +219,15 @@ def _run(args: argparse.Namespace) -> int:
         crtp=args.crtp,
         map_size=_map_size(args.map_size) if args.map_size else None,
         known_starts=args.known_starts,
+        onboard=_user_file(args.onboard),
+        explorer=_user_file(args.explorer) if args.explorer is not None else None,
     )
-    status = run_mission(opts)
+    from agent.loader import LoadError
+
+    try:
+        status = run_mission(opts)
+    except LoadError as exc:
+        raise BadInputError(str(exc)) from None
     summary = out / "summary.json"
     if summary.exists():
         import json
@@ -220,6 +238,14 @@ def _run(args: argparse.Namespace) -> int:
             sys.stderr.write(summary_table(json.loads(summary.read_text())) + "\n")
         sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
     return status
+
+
+def _user_file(name: str) -> str:
+    """``file.py:Class`` with the file's absolute path (the agents may start elsewhere)."""
+    module, sep, attr = name.rpartition(":")
+    if sep and module.endswith(".py"):
+        return f"{Path(module).resolve()}:{attr}"
+    return name
 
 
 def _worlds() -> int:

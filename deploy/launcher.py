@@ -80,6 +80,7 @@ class Mission:
         self.opts = opts
         self.stream = stream
         self.map_size = opts.map_size or min(self.world.map_cells_needed(opts.agents), MAX_MAP_SIDE)
+        self._check_onboard()
         self.logs = opts.out / "logs"
         self.logs.mkdir(parents=True, exist_ok=True)
         self.link = RunLink(endpoint(free_port()), f"r{os.getpid()}{secrets.token_hex(3)}")
@@ -90,6 +91,25 @@ class Mission:
         self.forks: ForkServer | None = None
         self.pgid = 0
         self._viewer = contextlib.ExitStack()
+
+    def _check_onboard(self) -> None:
+        """Build a user's onboard once here: what is wrong with it (`agent.loader.LoadError`)
+        shows before any process starts. The built-in ones are known to build."""
+        from agent.loader import ONBOARDS, OnboardChoice, preflight
+
+        o = self.opts
+        if o.onboard in ONBOARDS and o.explorer is None:
+            return
+        from agent.interface import OnboardConfig
+
+        config = OnboardConfig(self.map_size, layout=self._layout())
+        preflight(OnboardChoice(o.onboard, o.explorer), config, o.seed)
+
+    def _layout(self) -> tuple[tuple[float, float, float], ...] | None:
+        if not self.opts.known_starts:
+            return None
+        starts = self.world.starts[: self.opts.agents]
+        return tuple((float(x), float(y), float(th)) for x, y, th in starts)
 
     def fly(self) -> int:
         """Spawn, supervise, tear down, collect; return the exit status (0 ran to its end,

@@ -26,7 +26,7 @@ from typing import Any
 import zenoh
 
 from deploy.outputs import Outputs
-from deploy.scoring import Mission, Scorer
+from deploy.scoring import Mission, Scorer, onboard_label
 from deploy.summary import Summary, write_summary
 from protocol import keys
 from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
@@ -118,7 +118,9 @@ class Monitor:
     def _open_outputs(self) -> None:
         m = self.config.mission
         try:
-            self.outputs = Outputs(m.world, m.n_agents, self.config.out, self.config.viewer_url)
+            self.outputs = Outputs(
+                m.world, m.n_agents, self.config.out, self.config.viewer_url, onboard_label(m)
+            )
         except Exception as exc:  # a recording failure must not cost the summary
             print(f"monitor: no recording ({type(exc).__name__}: {exc})", file=sys.stderr)
 
@@ -224,6 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="how agents reach their UAVs (reported in the summary)",
     )
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
+    p.add_argument("--onboard", default="paper", help="the agents' onboard (for the summary)")
+    p.add_argument("--explorer", default=None, help="their explorer (for the summary)")
     return p
 
 
@@ -240,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     except (WorldError, FaultError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    mission = Mission(world, args.agents, args.seed, faults, args.link)
+    mission = Mission(world, args.agents, args.seed, faults, args.link, args.onboard, args.explorer)
     config = MonitorConfig(args.run, mission, args.out, args.viewer_url)
     with profiled("monitor"), open_client(args.connect, args.peer_listen) as session:
         return Monitor(session, config, stop).run()

@@ -20,7 +20,14 @@ TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording (5 Hz is plenty
 class Outputs:
     """The recording (always) and the report picture of one run in ``out``."""
 
-    def __init__(self, world: World, n_agents: int, out: Path, viewer_url: str | None) -> None:
+    def __init__(
+        self,
+        world: World,
+        n_agents: int,
+        out: Path,
+        viewer_url: str | None,
+        onboard: str = "paper",
+    ) -> None:
         from deploy.recording import Recorder  # rerun is slow to import: only here
         from deploy.recording_scene import Scene
 
@@ -33,6 +40,14 @@ class Outputs:
         self.offsets: dict[int, tuple[float, ...]] = {}  # the map offsets logged, per agent
         scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents)
         self.rec = Recorder(out / "recording.rrd", scene, viewer_url=viewer_url)
+        self._name_onboard(world.name, onboard)
+
+    def _name_onboard(self, world: str, onboard: str) -> None:
+        """The recording's name says the world and the onboard flown; so does ``onboard``."""
+        import rerun as rr
+
+        self.rec.rec.send_recording_name(f"{world} · {onboard}")
+        self.rec.rec.log("onboard", rr.TextDocument(f"onboard: {onboard}"), static=True)
 
     def truth(self, msg: Truth, coverage: CoverageTruth) -> None:
         if msg.tick % TRUTH_LOG_EVERY == 0 or msg.final:

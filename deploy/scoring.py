@@ -40,13 +40,23 @@ COVERAGE_EVERY_TICKS = 10
 
 @dataclass(frozen=True)
 class Mission:
-    """What is scored: the world, the swarm's size, the seed, the faults and the link."""
+    """What is scored: the world, the swarm's size, the seed, the faults, the link and the
+    onboard flown (its name, and its explorer's: `agent.loader`)."""
 
     world: World
     n_agents: int
     seed: int
     faults: FaultSchedule | None = None
     link: str = "direct"  # how agents reach their UAVs: "direct" or "crtp"
+    onboard: str = "paper"
+    explorer: str | None = None
+
+
+def onboard_label(mission: Mission) -> str:
+    """The onboard flown, in words: its name, and its explorer's."""
+    if mission.explorer is None:
+        return mission.onboard
+    return f"{mission.onboard}, explorer {mission.explorer}"
 
 
 @dataclass
@@ -57,6 +67,7 @@ class AgentTrack:
     last: Telemetry | None = None
     slam_map: np.ndarray | None = None
     coverage_map: np.ndarray | None = None
+    error: str | None = None  # the line that stopped its onboard
 
 
 class Scorer:
@@ -105,6 +116,9 @@ class Scorer:
             self.rejected += 1
             return
         a = self.agents[msg.uav]
+        if msg.error is not None:  # its onboard has failed: the pose is no estimate
+            a.error = msg.error
+            return
         if a.last is not None and self.faults.is_restart(msg.uav, a.last, msg):
             self.faults.begin_incarnation(
                 msg.uav, msg.tick, self._truth_pose(msg.uav, msg.tick), a.last
@@ -171,6 +185,8 @@ class Scorer:
             rejected_by=RejectedBy(self.rejected, self.world_rejected, agents_rejected),
             faults=self._faults(),
             link=self.mission.link,
+            onboard=self.mission.onboard,
+            explorer=self.mission.explorer,
         )
 
     def _faults(self) -> FaultsSummary | None:
@@ -233,6 +249,7 @@ class Scorer:
             if lt is not None and len(lt.missed_setpoints) == self.n
             else 0,
             pose_samples=sum(1 for t in a.poses if t in self.truth_poses),
+            error=a.error,
         )
 
     def _icp(self) -> IcpSummary:

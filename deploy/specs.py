@@ -34,9 +34,15 @@ class RunOptions:
     crtp: bool = False
     map_size: int | None = None  # SLAM map side [cells]; None: 100, or what the world needs
     known_starts: bool = False  # tell every agent the start layout (agent.swarm.layout_prior)
+    onboard: str = "paper"  # the onboard software (agent.loader)
+    explorer: str | None = None  # the paper onboard's exploration step replaced by this
 
     def fault_args(self) -> list[str]:
         return ["--faults", str(self.faults)] if self.faults is not None else []
+
+    def onboard_args(self) -> list[str]:
+        explorer = ["--explorer", self.explorer] if self.explorer is not None else []
+        return ["--onboard", self.onboard, *explorer]
 
 
 @dataclass(frozen=True)
@@ -88,6 +94,7 @@ class MonitorSpec:
             *viewer,
             *o.fault_args(),
             *("--link", "crtp" if o.crtp else "direct"),
+            *o.onboard_args(),
         ]
 
 
@@ -132,6 +139,7 @@ class AgentSpec:
             *("--id", str(self.uav), "--seed", str(self.opts.seed)),
             *("--map-size", str(self.map_size)),
             *layout,
+            *self.opts.onboard_args(),
         ]
 
 

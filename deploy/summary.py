@@ -46,6 +46,7 @@ class AgentSummary:
     rejected_messages: int
     missed_setpoints: int
     pose_samples: int
+    error: str | None = None
 
 
 @dataclass
@@ -212,6 +213,8 @@ class Summary:
     rejected_by: RejectedBy
     faults: FaultsSummary | None
     link: str
+    onboard: str = "paper"
+    explorer: str | None = None
 
 
 def to_json(value: Any) -> Any:

@@ -17,6 +17,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import IO, Any, TextIO, cast
 
 import zenoh
@@ -263,8 +264,8 @@ class Supervisor:
             if not c.alive() and not c.reported and roles.world.alive():
                 c.reported = True
                 print(
-                    f"nanoswarm: {c.name} died (exit status {c.proc.returncode}); "
-                    "the mission goes on",
+                    f"nanoswarm: {c.name} died (exit status {c.proc.returncode}"
+                    f"{_onboard_error(c)}); the mission goes on",
                     file=self.stream,
                 )
         return None
@@ -310,3 +311,13 @@ class Supervisor:
             print(f"nanoswarm: world exited with status {world_status}", file=self.stream)
             return 1
         return 0 if monitor.proc.returncode == 0 else 1
+
+
+def _onboard_error(agent: Child) -> str:
+    """``: LINE`` when the agent's log holds its onboard's error (`agent.process`)."""
+    try:
+        lines = Path(agent.log.name).read_text(errors="replace").splitlines()
+    except (OSError, TypeError):
+        return ""
+    said = [ln for ln in lines if ln.startswith("agent ") and " failed: " in ln]
+    return f": {said[-1].partition(' failed: ')[2]}" if said else ""

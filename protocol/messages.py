@@ -21,7 +21,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import msgpack
 
-VERSION = 2
+VERSION = 3
 #: one tick of the whole system [s]: the Multi-ranger's 10 Hz; every process counts in ticks
 TICK_S = 0.1
 _INF = math.inf
@@ -33,6 +33,7 @@ MAX_MESSAGE_BYTES = 2 * MAX_MAP_BYTES + (1 << 20)  # telemetry with both maps, a
 MAX_RADIO_ITEMS = 64
 MAX_RADIO_ITEM_BYTES = 1024
 MAX_UAVS = 1024
+MAX_ERROR_CHARS = 512
 
 
 class MessageError(ValueError):
@@ -69,6 +70,15 @@ def _bytes(max_len: int) -> Validator:
     def check(v: Any) -> bytes:
         if not isinstance(v, bytes) or len(v) > max_len:
             raise MessageError(f"expected at most {max_len} bytes")
+        return v
+
+    return check
+
+
+def _str(max_len: int) -> Validator:
+    def check(v: Any) -> str:
+        if not isinstance(v, str) or len(v) > max_len:
+            raise MessageError(f"expected a string of at most {max_len} characters")
         return v
 
     return check
@@ -205,7 +215,9 @@ class Telemetry(Message):
     bytes, row-major (sent about once a second, else None). ``transforms``: ``(j, x, y, yaw)``
     of each transform it holds that maps agent j's map frame into its own. ``map_offset``:
     where its start frame's origin lies in its map frame (x, y) [m]; the map frame is the
-    start frame shifted by it, yaw unchanged (:func:`agent.slam.grid_phase`).
+    start frame shifted by it, yaw unchanged (:func:`agent.slam.grid_phase`). ``error``: the
+    one line that stopped the agent's onboard (`agent.host.OnboardError`), in its last
+    telemetry, whose pose is then no estimate; None otherwise.
     """
 
     KIND: ClassVar[int] = 3
@@ -225,6 +237,7 @@ class Telemetry(Message):
     target: tuple[float, ...] | None = None
     rejected_messages: int = 0
     map_offset: tuple[float, ...] = (0.0, 0.0)
+    error: str | None = None
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _uav,
@@ -242,6 +255,7 @@ class Telemetry(Message):
         _optional(_list(_float, 2, exact=2)),
         _int(0, 2**40),
         _list(_float, 2, exact=2),
+        _optional(_str(MAX_ERROR_CHARS)),
     )
 
 
