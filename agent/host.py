@@ -28,7 +28,7 @@ import numbers
 import sys
 from typing import Any
 
-from agent.interface import OnboardConfig, SplitOnboard
+from agent.interface import OnboardConfig
 from agent.loader import Resolved, blame, clip, last_line, source_of, where
 from protocol.messages import (
     MAX_RADIO_ITEM_BYTES,
@@ -65,7 +65,7 @@ class OnboardHost:
             self.onboard: Any = resolved.build(uav, seed, config)
         except Exception as exc:
             raise self._raised("building it", exc) from None
-        self._split = isinstance(self.onboard, SplitOnboard)
+        self._split = _splits(type(self.onboard))
         method = getattr(type(self.onboard), "decide" if self._split else "tick")
         self._at = where(*source_of(method))
 
@@ -184,6 +184,20 @@ class OnboardHost:
         at = where(*blame(exc.__traceback__, self.resolved.files))
         self.error = clip(f"onboard {self.name} raised {last_line(exc)} in {phase} ({at})")
         return OnboardError(self.error)
+
+
+def _splits(cls: type) -> bool:
+    """Whether to call ``decide`` and ``finish`` (`agent.interface.SplitOnboard`): the class
+    has both, and no ``tick`` of a subclass of the one that defines ``decide``."""
+    mro = cls.__mro__
+
+    def owner(name: str) -> int | None:
+        return next((k for k, c in enumerate(mro) if name in vars(c)), None)
+
+    decide, finish, tick = owner("decide"), owner("finish"), owner("tick")
+    if decide is None or finish is None:
+        return False
+    return tick is None or tick >= decide
 
 
 def _finite(v: Any) -> bool:
