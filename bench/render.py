@@ -373,6 +373,7 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         "",
         *key_values(results, RECORDING),
         "",
+        *_compare(results, "compare_section"),
         "## On the Crazyflie",
         "",
         "The on-board C kernels cross-compiled for the STM32F405 (`make firmware-size`), beside",
@@ -382,6 +383,13 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         "",
     ]
     return "\n".join(lines)
+
+
+def _compare(results: dict[str, Any], part: str) -> Any:
+    """``bench.render_compare``'s ``part`` of ``results`` (it imports this module)."""
+    import bench.render_compare as rc
+
+    return getattr(rc, part)(results)
 
 
 def firmware_table(results: dict[str, Any]) -> list[str]:
@@ -463,6 +471,7 @@ def readme_table(results: dict[str, Any]) -> str:
         ["30 % radio loss", fault_rows(results)[0][1]],
         [f"{counts} UAVs, `warehouse`, 30 s", f"real-time factor {factors}"],
         ["per step", _per_step_cell(results)],
+        ["onboards, the paper's world", _compare(results, "readme_cell")],
     ]  # fmt: skip
     lines = [
         *table(["mission", "measured"], rows),

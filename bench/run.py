@@ -34,6 +34,7 @@ MODULES = [
     "bench.scale",
     "bench.parallel",
     "bench.firmware",
+    "bench.compare",
 ]
 
 

@@ -11,7 +11,7 @@ from tests.conftest import DATA, REPO
 
 README_MAX_BYTES = 12 * 1024
 #: where the project's code, tests and documents live
-TREES = ("agent", "world", "protocol", "deploy", "bench", "tests", "docs")
+TREES = ("agent", "world", "protocol", "deploy", "bench", "tests", "docs", "examples")
 DOCUMENTS = ("README.md", "CHANGELOG.md")
 # Words about how the software came to be, not what it is. Built from pieces, so that this
 # file does not match itself.
