@@ -66,8 +66,9 @@ class OnboardHost:
         except Exception as exc:
             raise self._raised("building it", exc) from None
         self._split = _splits(type(self.onboard))
-        method = getattr(type(self.onboard), "decide" if self._split else "tick")
-        self._at = where(*source_of(method))
+        cls = type(self.onboard)
+        self._at = where(*source_of(getattr(cls, "decide" if self._split else "tick")))
+        self._at_finish = where(*source_of(cls.finish)) if self._split else self._at
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry | None]:
         """:meth:`decide`, then :meth:`finish`."""
@@ -117,15 +118,17 @@ class OnboardHost:
                 radio_packets_received=self.radio_received,
                 rejected_messages=self.rejected,
             )
+        at = self._at_finish
         if type(tel) is not Telemetry:
-            raise self._broke(f"returned {type(tel).__name__} where a Telemetry or None is due")
+            raise self._broke(f"returned {type(tel).__name__} where a Telemetry or None is due", at)
         if tel.tick != frame.tick or tel.uav != frame.uav:
             raise self._broke(
                 f"telemetry of tick {tel.tick}, UAV {tel.uav} answers the frame of tick "
-                f"{frame.tick}, UAV {frame.uav}"
+                f"{frame.tick}, UAV {frame.uav}",
+                at,
             )
         if len(tel.pose) != 3 or not all(_finite(v) for v in tel.pose):
-            raise self._broke(f"telemetry pose {tel.pose!r:.60} is not three finite numbers")
+            raise self._broke(f"telemetry pose {tel.pose!r:.60} is not three finite numbers", at)
         self._told = True
         if self.rejected:
             tel = dataclasses.replace(tel, rejected_messages=tel.rejected_messages + self.rejected)
@@ -176,8 +179,8 @@ class OnboardHost:
             out.append(bytes(r))
         return tuple(out)
 
-    def _broke(self, what: str) -> OnboardError:
-        self.error = clip(f"onboard {self.name} {what} ({self._at})")
+    def _broke(self, what: str, at: str | None = None) -> OnboardError:
+        self.error = clip(f"onboard {self.name} {what} ({at or self._at})")
         return OnboardError(self.error)
 
     def _raised(self, phase: str, exc: BaseException) -> OnboardError:

@@ -243,6 +243,28 @@ def test_that_numbers_are_taken_as_floats_and_an_oversize_packet_is_said_once(
     assert len(err) == 1 and "80-byte radio packet" in err[0] and "bad.py:6" in err[0]
 
 
+def test_that_the_radio_medium_drops_packets_over_60_bytes_and_counts_them(
+    tmp_path: Path,
+) -> None:
+    body = """\
+    from protocol.messages import Setpoint
+
+    class Loud:
+        def __init__(self, uav, seed, config):
+            self.uav = uav
+
+        def tick(self, frame):
+            size = 61 if frame.tick % 2 else 60  # one over the MTU, one at it
+            return Setpoint(frame.tick, self.uav, 0.0, 0.0, 0.0, (bytes(size),)), None
+    """
+    path = _module(tmp_path, body)
+    run = fly_local(load_world("two_rooms"), 2, 0, 2.0, onboard=OnboardChoice(f"{path}:Loud"))
+    radio = run.summary["radio"]
+    assert radio["packets_sent"] == 2 * 20  # the last tick's truth precedes its setpoints
+    assert radio["oversize_dropped"] == 2 * 10  # the odd ticks' 61-byte packets
+    assert run.summary["per_agent"][0]["radio_bytes_sent"] == 11 * 60 + 10 * 61
+
+
 def test_that_an_onboard_without_telemetry_has_the_flow_deck_s_pose_reported(
     tmp_path: Path,
 ) -> None:
