@@ -66,7 +66,7 @@ class OnboardHost:
         except Exception as exc:
             raise self._raised("building it", exc) from None
         self._split = _splits(type(self.onboard))
-        cls = type(self.onboard)
+        cls: Any = type(self.onboard)
         self._at = where(*source_of(getattr(cls, "decide" if self._split else "tick")))
         self._at_finish = where(*source_of(cls.finish)) if self._split else self._at
 
