@@ -158,3 +158,19 @@ def test_that_the_example_and_the_baselines_fly_through_the_bridge(
     for a in s["per_agent"]:
         assert a["alive_at_end"] and a["error"] is None and a["distance_m"] > 0.5
         assert a["missed_setpoints"] == 0
+
+
+def test_that_a_killed_and_restarted_agent_builds_its_onboard_again(tmp_path: Path) -> None:
+    faults = tmp_path / "faults.json"
+    schedule = [{"kind": "kill", "agent": 1, "at_s": 4}, {"kind": "restart", "agent": 1, "at_s": 7}]
+    faults.write_text(json.dumps({"faults": schedule}))
+    out = tmp_path / "run"
+    args = ["--agents", "2", "--duration", "14", "--out", str(out), "--faults", str(faults)]
+    proc = run_cli([*args, "--onboard", "frontier"])
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads((out / "summary.json").read_text())
+    restart = next(p for p in s["faults"]["process"] if p["kind"] == "restart")
+    assert restart["readmitted_at_s"] is not None
+    assert [r["agent"] for r in s["faults"]["observed"]["restarts"]] == [1]
+    assert all(a["alive_at_end"] and a["error"] is None for a in s["per_agent"])
+    assert " failed: " not in (out / "logs" / "agent1.1.log").read_text()
