@@ -37,9 +37,15 @@ class RunOptions:
     known_starts: bool = False  # tell every agent the start layout (agent.swarm.layout_prior)
     tls: bool = True  # mutual TLS and access control between the run's processes
     certs: Path | None = None  # certificates from `nanoswarm certs`; None: made for the run
+    onboard: str = "paper"  # the onboard software (agent.loader)
+    explorer: str | None = None  # the paper onboard's exploration step replaced by this
 
     def fault_args(self) -> list[str]:
         return ["--faults", str(self.faults)] if self.faults is not None else []
+
+    def onboard_args(self) -> list[str]:
+        explorer = ["--explorer", self.explorer] if self.explorer is not None else []
+        return ["--onboard", self.onboard, *explorer]
 
 
 @dataclass(frozen=True)
@@ -97,6 +103,7 @@ class MonitorSpec:
             *viewer,
             *o.fault_args(),
             *("--link", "crtp" if o.crtp else "direct"),
+            *o.onboard_args(),
         ]
 
 
@@ -141,6 +148,7 @@ class AgentSpec:
             *("--id", str(self.uav), "--seed", str(self.opts.seed)),
             *("--map-size", str(self.map_size)),
             *layout,
+            *self.opts.onboard_args(),
         ]
 
 
