@@ -37,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -62,24 +62,18 @@ class OnboardConfig:
     layout: Layout | None = None
 
 
-@runtime_checkable
 class OnboardSoftware(Protocol):
     """One UAV's onboard software: a sensor frame in, a setpoint and telemetry out."""
 
     def tick(self, frame: SensorFrame) -> tuple[Setpoint, Telemetry | None]: ...
 
 
-@runtime_checkable
 class SplitOnboard(Protocol):
     """An onboard whose tick is two calls: the setpoint first, the rest after it has gone."""
 
     def decide(self, frame: SensorFrame) -> Setpoint: ...
 
     def finish(self, frame: SensorFrame) -> Telemetry | None: ...
-
-
-#: how the platform builds an onboard: ``(uav, seed, config)``
-OnboardFactory = Callable[[int, int, OnboardConfig], OnboardSoftware]
 
 
 class ExplorationStep(Protocol):
