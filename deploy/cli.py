@@ -1,8 +1,9 @@
 """The ``nanoswarm`` command line.
 
-Subcommands: ``run`` (a whole mission), ``worlds`` (the built-in worlds), ``slam-log``
-(tinySLAM on a recorded laser log), and one per process role (``router``, ``world``,
-``agent``, ``monitor``) so that a run can be spread over several machines.
+Subcommands: ``run`` (a whole mission), ``view`` (a run's recording), ``worlds`` (the
+built-in worlds), ``slam-log`` (tinySLAM on a recorded laser log), and one per process role
+(``router``, ``world``, ``agent``, ``monitor``) so that a run can be spread over several
+machines.
 Bad input exits with status 2 and a one-line message naming the input.
 """
 
@@ -106,6 +107,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("worlds", help="list the built-in worlds")
 
+    v = sub.add_parser("view", help="open a run's recording: native viewer, or web on 127.0.0.1")
+    v.add_argument("target", metavar="RUN_DIR|FILE.rrd")
+    v.add_argument("--web", action="store_true", help="the web viewer even with a display")
+
     s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
     s.add_argument("file")
     s.add_argument("--out", required=True)
@@ -156,6 +161,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "worlds":
             return _worlds()
+        if args.command == "view":
+            return _view(args)
         if args.command == "slam-log":
             from deploy import slam_log
 
@@ -220,6 +227,20 @@ def _run(args: argparse.Namespace) -> int:
             sys.stderr.write(summary_table(json.loads(summary.read_text())) + "\n")
         sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
     return status
+
+
+def _view(args: argparse.Namespace) -> int:
+    from deploy.viewer import ViewerError, recording_of, view
+
+    try:
+        rrd = recording_of(Path(args.target))
+    except ViewerError as exc:
+        raise BadInputError(str(exc)) from None
+    try:
+        return view(rrd, "web" if args.web else "auto")
+    except ViewerError as exc:
+        sys.stderr.write(f"nanoswarm: {exc}\n")
+        return 1
 
 
 def _worlds() -> int:

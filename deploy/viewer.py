@@ -1,4 +1,5 @@
-"""A live Rerun viewer for `nanoswarm run --viewer`, listening on 127.0.0.1 only.
+"""The Rerun viewer, listening on 127.0.0.1 only: live for `nanoswarm run --viewer`, and on a
+recording for ``nanoswarm view RUN_DIR|FILE.rrd`` (`view`).
 
 `open_viewer` starts the ``rerun`` CLI binary as a child process in its own process group:
 
@@ -10,26 +11,41 @@
 
 Rerun's Python servers (``rr.serve_grpc``/``rr.serve_web_viewer``) bind every interface, so they
 are not used. Readiness is detected by polling the ports, never by sleeping a fixed time.
-The child is stopped by SIGTERM (then SIGKILL) to its process group on `Viewer.close`.
+The child is stopped by SIGTERM (then SIGKILL) to its process group on `Viewer.close`, and
+by the kernel when its parent dies (``PR_SET_PDEATHSIG``). It runs with configuration and
+data folders of its own (`viewer_env`), in which Rerun's analytics are switched off (the
+viewer is what reports usage; the logging SDK sends nothing).
 """
 
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import importlib.util
+import json
 import os
 import shutil
 import signal
 import socket
 import subprocess
+import sys
+import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from urllib.parse import quote
 
 HOST = "127.0.0.1"
+_PR_SET_PDEATHSIG = 1
+#: the least memory the server of `view` buffers a recording in, and its multiple of the
+#: file's size (the server drops the oldest data beyond its limit)
+VIEW_MEMORY_MIN_MIB = 1024
+VIEW_MEMORY_PER_FILE_BYTE = 8
+#: a native viewer that cannot open its window exits within this time [s] (``auto``: then
+#: the web viewer)
+NATIVE_GRACE_S = 0.5
 
 
 class ViewerError(RuntimeError):
@@ -47,6 +63,60 @@ def rerun_binary() -> str:
     if found is None:
         raise ViewerError("the rerun CLI is not installed (pip install rerun-sdk)")
     return found
+
+
+def _analytics_off(config: Path) -> bool:
+    try:
+        return json.loads(config.read_text()).get("analytics_enabled") is False
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def viewer_env() -> dict[str, str]:
+    """The environment of every ``rerun`` process the project starts: this one's, with
+    ``XDG_CONFIG_HOME`` and ``XDG_DATA_HOME`` in a folder of the project's own (under the
+    user's cache, else the temporary folder) whose Rerun configuration has analytics off
+    (written once by ``rerun analytics disable``; the user's own configuration is left as
+    it is). Rerun 0.41 reads no environment variable that turns them off for good.
+
+    Raises:
+        ViewerError: no such folder could be made.
+    """
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    candidates = (Path(cache), Path(tempfile.gettempdir()) / f"nanoswarm-{os.getuid()}")
+    for base in candidates:
+        home = base / "nanoswarm" / "rerun"
+        env = dict(os.environ, XDG_CONFIG_HOME=str(home / "config"))
+        env["XDG_DATA_HOME"] = str(home / "data")
+        config = home / "config" / "rerun" / "analytics.json"
+        if not _analytics_off(config):
+            with contextlib.suppress(OSError, subprocess.SubprocessError):
+                subprocess.run(
+                    [rerun_binary(), "analytics", "disable"],
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    timeout=30,
+                    check=False,
+                )
+        if _analytics_off(config):
+            return env
+    raise ViewerError("could not make a Rerun configuration with its analytics off")
+
+
+def _dies_with_this_process() -> Callable[[], None]:
+    """A ``preexec_fn`` asking the kernel to send the child SIGTERM when this process dies
+    (libc is loaded here: the child between fork and exec only calls it)."""
+    libc = ctypes.CDLL(None, use_errno=True)
+    parent = os.getpid()
+
+    def preexec() -> None:
+        libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent:  # it died before the call
+            os._exit(1)
+
+    return preexec
 
 
 def free_port(host: str = HOST) -> int:
@@ -134,13 +204,17 @@ def _start(
     timeout_s: float,
     log_path: Path | None,
     memory_limit: str,
+    recordings: Sequence[Path] = (),
 ) -> Viewer:
     exe = rerun_binary()
+    env = viewer_env()
+    files = [str(p) for p in recordings]
     grpc_url = f"rerun+http://{HOST}:{grpc_port}/proxy"
     if mode == "web":
         args = [
             exe,
             "--serve-web",
+            *files,
             "--bind",
             HOST,
             "--port",
@@ -153,7 +227,8 @@ def _start(
         ports: tuple[int, ...] = (grpc_port, web_port)
         url = f"http://{HOST}:{web_port}/?url={quote(grpc_url, safe='')}"
     else:
-        args = [exe, "--bind", HOST, "--port", str(grpc_port), "--memory-limit", memory_limit]
+        args = [exe, *files, "--bind", HOST, "--port", str(grpc_port)]
+        args += ["--memory-limit", memory_limit]
         ports = (grpc_port,)
         url = grpc_url
     out = open(log_path, "ab") if log_path is not None else subprocess.DEVNULL  # noqa: SIM115
@@ -163,7 +238,9 @@ def _start(
             stdin=subprocess.DEVNULL,
             stdout=out,
             stderr=subprocess.STDOUT,
+            env=env,
             start_new_session=True,
+            preexec_fn=_dies_with_this_process(),  # libc is loaded before the fork
         )
     finally:
         if log_path is not None and not isinstance(out, int):
@@ -193,6 +270,7 @@ def open_viewer(
     timeout_s: float = 20.0,
     log_path: Path | None = None,
     memory_limit: str = "1GiB",
+    recordings: Sequence[Path] = (),
 ) -> Viewer:
     """Start a viewer bound to 127.0.0.1 and wait until it listens.
 
@@ -202,6 +280,7 @@ def open_viewer(
         timeout_s: how long to wait for the ports to accept connections [s].
         log_path: file to append the viewer's stdout/stderr to (default: discarded).
         memory_limit: the viewer's (native) or proxy's (web) memory cap, e.g. ``"1GiB"``.
+        recordings: ``.rrd`` files the viewer opens (none: it shows what is streamed to it).
 
     Returns:
         The running `Viewer`; use it as a context manager or call `Viewer.close`.
@@ -218,7 +297,10 @@ def open_viewer(
     while wp == gp:
         wp = free_port()
     try:
-        return _start(chosen, gp, wp, timeout_s, log_path, memory_limit)
+        viewer = _start(chosen, gp, wp, timeout_s, log_path, memory_limit, recordings)
+        if mode == "auto" and chosen == "native" and viewer.wait(NATIVE_GRACE_S) is not None:
+            raise ViewerError("the native viewer closed at start-up (no usable display)")
+        return viewer
     except ViewerError:
         if mode != "auto" or chosen != "native":
             raise
@@ -226,4 +308,36 @@ def open_viewer(
         wp = free_port()
         while wp == gp:
             wp = free_port()
-        return _start("web", gp, wp, timeout_s, log_path, memory_limit)
+        return _start("web", gp, wp, timeout_s, log_path, memory_limit, recordings)
+
+
+def recording_of(target: Path) -> Path:
+    """The recording ``nanoswarm view`` opens: ``target`` itself, or a run folder's
+    ``recording.rrd``.
+
+    Raises:
+        ViewerError: there is no such file.
+    """
+    rrd = target / "recording.rrd" if target.is_dir() else target
+    if not rrd.is_file():
+        what = "has no recording.rrd" if target.is_dir() else "no such file"
+        raise ViewerError(f"view {target}: {what}")
+    return rrd
+
+
+def view(target: Path, mode: str = "auto", log_path: Path | None = None) -> int:
+    """``nanoswarm view``: open a run's recording in the native viewer where there is a
+    display, else in the web viewer on 127.0.0.1 (its address printed); return when the
+    window is closed or at Ctrl-C (status 0). Raises `ViewerError` as `open_viewer`."""
+    rrd = recording_of(target)
+    mib = max(VIEW_MEMORY_MIN_MIB, VIEW_MEMORY_PER_FILE_BYTE * rrd.stat().st_size // 2**20)
+    viewer = open_viewer(mode, log_path=log_path, memory_limit=f"{mib}MiB", recordings=[rrd])
+    where = f"open {viewer.url} in a browser" if viewer.mode == "web" else "a window"
+    sys.stderr.write(f"nanoswarm: {rrd} in the {viewer.mode} viewer: {where}; Ctrl-C closes it\n")
+    try:
+        viewer.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+    return 0

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
+import signal
 import socket
 import subprocess
+import sys
+import time
 import urllib.request
 from dataclasses import replace
 from pathlib import Path
@@ -13,6 +18,7 @@ import numpy as np
 import pytest
 
 from deploy.viewer import HOST, open_viewer, port_open
+from tests.conftest import child_env, nanoswarm_cmd, read_until
 
 
 def _other_addresses() -> set[str]:
@@ -131,3 +137,109 @@ def test_that_losing_the_viewer_keeps_the_file_whole(tmp_path: Path) -> None:
         if c.entity_path == "/world/uav/0" and not c.is_static
     )
     assert rows == 100
+
+
+def _children(pid: int) -> list[int]:
+    """The pids of the children of every thread of process ``pid``."""
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        with contextlib.suppress(OSError):
+            out += [int(c) for c in (task / "children").read_text().split()]
+    return out
+
+
+def _listeners_of(pid: int) -> list[tuple[str, int]]:
+    """(local address in /proc/net/tcp* hex, port) of every listening TCP socket that
+    process ``pid`` holds, found through its open files' socket inodes."""
+    inodes = set()
+    for fd in Path(f"/proc/{pid}/fd").iterdir():
+        with contextlib.suppress(OSError):
+            link = os.readlink(fd)
+            if link.startswith("socket:["):
+                inodes.add(link[len("socket:[") : -1])
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        for line in Path(table).read_text().splitlines()[1:]:
+            cols = line.split()
+            addr, hex_port = cols[1].split(":")
+            if cols[3] == "0A" and cols[9] in inodes:  # 0A = LISTEN
+                found.append((addr, int(hex_port, 16)))
+    return found
+
+
+def _recording(tmp_path: Path) -> Path:
+    from deploy.recording import Recorder
+    from deploy.recording_scene import Scene
+
+    starts = np.array([[1.0, 1.0, 0.0]])
+    run = tmp_path / "run"
+    with Recorder(run / "recording.rrd", Scene("w", np.array([[0.0, 0, 4, 0]]), starts, 1)) as r:
+        for k in range(20):
+            r.log_truth(k, 0.1 * k, starts, np.array([True]))
+    return run
+
+
+def test_that_view_serves_a_run_on_loopback_only_and_closes_at_ctrl_c(tmp_path: Path) -> None:
+    run = _recording(tmp_path)
+    env = {k: v for k, v in child_env().items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    with subprocess.Popen(
+        [*nanoswarm_cmd(), "view", str(run)], stderr=subprocess.PIPE, env=env
+    ) as proc:
+        try:
+            assert proc.stderr is not None
+            said = read_until(proc.stderr, b"Ctrl-C closes it", timeout=30.0).decode()
+            url = said[said.index("http://") :].split()[0]
+            with urllib.request.urlopen(url, timeout=5) as page:
+                status = page.status
+            (viewer,) = _children(proc.pid)
+            listeners = _listeners_of(viewer)
+            viewer_env = Path(f"/proc/{viewer}/environ").read_bytes().split(b"\0")
+            config = dict(e.decode().split("=", 1) for e in viewer_env if b"=" in e)
+            analytics = Path(config["XDG_CONFIG_HOME"]) / "rerun" / "analytics.json"
+            proc.send_signal(signal.SIGINT)
+            code = proc.wait(timeout=15)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+
+    assert "in the web viewer" in said and url.startswith(f"http://{HOST}:")
+    assert status == 200
+    assert len(listeners) == 2 and {a for a, _ in listeners} == {"0100007F"}, listeners
+    assert json.loads(analytics.read_text())["analytics_enabled"] is False
+    assert code == 0
+    with pytest.raises(ProcessLookupError):
+        os.kill(viewer, 0)
+
+
+def test_that_view_names_a_folder_without_a_recording(tmp_path: Path) -> None:
+    out = subprocess.run(
+        [*nanoswarm_cmd(), "view", str(tmp_path)], capture_output=True, text=True, env=child_env()
+    )
+    assert out.returncode == 2
+    assert out.stderr.strip().splitlines() == [f"nanoswarm: view {tmp_path}: has no recording.rrd"]
+
+
+def test_that_the_viewer_dies_with_the_process_that_started_it() -> None:
+    code = "from deploy.viewer import open_viewer; v = open_viewer('web'); print(v.process.pid)"
+    with subprocess.Popen(
+        [sys.executable, "-c", code + "; import time; time.sleep(60)"],
+        stdout=subprocess.PIPE,
+        env=child_env(),
+    ) as proc:
+        assert proc.stdout is not None
+        viewer = int(read_until(proc.stdout, b"\n", timeout=30.0))
+        proc.kill()
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline and Path(f"/proc/{viewer}").exists():
+        time.sleep(0.05)
+    assert not Path(f"/proc/{viewer}").exists()
+
+
+def test_that_auto_falls_back_to_the_web_viewer_when_the_display_is_unusable(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setenv("DISPLAY", ":93")  # no X server there
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with open_viewer("auto") as viewer:
+        mode = viewer.mode
+    assert mode == "web"
