@@ -87,7 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--faults", default=None, help="fault schedule (JSON)")
     r.add_argument("--viewer", action="store_true", help="open a live Rerun viewer")
-    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument(
+        "--quiet", action="store_true", help="no progress output (the results table stays)"
+    )
+    r.add_argument("--no-table", action="store_true", help="no results table at the end")
     r.add_argument(
         "--crtp",
         action="store_true",
@@ -216,17 +219,23 @@ def _run(args: argparse.Namespace) -> int:
         map_size=_map_size(args.map_size) if args.map_size else None,
         known_starts=args.known_starts,
     )
-    status = run_mission(opts)
+    return run_mission(opts, on_collected=lambda: _results(out, not args.no_table))
+
+
+def _results(out: Path, table: bool) -> None:
+    """The end of a run at the terminal: the results table, the timing's warnings, the files."""
     summary = out / "summary.json"
     if summary.exists():
         import json
 
-        from deploy.terminal import summary_table
+        from deploy.terminal import summary_table, timing_warnings
 
-        if not args.quiet:
-            sys.stderr.write(summary_table(json.loads(summary.read_text())) + "\n")
+        s = json.loads(summary.read_text())
+        if table:
+            sys.stderr.write(summary_table(s, color=sys.stderr.isatty()) + "\n")
+        for line in timing_warnings(s):
+            sys.stderr.write(f"nanoswarm: {line}\n")
         sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
-    return status
 
 
 def _view(args: argparse.Namespace) -> int:

@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import IO, Any
@@ -66,7 +67,9 @@ class Mission:
     """One ``nanoswarm run`` (see the module docstring); raises WorldError for a world that
     cannot fly ``opts.agents``."""
 
-    def __init__(self, opts: RunOptions, stream: IO[str]) -> None:
+    def __init__(
+        self, opts: RunOptions, stream: IO[str], on_collected: Callable[[], None] | None = None
+    ) -> None:
         self.world = load_world(opts.world)
         if opts.agents > len(self.world.starts):
             raise WorldError(
@@ -90,6 +93,8 @@ class Mission:
         self.forks: ForkServer | None = None
         self.pgid = 0
         self._viewer = contextlib.ExitStack()
+        #: called once the summary is complete, before a viewer is kept open
+        self.on_collected = on_collected
 
     def fly(self) -> int:
         """Spawn, supervise, tear down, collect; return the exit status (0 ran to its end,
@@ -110,13 +115,17 @@ class Mission:
             status = 1
         finally:
             self.children.tear_down()
+            # the run's wall time ends here: the time a viewer then stays open is not its
+            self.collect(t0)
+            interrupted = self.interrupted.is_set()
+            if self.on_collected is not None:
+                self.on_collected()
             self._keep_viewer(status)
             self._viewer.close()
             signal.signal(signal.SIGINT, previous)
             signal.signal(signal.SIGTERM, prev_term)
             self.children.close_files()
-        self.collect(t0)
-        return 130 if self.interrupted.is_set() else status
+        return 130 if interrupted else status
 
     # -- spawn ------------------------------------------------------------------------------
     def spawn(self) -> Roles:
@@ -131,7 +140,8 @@ class Mission:
             self.forks = ForkServer(self.logs, self.pgid, link.run)
             self.children.add(self.forks.child)
         # 3. the monitor; the world (it waits for the agents, so its imports overlap theirs)
-        monitor = self._start(MonitorSpec(o, link, self._open_viewer()))
+        told = dataclasses.replace(o, map_size=self.map_size)  # the size the agents fly
+        monitor = self._start(MonitorSpec(told, link, self._open_viewer()))
         ports = free_udp_ports(o.agents) if o.crtp else ()
         world_out = subprocess.PIPE if o.crtp else subprocess.DEVNULL
         world = self._start(WorldSpec(o, link, ports), world_out)
@@ -213,9 +223,13 @@ class Mission:
         patch_summary(self.opts.out / "summary.json", t_end - t0, faults, phases)
 
 
-def run_mission(opts: RunOptions, stream: IO[str] = sys.stderr) -> int:
-    """Fly one mission; return the exit status (0 ran to its end, 1 failure, 130 interrupted)."""
-    return Mission(opts, stream).fly()
+def run_mission(
+    opts: RunOptions, stream: IO[str] = sys.stderr, on_collected: Callable[[], None] | None = None
+) -> int:
+    """Fly one mission; return the exit status (0 ran to its end, 1 failure, 130 interrupted).
+    ``on_collected`` is called once summary.json is complete (before a live viewer is kept
+    open)."""
+    return Mission(opts, stream, on_collected).fly()
 
 
 def patch_summary(

@@ -15,8 +15,9 @@ from typing import Any
 
 from agent.onboard import AgentParams, Onboard
 from deploy.scoring import Mission, Scorer
-from deploy.summary import to_json
+from deploy.summary import OptionsSummary, to_json
 from protocol.messages import SensorFrame, Setpoint, Telemetry
+from world.estimator import EstimatorParams
 from world.process import truth_message
 from world.sim import SimConfig, Simulation
 from world.worldfile import World
@@ -53,7 +54,20 @@ def fly_local(
     def answer(frames: list[SensorFrame]) -> Answers:
         return [agent.tick(frame) for agent, frame in zip(agents, frames, strict=True)]
 
-    summary, sim, scorer = fly_lockstep(world, n_agents, seed, duration_s, answer, sim_params)
+    p = agent_params or AgentParams()
+    options = OptionsSummary(
+        duration_s=duration_s,
+        speed=0.0,
+        loss=(sim_params or SimConfig()).medium.loss,
+        # a flow drift factor scales the default estimator (null: another estimator config)
+        flow_drift=1.0 if (sim_params or SimConfig()).estimator == EstimatorParams() else None,
+        map_size=p.map_size,
+        known_starts=p.layout is not None,
+        viewer=False,
+    )
+    summary, sim, scorer = fly_lockstep(
+        world, n_agents, seed, duration_s, answer, sim_params, options
+    )
     return LocalRun(summary, sim, agents, scorer)
 
 
@@ -64,11 +78,12 @@ def fly_lockstep(
     duration_s: float,
     answer: Answer,
     sim_params: SimConfig | None = None,
+    options: OptionsSummary | None = None,
 ) -> tuple[dict[str, Any], Simulation, Scorer]:
     """The lockstep loop of `fly_local` with the agents wherever ``answer`` keeps them (in
     this process, or in processes of their own: `bench.parallel`)."""
     sim = Simulation(world, n_agents, seed, sim_params)
-    scorer = Scorer(Mission(world, n_agents, seed))
+    scorer = Scorer(Mission(world, n_agents, seed, options=options or OptionsSummary()))
     n_ticks = round(duration_s / sim.p.dt)
     for tick in range(n_ticks + 1):
         reading = sim.sense()

@@ -27,7 +27,7 @@ import zenoh
 
 from deploy.outputs import Outputs
 from deploy.scoring import Mission, Scorer
-from deploy.summary import Summary, write_summary
+from deploy.summary import OptionsSummary, Summary, write_summary
 from protocol import keys
 from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
 from protocol.messages import TICK_S, MessageError, Telemetry, Truth, decode_as
@@ -224,6 +224,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="how agents reach their UAVs (reported in the summary)",
     )
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
+    p.add_argument(
+        "--options",
+        type=json.loads,
+        default=None,
+        help="the run's other options for the summary, as a JSON object "
+        '(e.g. \'{"duration_s": 180, "speed": 0}\'; keys: docs/summary.md, options.*)',
+    )
     return p
 
 
@@ -237,10 +244,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         world = load_world(args.world)
         faults = load_faults(args.faults, args.agents) if args.faults else None
-    except (WorldError, FaultError) as exc:
+        options = OptionsSummary.given(
+            args.options, Path(args.faults) if args.faults else None, args.viewer_url is not None
+        )
+    except (WorldError, FaultError, ValueError, TypeError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    mission = Mission(world, args.agents, args.seed, faults, args.link)
+    mission = Mission(world, args.agents, args.seed, faults, args.link, options)
     config = MonitorConfig(args.run, mission, args.out, args.viewer_url)
     with profiled("monitor"), open_client(args.connect, args.peer_listen) as session:
         return Monitor(session, config, stop).run()

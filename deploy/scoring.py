@@ -22,13 +22,14 @@ from deploy.summary import (
     FaultsSummary,
     IcpPair,
     IcpSummary,
+    OptionsSummary,
     RadioSummary,
     RejectedBy,
     SafetySummary,
     Summary,
 )
 from protocol.geometry import transform_error_m_rad
-from protocol.messages import RadioCounters, Telemetry, Truth
+from protocol.messages import TICK_S, RadioCounters, Telemetry, Truth
 from world.faults import FaultSchedule
 from world.worldfile import World
 
@@ -40,13 +41,15 @@ COVERAGE_EVERY_TICKS = 10
 
 @dataclass(frozen=True)
 class Mission:
-    """What is scored: the world, the swarm's size, the seed, the faults and the link."""
+    """What is scored: the world, the swarm's size, the seed, the faults and the link, and
+    the other options the summary records."""
 
     world: World
     n_agents: int
     seed: int
     faults: FaultSchedule | None = None
     link: str = "direct"  # how agents reach their UAVs: "direct" or "crtp"
+    options: OptionsSummary = field(default_factory=OptionsSummary)
 
 
 @dataclass
@@ -159,6 +162,8 @@ class Scorer:
             world=self.world.name,
             agents=self.n,
             seed=self.mission.seed,
+            options=self.mission.options,
+            interrupted=self._interrupted(),
             sim_seconds=round(sim_seconds, 3),
             wall_seconds=round(wall_seconds, 3),
             realtime_factor=round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
@@ -172,6 +177,14 @@ class Scorer:
             faults=self._faults(),
             link=self.mission.link,
         )
+
+    def _interrupted(self) -> bool:
+        """Whether the mission ended before its last tick (a world stopped early still sends
+        a final truth: its tick is short of the duration asked for, where that is known)."""
+        lt, duration = self.last_truth, self.mission.options.duration_s
+        if lt is None or not lt.final:
+            return True
+        return duration is not None and lt.tick < round(duration / TICK_S)
 
     def _faults(self) -> FaultsSummary | None:
         if self.mission.faults is None:
@@ -267,6 +280,7 @@ class Scorer:
             collided=r.collided,
             lost=r.lost,
             max_bytes_per_s_per_agent=self._max_rate(),
+            deliveries_per_packet=round(r.delivered / r.sent, 3) if r.sent else None,
         )
 
     def _safety(self) -> SafetySummary:

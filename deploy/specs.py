@@ -7,6 +7,7 @@ argument list from them (:meth:`args`), so that starting a process is one call.
 
 from __future__ import annotations
 
+import json
 import socket
 from dataclasses import dataclass
 from pathlib import Path
@@ -37,6 +38,17 @@ class RunOptions:
 
     def fault_args(self) -> list[str]:
         return ["--faults", str(self.faults)] if self.faults is not None else []
+
+    def recorded(self) -> dict[str, float | int | bool | None]:
+        """The options the summary records as ``options`` (the monitor's ``--options``)."""
+        return {
+            "duration_s": self.duration,
+            "speed": self.speed,
+            "loss": self.loss,
+            "flow_drift": self.flow_drift,
+            "map_size": self.map_size,
+            "known_starts": self.known_starts,
+        }
 
 
 @dataclass(frozen=True)
@@ -88,6 +100,7 @@ class MonitorSpec:
             *viewer,
             *o.fault_args(),
             *("--link", "crtp" if o.crtp else "direct"),
+            *("--options", json.dumps(o.recorded())),
         ]
 
 

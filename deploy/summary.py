@@ -5,11 +5,19 @@ The monitor fills a :class:`Summary` and writes it with :func:`write_summary`; e
 dataclass field is a JSON key of the same name (``Realignment.with_`` is ``with``), in field
 order. The launcher then adds what only it knows: ``wall_seconds``, ``realtime_factor`` and
 ``wall_phases`` over the whole run, and ``faults.process`` (:class:`ProcessFault`).
+
+Floats are rounded as they are serialised (:func:`to_json`), to a number of decimals set by
+the unit their key ends in (`DECIMALS`).
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
+import math
+import subprocess
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Any, TypedDict
@@ -20,6 +28,78 @@ SUMMARY_VERSION = 1
 KEY = "key"
 #: field metadata: the key is left out of the JSON while the field is None
 OMIT_NONE = "omit_none"
+#: decimals of a float by the unit its key ends in (the first suffix that matches): seconds
+#: to the millisecond, metres to 10 µm, degrees to 1e-4; any other float (fractions,
+#: ratios, rates, probabilities) keeps `OTHER_DECIMALS`
+DECIMALS = (("_s", 3), ("_m", 5), ("_m_median", 5), ("_deg", 4), ("_deg_median", 4))
+OTHER_DECIMALS = 5
+#: the source tree's root (for its git commit, where it is a checkout)
+SOURCE_ROOT = Path(__file__).resolve().parents[1]
+
+
+@functools.cache
+def software_version() -> str:
+    """The installed nanoswarm package's version ("0+unknown" when it is not installed)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("nanoswarm")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+@functools.cache
+def software_commit() -> str | None:
+    """The git commit of the source tree the run's code comes from; None outside a checkout."""
+    if not (SOURCE_ROOT / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(SOURCE_ROOT), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    commit = out.stdout.strip()
+    return commit if out.returncode == 0 and commit else None
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, in hex."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+@dataclass
+class OptionsSummary:
+    """What shaped the run beside ``world``, ``agents`` and ``seed``; None: not told (a
+    monitor started alone)."""
+
+    duration_s: float | None = None
+    speed: float | None = None
+    loss: float | None = None
+    flow_drift: float | None = None
+    map_size: int | None = None
+    known_starts: bool | None = None
+    viewer: bool | None = None
+    faults_file: str | None = None
+    faults_sha256: str | None = None
+
+    @classmethod
+    def given(
+        cls, told: Mapping[str, Any] | None, faults: Path | None, viewer: bool | None
+    ) -> OptionsSummary:
+        """The options ``told`` (keys of this class; ValueError for another), the fault
+        schedule's file and whether a live viewer was connected."""
+        told = dict(told or {})
+        unknown = set(told) - {f.name for f in fields(cls)}
+        if unknown:
+            raise ValueError(f"unknown run options {sorted(unknown)}")
+        if faults is not None:
+            told.update(faults_file=str(faults), faults_sha256=file_sha256(faults))
+        return cls(**told, viewer=viewer)
 
 
 @dataclass
@@ -73,6 +153,7 @@ class RadioSummary:
     collided: int
     lost: int
     max_bytes_per_s_per_agent: float
+    deliveries_per_packet: float | None
 
 
 @dataclass
@@ -196,9 +277,13 @@ class FaultsSummary:
 @dataclass(kw_only=True)
 class Summary:
     summary_version: int = SUMMARY_VERSION
+    software_version: str = field(default_factory=software_version)
+    software_commit: str | None = field(default_factory=software_commit)
     world: str
     agents: int
     seed: int
+    options: OptionsSummary = field(default_factory=OptionsSummary)
+    interrupted: bool
     sim_seconds: float
     wall_seconds: float
     realtime_factor: float
@@ -214,20 +299,29 @@ class Summary:
     link: str
 
 
-def to_json(value: Any) -> Any:
-    """``value`` as JSON-ready dicts, lists and scalars (dataclasses by field, in order)."""
+def decimals(key: str) -> int:
+    """The decimals a float under ``key`` keeps (see `DECIMALS`)."""
+    return next((n for suffix, n in DECIMALS if key.endswith(suffix)), OTHER_DECIMALS)
+
+
+def to_json(value: Any, key: str = "") -> Any:
+    """``value`` as JSON-ready dicts, lists and scalars (dataclasses by field, in order),
+    floats rounded by the key they sit under (a list's items by the list's key)."""
     if is_dataclass(value) and not isinstance(value, type):
         out: dict[str, Any] = {}
         for f in fields(value):
             v = getattr(value, f.name)
             if v is None and f.metadata.get(OMIT_NONE):
                 continue
-            out[f.metadata.get(KEY, f.name)] = to_json(v)
+            name = f.metadata.get(KEY, f.name)
+            out[name] = to_json(v, name)
         return out
     if isinstance(value, dict):
-        return {k: to_json(v) for k, v in value.items()}
+        return {k: to_json(v, k) for k, v in value.items()}
     if isinstance(value, list | tuple):
-        return [to_json(v) for v in value]
+        return [to_json(v, key) for v in value]
+    if isinstance(value, float) and math.isfinite(value):
+        return round(float(value), decimals(key))
     return value
 
 

@@ -3,8 +3,9 @@
 `Progress` redraws a single line (carriage return, no newline) with simulated time, coverage
 and the real-time factor, at most every ``min_interval_s`` of wall time, and only when the
 stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats the
-monitor's ``summary.json`` (world, coverage, ICP, radio, safety, and a row per agent);
-missing keys and nulls print as "–" (the fields: docs/summary.md).
+monitor's ``summary.json`` (what was run, coverage, ICP, radio, safety, and a row per agent),
+contacts highlighted; missing keys and nulls print as "–" (the fields: docs/summary.md).
+`timing_warnings` says when a real-time run was not its seed's alone.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, TextIO
 
 DASH = "–"
+#: ANSI bold red, and back to normal: a contact in the results table at a terminal
+ALERT, NORMAL = "\033[1;31m", "\033[0m"
 
 
 def _isatty(stream: TextIO) -> bool:
@@ -129,17 +132,49 @@ def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
     return out
 
 
-def summary_table(summary: Mapping[str, Any]) -> str:
-    """A short human-readable table of a run's ``summary.json`` (nulls shown as "–")."""
+def _options_line(summary: Mapping[str, Any]) -> str:
+    o: Mapping[str, Any] = summary.get("options") or {}
+    speed = o.get("speed")
+    pace = DASH if speed is None else ("lockstep" if speed == 0 else f"{speed:g}× real time")
+    faults = o.get("faults_file")
+    digest = o.get("faults_sha256")
+    version = _f(summary.get("software_version"))
+    commit = summary.get("software_commit")
+    return (
+        f"run {pace} · {_f(o.get('duration_s'), '{:g}', ' s')} asked · loss"
+        f" {_f(o.get('loss'), '{:g}')} · flow drift ×{_f(o.get('flow_drift'), '{:g}')}"
+        f" · map {_f(o.get('map_size'), '{}')} cells · known starts {_f(o.get('known_starts'))}"
+        f" · faults {f'{faults} ({digest[:12]})' if faults and digest else 'none'}"
+        f" · nanoswarm {version}{f' ({commit[:10]})' if commit else ''}"
+    )
+
+
+def _safety_line(safety: Mapping[str, Any], color: bool) -> str:
+    wall, uav = safety.get("wall_contacts"), safety.get("uav_contacts")
+    text = (
+        f"safety wall contacts {_f(wall, '{}')} · UAV contacts {_f(uav, '{}')} · min UAV"
+        f" distance {_f(safety.get('uav_min_distance_m'), '{:.2f}', ' m')}"
+    )
+    if not (wall or uav):
+        return text
+    return f"{ALERT}{text}{NORMAL}" if color else f"{text}  <- CONTACT"
+
+
+def summary_table(summary: Mapping[str, Any], color: bool = False) -> str:
+    """A short human-readable table of a run's ``summary.json`` (nulls shown as "–");
+    ``color``: highlight contacts with ANSI colours (else with a marker)."""
     g = summary.get
     cov: Mapping[str, Any] = g("coverage") or {}
     icp: Mapping[str, Any] = g("icp") or {}
     radio: Mapping[str, Any] = g("radio") or {}
     safety: Mapping[str, Any] = g("safety") or {}
     lines = [
-        f"world {_f(g('world'))} · {_f(g('agents'))} agents · seed {_f(g('seed'))}",
+        f"world {_f(g('world'))} · {_f(g('agents'))} agents · seed {_f(g('seed'))}"
+        + (" · INTERRUPTED" if g("interrupted") else ""),
+        _options_line(summary),
         f"sim {_f(g('sim_seconds'), '{:.1f}', ' s')} in {_f(g('wall_seconds'), '{:.1f}', ' s')}"
-        f" wall ({_f(g('realtime_factor'), '{:.1f}', '×')} real time)",
+        f" wall ({_f(g('realtime_factor'), '{:.1f}', '×')} real time; flying"
+        f" {_f((g('wall_phases') or {}).get('mission_s'), '{:.1f}', ' s')})",
         f"coverage final {_pct(cov.get('final'))} · t50 {_f(cov.get('t50_s'), '{:.1f}', ' s')}"
         f" · t90 {_f(cov.get('t90_s'), '{:.1f}', ' s')}",
         f"ICP pairs {len(icp.get('pairs') or [])} · median error"
@@ -147,17 +182,16 @@ def summary_table(summary: Mapping[str, Any]) -> str:
         f" / {_f(icp.get('rot_err_deg_median'), '{:.2f}', '°')}",
         f"radio sent {_f(radio.get('packets_sent'), '{}')} · delivered"
         f" {_f(radio.get('packets_delivered'), '{}')}"
+        f" ({_f(radio.get('deliveries_per_packet'), '{:.1f}')} receivers a packet)"
         f" · dropped {_f(radio.get('packets_dropped'), '{}')}"
         f" · oversize {_f(radio.get('oversize_dropped'), '{}')}"
         f" · peak {_f(radio.get('max_bytes_per_s_per_agent'), '{:.0f}', ' B/s')}/agent",
-        f"safety wall contacts {_f(safety.get('wall_contacts'), '{}')} · UAV contacts"
-        f" {_f(safety.get('uav_contacts'), '{}')} · min UAV distance"
-        f" {_f(safety.get('uav_min_distance_m'), '{:.2f}', ' m')}",
+        _safety_line(safety, color),
     ]
     per_agent: Sequence[Mapping[str, Any]] = g("per_agent") or []
     if per_agent:
         header = ["id", "alive", "dist m", "ATE m", "odo ATE m", "precision", "wall cov",
-                  "pkts sent", "bytes sent", "pkts recv", "state B"]  # fmt: skip
+                  "pkts sent", "bytes sent", "pkts recv", "state B", "missed"]  # fmt: skip
         rows = [
             [
                 _f(a.get("id"), "{}"),
@@ -171,8 +205,31 @@ def summary_table(summary: Mapping[str, Any]) -> str:
                 _f(a.get("radio_bytes_sent"), "{}"),
                 _f(a.get("radio_packets_received"), "{}"),
                 _f(a.get("state_bytes"), "{}"),
+                _f(a.get("missed_setpoints"), "{}"),
             ]
             for a in per_agent
         ]
         lines += ["", *_table(header, rows)]
     return "\n".join(lines)
+
+
+def timing_warnings(summary: Mapping[str, Any]) -> list[str]:
+    """What the terminal says of a run's timing: a real-time run whose agents missed
+    setpoints is not its seed's alone, and an interrupted run covers less than asked."""
+    o: Mapping[str, Any] = summary.get("options") or {}
+    out = []
+    missed = [int(a.get("missed_setpoints") or 0) for a in summary.get("per_agent") or []]
+    speed = o.get("speed")
+    if speed and sum(missed):
+        viewer = " (a live viewer shared the CPU)" if o.get("viewer") else ""
+        out.append(
+            f"warning: {sum(missed)} setpoints missed at --speed {speed:g} (per agent"
+            f" {', '.join(map(str, missed))}){viewer}: the agents answered late, so this run"
+            " is not its seed's alone; only lockstep runs (--speed 0) reproduce exactly"
+        )
+    if summary.get("interrupted"):
+        out.append(
+            f"the mission was interrupted at {_f(summary.get('sim_seconds'), '{:.1f}', ' s')}"
+            f" of {_f(o.get('duration_s'), '{:g}', ' s')}: the figures cover the ticks flown"
+        )
+    return out

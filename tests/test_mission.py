@@ -97,6 +97,30 @@ def test_that_the_summary_says_where_the_wall_time_went(mission_60s: Any) -> Non
     assert sum(ph.values()) == pytest.approx(s["wall_seconds"], abs=0.01)
 
 
+def test_that_the_summary_says_what_was_run(mission_60s: Any) -> None:
+    from deploy.summary import software_version
+
+    proc, s, _ = mission_60s
+    assert "coverage final" in proc.stderr  # --quiet keeps the results table
+    assert s["software_version"] == software_version()
+    assert (s["world"], s["agents"], s["seed"], s["interrupted"]) == ("two_rooms", 3, 1, False)
+    assert s["options"] == {
+        "duration_s": 60.0,
+        "speed": 0.0,
+        "loss": 0.0,
+        "flow_drift": 1.0,
+        "map_size": 100,
+        "known_starts": False,
+        "viewer": False,
+        "faults_file": None,
+        "faults_sha256": None,
+    }
+    radio = s["radio"]
+    assert radio["packets_delivered"] > radio["packets_sent"]  # broadcast: several receivers
+    ratio = radio["packets_delivered"] / radio["packets_sent"]
+    assert radio["deliveries_per_packet"] == pytest.approx(ratio, abs=5e-4)
+
+
 def test_that_the_mission_touches_no_wall(mission_60s: Any) -> None:
     _, s, _ = mission_60s
     assert s["safety"]["wall_contacts"] == 0
@@ -163,7 +187,7 @@ def test_that_sigint_leaves_a_summary_and_no_process_behind(tmp_path: Path) -> N
     assert code == 130
     s = json.loads((out / "summary.json").read_text())
     assert_complete(s, 3)
-    assert s["sim_seconds"] > 0
+    assert s["sim_seconds"] > 0 and s["interrupted"] is True
     assert processes_with(marker) == {}
 
 

@@ -19,7 +19,7 @@ from deploy.report import (
     walls_in_map_frame,
     write_report,
 )
-from deploy.terminal import Progress, summary_table
+from deploy.terminal import ALERT, Progress, summary_table, timing_warnings
 
 WALLS = np.array([[0, 0, 8, 0], [8, 0, 8, 5], [8, 5, 0, 5], [0, 5, 0, 0], [4, 0, 4, 3]], float)
 STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]])
@@ -160,3 +160,44 @@ def test_that_a_large_swarms_report_draws_the_first_agents_maps_only(tmp_path: P
     img = mpimg.imread(out)
     assert (img.shape[1], img.shape[0]) == report_size_px(MAX_AGENT_PANELS)
     assert report_size_px(20) == report_size_px(MAX_AGENT_PANELS) != report_size_px(3)
+
+
+def test_that_contacts_stand_out_in_the_results_table() -> None:
+    calm = {"safety": {"wall_contacts": 0, "uav_contacts": 0}}
+    hit = {"safety": {"wall_contacts": 2, "uav_contacts": 0}}
+
+    assert "CONTACT" not in summary_table(calm) and ALERT not in summary_table(calm, color=True)
+    assert "wall contacts 2" in summary_table(hit) and "<- CONTACT" in summary_table(hit)
+    assert f"{ALERT}safety wall contacts 2" in summary_table(hit, color=True)
+
+
+def test_that_a_real_time_run_with_missed_setpoints_says_it_does_not_reproduce() -> None:
+    agents = [{"missed_setpoints": 13}, {"missed_setpoints": 0}]
+    real_time = {"options": {"speed": 4.0, "viewer": True}, "per_agent": agents}
+    lockstep = {"options": {"speed": 0.0}, "per_agent": agents}
+    clean = {"options": {"speed": 4.0}, "per_agent": [{"missed_setpoints": 0}]}
+
+    (warning,) = timing_warnings(real_time)
+    assert "13 setpoints missed at --speed 4" in warning
+    assert "only lockstep runs (--speed 0) reproduce exactly" in warning
+    assert "live viewer" in warning
+    assert timing_warnings(lockstep) == [] and timing_warnings(clean) == []
+    interrupted = {"interrupted": True, "sim_seconds": 42.0, "options": {"duration_s": 180.0}}
+    assert timing_warnings(interrupted) == [
+        "the mission was interrupted at 42.0 s of 180 s: the figures cover the ticks flown"
+    ]
+
+
+def test_that_the_end_of_a_run_prints_the_table_unless_told_not_to(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from deploy.cli import _results
+
+    (tmp_path / "summary.json").write_text('{"world": "box", "coverage": {"final": 0.5}}')
+    _results(tmp_path, table=True)
+    with_table = capsys.readouterr().err
+    _results(tmp_path, table=False)
+    without = capsys.readouterr().err
+
+    assert "coverage final 50.0 %" in with_table and "wrote" in with_table
+    assert "coverage final" not in without and "wrote" in without

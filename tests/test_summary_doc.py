@@ -136,3 +136,46 @@ def test_that_a_scored_mission_with_faults_writes_only_schema_fields(tmp_path: P
     assert [w["reached"] for w in windows] == [True, True, False]
     assert windows[2] == {"index": 2, "kind": "blackout", "reached": False}
     assert written["summary_version"] == 1 and "process" not in written["faults"]
+
+
+def test_that_floats_are_written_rounded_by_the_unit_of_their_key() -> None:
+    from deploy.summary import to_json
+
+    raw = {
+        "t90_s": 119.00000000000001,
+        "trans_err_m_median": 0.027450000000000002,
+        "rot_err_deg_median": 0.07500000000000001,
+        "map_wall_coverage": 0.937007874015748,
+        "series": [[10.0004, 0.123456789]],
+        "resync_after_s": [1.23456, None],
+        "pairs": 3,
+        "alive": True,
+    }
+    assert to_json(raw) == {
+        "t90_s": 119.0,
+        "trans_err_m_median": 0.02745,
+        "rot_err_deg_median": 0.075,
+        "map_wall_coverage": 0.93701,
+        "series": [[10.0004, 0.12346]],
+        "resync_after_s": [1.235, None],
+        "pairs": 3,
+        "alive": True,
+    }
+
+
+def test_that_the_options_name_the_fault_file_by_its_digest(tmp_path: Path) -> None:
+    import hashlib
+
+    import pytest
+
+    from deploy.summary import OptionsSummary
+
+    schedule = tmp_path / "faults.json"
+    schedule.write_text('{"faults": []}')
+    options = OptionsSummary.given({"duration_s": 30.0, "speed": 4.0}, schedule, True)
+
+    assert options.faults_sha256 == hashlib.sha256(b'{"faults": []}').hexdigest()
+    assert (options.faults_file, options.duration_s, options.viewer) == (str(schedule), 30.0, True)
+    assert options.loss is None  # not told
+    with pytest.raises(ValueError, match="unknown run options"):
+        OptionsSummary.given({"durration_s": 30.0}, None, False)
