@@ -8,6 +8,7 @@ import subprocess
 import sys
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -84,3 +85,24 @@ def test_that_a_monitor_gone_without_the_final_tick_is_a_failure(
 ) -> None:
     status, printed = _supervise(router, ["sh", "-c", "sleep 20"], ["true"], done=False)
     assert status == 1 and "monitor exited with status 0" in printed
+
+
+def test_that_the_run_is_timed_and_reported_before_a_viewer_is_kept_open(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from deploy import launcher
+    from deploy.children import LaunchError
+
+    order: list[str] = []
+
+    def no_processes(self: launcher.Mission) -> Roles:
+        raise LaunchError("stand-in")
+
+    monkeypatch.setattr(launcher.Mission, "spawn", no_processes)
+    monkeypatch.setattr(launcher.Mission, "collect", lambda self, t0: order.append("timed"))
+    monkeypatch.setattr(launcher.Mission, "_keep_viewer", lambda self, s: order.append("viewer"))
+    opts = dataclasses.replace(RunOptions(), out=tmp_path / "run", viewer=True)
+    status = launcher.run_mission(opts, io.StringIO(), lambda: order.append("reported"))
+
+    assert status == 1
+    assert order == ["timed", "reported", "viewer"]
