@@ -235,7 +235,9 @@ def _results(out: Path, table: bool) -> None:
             sys.stderr.write(summary_table(s, color=sys.stderr.isatty()) + "\n")
         for line in timing_warnings(s):
             sys.stderr.write(f"nanoswarm: {line}\n")
-        sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
+        sys.stderr.write(
+            f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png and .svg\n"
+        )
 
 
 def _view(args: argparse.Namespace) -> int:

@@ -4,7 +4,8 @@ It subscribes to truth and to every agent's telemetry, scores them (`deploy.scor
 feeds the recording (`deploy.outputs`), publishes progress for the launcher, and at the end
 (the world's final tick, the world vanishing, or SIGTERM/SIGINT) writes ``summary.json``
 (`deploy.summary`: every key, null where nothing defines it yet), then finishes the Rerun
-recording and draws ``report.png``. Malformed messages are counted and dropped.
+recording and draws ``report.png`` and ``report.svg``. Malformed messages are counted and
+dropped.
 
 With ``--faults FILE`` the summary's ``faults`` section lists what the schedule injects and
 what the monitor observed (`deploy.fault_observer`); the launcher adds what it did.
@@ -49,7 +50,7 @@ def progress_key(run: str) -> str:
 class MonitorConfig:
     run: str  # the run's name in the key space
     mission: Mission
-    out: Path  # the folder of summary.json, recording.rrd and report.png
+    out: Path  # the folder of summary.json, recording.rrd and report.png/.svg
     viewer_url: str | None = None  # gRPC URL of a live Rerun viewer
 
 

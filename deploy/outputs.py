@@ -1,5 +1,5 @@
-"""The monitor's picture files: the Rerun recording, fed as messages arrive, and report.png,
-drawn at the end."""
+"""The monitor's picture files: the Rerun recording, fed as messages arrive, and report.png
+(with report.svg), drawn at the end."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.params import ExplorationParams
 from deploy.metrics import CoverageTruth
 from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Scorer
 from deploy.summary import Summary
@@ -113,6 +114,9 @@ class Outputs:
             cell_m=cell,
             coverage_truth=summary.coverage.series,
             metrics=_key_metrics(summary),
+            t50_s=summary.coverage.t50_s,
+            t90_s=summary.coverage.t90_s,
+            stamp_s=ExplorationParams().dt_stamp_s,
         )
         write_report(self.out / "report.png", data)
 
@@ -123,14 +127,17 @@ def _import_report() -> None:
     import matplotlib.figure  # noqa: F401
 
 
-def _key_metrics(summary: Summary) -> dict[str, float | int | None]:
-    """The report title's figures."""
+def _key_metrics(summary: Summary) -> dict[str, str]:
+    """The report title's figures, with their units."""
     ates = [a.ate_rmse_m for a in summary.per_agent if a.ate_rmse_m is not None]
+    icp = summary.icp.trans_err_m_median
+    cov = summary.coverage
     return {
-        "coverage": summary.coverage.final,
-        "t90_s": summary.coverage.t90_s,
-        "ATE median [m]": float(np.median(ates)) if ates else None,
-        "ICP median [m]": summary.icp.trans_err_m_median,
-        "wall contacts": summary.safety.wall_contacts,
-        "UAV contacts": summary.safety.uav_contacts,
+        "coverage": f"{100.0 * cov.final:.1f} %",
+        "t50": "–" if cov.t50_s is None else f"{cov.t50_s:g} s",
+        "t90": "–" if cov.t90_s is None else f"{cov.t90_s:g} s",
+        "SLAM ATE (median)": f"{100.0 * float(np.median(ates)):.1f} cm" if ates else "–",
+        "ICP error (median)": "–" if icp is None else f"{100.0 * icp:.1f} cm",
+        "contacts (walls / UAVs)": f"{summary.safety.wall_contacts} / "
+        f"{summary.safety.uav_contacts}",
     }

@@ -12,10 +12,9 @@ import pytest
 
 from deploy.report import (
     DPI,
-    PANEL_IN,
     AgentPanel,
     ReportData,
-    grid_shape,
+    figure_size_in,
     walls_in_map_frame,
     write_report,
 )
@@ -27,8 +26,8 @@ STARTS = np.array([[1.0, 1.0, 0.0], [1.0, 2.0, math.pi / 2], [1.0, 3.0, math.pi]
 
 def report_size_px(n_agents: int) -> tuple[int, int]:
     """(width, height) in pixels of the report for ``n_agents`` agents."""
-    ncols, nrows = grid_shape(n_agents)
-    return round(ncols * PANEL_IN * DPI), round(nrows * PANEL_IN * DPI)
+    width, height = figure_size_in(n_agents)
+    return round(width * DPI), round(height * DPI)
 
 
 def _agents(with_maps: bool) -> list[AgentPanel]:
@@ -201,3 +200,37 @@ def test_that_the_end_of_a_run_prints_the_table_unless_told_not_to(
 
     assert "coverage final 50.0 %" in with_table and "wrote" in with_table
     assert "coverage final" not in without and "wrote" in without
+
+
+def test_that_the_report_is_also_a_vector_drawing_with_readable_labels(tmp_path: Path) -> None:
+    data = ReportData(
+        world_name="box",
+        seed=4,
+        walls=WALLS,
+        map_origins=STARTS,
+        agents=_agents(True),
+        coverage_truth=[[0.0, 0.0], [30.0, 0.55], [60.0, 0.92]],
+        metrics={"coverage": "92.0 %", "t90": "60 s"},
+        t50_s=30.0,
+        t90_s=60.0,
+    )
+    write_report(tmp_path / "report.png", data)
+    svg = (tmp_path / "report.svg").read_text()
+
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    for text in ("box · 3 UAVs · seed 4 · 60 s", "coverage 92.0 % · t90 60 s", "t50 = 30 s",
+                 "t90 = 60 s", "x [m]", "last seen at [s]", "start", "end"):  # fmt: skip
+        assert f"<!-- {text}" in svg or text in svg, text
+
+
+def test_that_a_map_panel_is_cropped_to_the_building_and_the_path() -> None:
+    from deploy.report import CROP_MARGIN_M, _crop
+
+    walls = walls_in_map_frame(WALLS, STARTS[0])  # the 8 x 5 m box seen from start 0
+    path = np.array([[0.5, 0.5, 0.0], [9.0, 0.5, 0.0]])  # leaves it through a wall, east
+    x0, x1, y0, y1 = _crop(walls, path, half=5.0)
+
+    assert (x0, y0) == pytest.approx((-1.0 - CROP_MARGIN_M, -1.0 - CROP_MARGIN_M))
+    assert x1 == 5.0  # the path goes beyond the map: the map's edge
+    assert y1 == pytest.approx(4.0 + CROP_MARGIN_M)
+    assert _crop(walls[:0], path[:0], half=5.0) == (-5.0, 5.0, -5.0, 5.0)
