@@ -10,11 +10,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import ctypes
+import difflib
 import os
+import re
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from types import FrameType
 from typing import NoReturn
 
@@ -23,11 +25,44 @@ _PR_SET_PDEATHSIG = 1
 
 class OneLineParser(argparse.ArgumentParser):
     """argparse whose bad input is one line on stderr, ``PROG: error: MESSAGE``, and status 2
-    (not the whole usage): every ``nanoswarm`` command parses with it."""
+    (not the whole usage), with the nearest option or subcommand for a mistyped one ("did you
+    mean --agents?"): every ``nanoswarm`` command parses with it."""
 
     def error(self, message: str) -> NoReturn:
-        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.stderr.write(f"{self.prog}: error: {message}{self._suggestion(message)}\n")
         raise SystemExit(2)
+
+    def _suggestion(self, message: str) -> str:
+        """ "; did you mean X?" for the first unknown option or choice with a near one."""
+        unknown = re.match(r"unrecognized arguments: (.*)", message)
+        if unknown:
+            for word in unknown.group(1).split():
+                if word.startswith("--"):
+                    near = _nearest(word.split("=")[0], _option_strings(self))
+                    if near:
+                        return f"; did you mean {near}?"
+            return ""
+        choice = re.search(r"invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            near = _nearest(choice.group(1), re.findall(r"'([^']*)'", choice.group(2)))
+            return f"; did you mean {near}?" if near else ""
+        return ""
+
+
+def _option_strings(parser: argparse.ArgumentParser) -> list[str]:
+    """Every long option of ``parser`` and of its subcommands' parsers."""
+    out: list[str] = []
+    for action in parser._actions:
+        out += [o for o in action.option_strings if o.startswith("--")]
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                out += _option_strings(sub)
+    return sorted(set(out))
+
+
+def _nearest(word: str, candidates: Sequence[str]) -> str | None:
+    found = difflib.get_close_matches(word, candidates, n=1, cutoff=0.6)
+    return found[0] if found else None
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:

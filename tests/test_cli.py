@@ -142,3 +142,29 @@ def test_that_every_role_rejects_an_unknown_option_in_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len(err) == 1 and err[0].startswith(f"nanoswarm {role}: error: "), err
+
+
+@pytest.mark.parametrize(
+    ("argv", "hint"),
+    [
+        (["run", "--agnets", "4"], "did you mean --agents?"),
+        (["run", "--flow-drfit=2"], "did you mean --flow-drift?"),
+        (["rnu"], "did you mean run?"),
+    ],
+)
+def test_that_a_mistyped_option_or_command_gets_the_nearest_one(
+    argv: list[str], hint: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as stop:
+        main(argv)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert stop.value.code == 2
+    assert len(lines) == 1 and lines[0].endswith(hint), lines
+
+
+def test_that_an_option_like_no_other_gets_no_suggestion(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit):
+        main(["run", "--zzz"])
+    assert capsys.readouterr().err.strip() == "nanoswarm: error: unrecognized arguments: --zzz"
