@@ -119,7 +119,9 @@ class Monitor:
     def _open_outputs(self) -> None:
         m = self.config.mission
         try:
-            self.outputs = Outputs(m.world, m.n_agents, self.config.out, self.config.viewer_url)
+            self.outputs = Outputs(
+                m.world, m.n_agents, self.config.out, self.config.viewer_url, m.options.duration_s
+            )
         except Exception as exc:  # a recording failure must not cost the summary
             print(f"monitor: no recording ({type(exc).__name__}: {exc})", file=sys.stderr)
 

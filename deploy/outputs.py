@@ -21,7 +21,14 @@ TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording (5 Hz is plenty
 class Outputs:
     """The recording (always) and the report picture of one run in ``out``."""
 
-    def __init__(self, world: World, n_agents: int, out: Path, viewer_url: str | None) -> None:
+    def __init__(
+        self,
+        world: World,
+        n_agents: int,
+        out: Path,
+        viewer_url: str | None,
+        duration_s: float | None = None,
+    ) -> None:
         from deploy.recording import Recorder  # rerun is slow to import: only here
         from deploy.recording_scene import Scene
 
@@ -32,7 +39,7 @@ class Outputs:
         self.world = world
         self.out = out
         self.offsets: dict[int, tuple[float, ...]] = {}  # the map offsets logged, per agent
-        scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents)
+        scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents, duration_s)
         self.rec = Recorder(out / "recording.rrd", scene, viewer_url=viewer_url)
 
     def truth(self, msg: Truth, coverage: CoverageTruth) -> None:
@@ -44,7 +51,7 @@ class Outputs:
                 msg.tick,
                 msg.t_s,
                 {
-                    "coverage/truth": coverage.fraction,
+                    "coverage/truth": 100.0 * coverage.fraction,
                     "radio/sent": float(msg.radio.sent),
                     "radio/delivered": float(msg.radio.delivered),
                     "radio/dropped": float(msg.radio.dropped),
@@ -63,8 +70,11 @@ class Outputs:
         if msg.slam_map is not None or msg.coverage_map is not None:
             self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
             if track.coverage_map is not None:
-                frac = float(np.count_nonzero(track.coverage_map)) / track.coverage_map.size
-                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": frac})
+                # the share of the free area it knows as seen (cells beyond the walls, a
+                # map's errors, would count: at most 100 %)
+                seen_m2 = float(np.count_nonzero(track.coverage_map)) * msg.cell_m**2
+                pct = min(100.0, 100.0 * seen_m2 / max(self.world.free.area_m2, 1e-9))
+                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": pct})
 
     def close(self, scorer: Scorer, summary: Summary) -> None:
         """Finish the recording and draw the report, at once: the recording's last columns

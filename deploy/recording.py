@@ -34,7 +34,6 @@ from deploy.recording_scene import (
     log_map_offset,
     log_static,
     rgba,
-    world_bounds,
 )
 from world.camera import L_M, R_C_M, W_M
 
@@ -137,7 +136,7 @@ class Recorder:
         if viewer_url is not None:
             sinks.append(rr.GrpcSink(viewer_url))
         half = cfg.map_size * cfg.cell_m / 2.0
-        blueprint = build_blueprint(self.n_agents, world_bounds(scene.walls), half)
+        blueprint = build_blueprint(scene, half)
         self.rec.set_sinks(*sinks, default_blueprint=blueprint)
         log_static(self.rec, scene, cfg.map_size, cfg.cell_m)
 

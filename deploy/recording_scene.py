@@ -21,7 +21,14 @@ Entity paths (all positions in metres):
 ``agent/{i}/start``                     static Points2D, its start (``map_offset`` in its map)
 ``agent/{i}/true_walls``                static LineStrips2D, the true walls in its map frame
 ``series/{key}``                        Scalars, one per key given to `Recorder.log_scalars`
+                                        (names and colours of the known ones: `SERIES`)
+``legend``                              static TextDocument: how to read the views
 ======================================  ======================================================
+
+The blueprint (`build_blueprint`): on top, the world view beside the time series (coverage
+0–100 %, radio packets, contacts, each on its own axes over the whole mission) and the
+legend; below, each agent's SLAM and coverage maps side by side, cropped to the building in
+its map frame, four agents a row and, past four, one tab per four agents.
 
 Frames: the world frame and each map frame are x right, y up, in metres. Rerun's 2D views
 draw y downwards, so ``world`` and ``agent/{i}`` carry a static ``Transform3D(scale=[1,-1,1])``
@@ -40,15 +47,42 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
-from deploy.report import agent_colour, walls_in_map_frame
+from deploy.report import CROP_MARGIN_M, agent_colour, walls_in_map_frame
 
 FloatArray = NDArray[np.float64]
 Bounds = tuple[float, float, float, float]  # (xmin, xmax, ymin, ymax) [m]
 
 FLIP = rr.Transform3D(scale=[1.0, -1.0, 1.0])
-_WALL_RGBA = (230, 230, 230, 255)
+_WALL_RGBA = (140, 140, 140, 255)  # mid grey: seen on the light and the dark theme
 _TRUE_WALL_RGBA = (0, 190, 255, 110)
 _BOUNDS_MARGIN_M = 0.5
+#: agents whose maps share one row of the layout (a tab each beyond)
+AGENTS_PER_TAB = 4
+#: the known series: entity under ``series/`` -> (legend name, colour)
+SERIES: dict[str, tuple[str, tuple[int, int, int, int]]] = {
+    "coverage/truth": ("swarm (truth)", (204, 164, 0, 255)),
+    "radio/sent": ("sent", (31, 119, 180, 255)),
+    "radio/delivered": ("delivered (per receiver)", (44, 160, 44, 255)),
+    "radio/dropped": ("dropped", (214, 39, 40, 255)),
+    "safety/wall_contacts": ("wall contacts", (255, 127, 14, 255)),
+    "safety/uav_contacts": ("UAV contacts", (227, 119, 194, 255)),
+}
+LEGEND = """\
+**World (truth)**: grey lines are the true walls; a coloured dot is a UAV (grey once it is
+dead), its rectangle the camera footprint, its line the true path.
+
+**Maps** (each in its UAV's own map frame): grey is the SLAM map (black occupied, white
+free, mid-grey unknown); colours are the coverage map (dark: seen early, yellow: seen late;
+clear: never seen). Cyan lines are the true walls in that map frame, the arrow is the UAV's
+own pose estimate, labelled arrows are where it believes the others are, the black dot its
+start.
+
+**Coverage**: the share of the world's free area seen by the swarm (truth) and known to
+each UAV (its coverage map, its own and what the others told it).
+
+**Radio**: packets sent, deliveries (one per receiver of a broadcast) and drops, since the
+start. **Contacts**: wall and UAV contacts since the start.
+"""
 
 #: Anchors of the viridis colour map, interpolated into the coverage look-up table.
 _VIRIDIS = np.array(
@@ -76,6 +110,7 @@ class Scene:
     walls: FloatArray  # (M, 4) true wall segments [m], world frame
     starts: FloatArray  # (N, 3) start poses (x, y [m], yaw [rad]), world frame
     n_agents: int
+    duration_s: float | None = None  # the mission's length: the series' time axis
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "walls", np.asarray(self.walls, dtype=np.float64).reshape(-1, 4))
@@ -127,42 +162,32 @@ def world_bounds(walls: FloatArray) -> Bounds:
     return (lo[0] - m, hi[0] + m, lo[1] - m, hi[1] + m)
 
 
-def build_blueprint(n_agents: int, bounds: Bounds, map_half_m: float) -> rrb.Blueprint:
-    """The layout: world view and time series on top, then one row of SLAM-map views and one
-    row of coverage views (one 2D view per agent each), like the paper's figures 3 and 4.
-
-    ``bounds``: the world view's extent, world frame; ``map_half_m``: half a map's side [m].
-    """
-    xmin, xmax, ymin, ymax = bounds
+def build_blueprint(scene: Scene, map_half_m: float) -> rrb.Blueprint:
+    """The layout (see the module docstring); ``map_half_m``: half a map's side [m]."""
+    xmin, xmax, ymin, ymax = world_bounds(scene.walls)
     world_view = rrb.Spatial2DView(
         name="world (truth)",
         origin="/",
         contents=["+ world/**"],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin, xmax], y_range=[-ymax, -ymin]),
     )
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name="coverage", origin="/", contents=["+ series/coverage/**"]),
-        rrb.TimeSeriesView(
-            name="radio and counters",
-            origin="/",
-            contents=["+ series/**", "- series/coverage/**"],
-        ),
+    side = rrb.Vertical(
+        _series("coverage [% of free area]", "coverage", (0.0, 100.0), scene.duration_s),
+        _series("radio [packets]", "radio", None, scene.duration_s),
+        _series("contacts", "safety", None, scene.duration_s),
+        rrb.TextDocumentView(name="how to read", origin="legend"),
+        row_shares=[2.0, 1.3, 1.0, 1.2],
     )
-    cols = max(1, min(n_agents, 4))
+    groups = [
+        _agent_row(scene, range(k, min(k + AGENTS_PER_TAB, scene.n_agents)), map_half_m)
+        for k in range(0, max(scene.n_agents, 1), AGENTS_PER_TAB)
+    ]
+    maps = groups[0] if len(groups) == 1 else rrb.Tabs(*groups, active_tab=0)
     return rrb.Blueprint(
         rrb.Vertical(
-            rrb.Horizontal(world_view, series, column_shares=[2, 1]),
-            rrb.Grid(
-                *_agent_views(n_agents, "map", "SLAM map", map_half_m),
-                grid_columns=cols,
-                name="SLAM maps",
-            ),
-            rrb.Grid(
-                *_agent_views(n_agents, "coverage", "coverage", map_half_m),
-                grid_columns=cols,
-                name="coverage maps",
-            ),
-            row_shares=[2, 1.5, 1.5],
+            rrb.Horizontal(world_view, side, column_shares=[3, 2]),
+            maps,
+            row_shares=[3, 2],
         ),
         rrb.TimePanel(timeline="sim_time"),
         rrb.SelectionPanel(state="collapsed"),
@@ -170,19 +195,62 @@ def build_blueprint(n_agents: int, bounds: Bounds, map_half_m: float) -> rrb.Blu
     )
 
 
-def _agent_views(n_agents: int, image: str, title: str, half: float) -> list[rrb.Spatial2DView]:
-    """One 2D view per agent of its ``image`` entity with its beliefs drawn over it."""
-    bounds = rrb.VisualBounds2D(x_range=[-half, half], y_range=[-half, half])
+def _series(
+    name: str, group: str, y_range: tuple[float, float] | None, duration_s: float | None
+) -> rrb.TimeSeriesView:
+    """A plot of ``series/{group}/**`` over the whole mission (its legend on)."""
+    end = (
+        rrb.TimeRangeBoundary.absolute(seconds=duration_s)
+        if duration_s
+        else rrb.TimeRangeBoundary.infinite()
+    )
+    whole = rrb.TimeRange(start=rrb.TimeRangeBoundary.absolute(seconds=0.0), end=end)
+    return rrb.TimeSeriesView(
+        name=name,
+        origin="/",
+        contents=[f"+ series/{group}/**"],
+        axis_x=rrb.TimeAxis(view_range=whole, link="Independent"),
+        axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=True) if y_range else None,
+        plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
+    )
+
+
+def _agent_row(scene: Scene, agents: range, half: float) -> rrb.Grid:
+    """One row: each agent's SLAM map beside its coverage map, cropped to the building."""
+    views = []
+    for i in agents:
+        x0, x1, y0, y1 = map_crop(scene, i, half)
+        # views are rooted at "/", where the map frame's y is flipped
+        box = rrb.VisualBounds2D(x_range=[x0, x1], y_range=[-y1, -y0])
+        for image, title in (("map", "SLAM map"), ("coverage", "coverage")):
+            views.append(_agent_view(i, image, f"UAV {i}: {title}", box))
+    return rrb.Grid(
+        *views,
+        grid_columns=max(2, len(views)),
+        name=f"maps: UAVs {agents.start}–{agents.stop - 1}",
+    )
+
+
+def map_crop(scene: Scene, i: int, half: float) -> Bounds:
+    """Agent ``i``'s map view (xmin, xmax, ymin, ymax) [m]: the building in its map frame,
+    with a margin, within the map's square."""
+    if i < len(scene.starts) and len(scene.walls):
+        xy = walls_in_map_frame(scene.walls, scene.starts[i]).reshape(-1, 2)
+        lo = np.maximum(xy.min(axis=0) - CROP_MARGIN_M, -half)
+        hi = np.minimum(xy.max(axis=0) + CROP_MARGIN_M, half)
+        return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+    return (-half, half, -half, half)
+
+
+def _agent_view(i: int, image: str, title: str, box: rrb.VisualBounds2D) -> rrb.Spatial2DView:
+    """A 2D view of agent ``i``'s ``image`` entity with its beliefs drawn over it."""
     belief = ["pose", "path", "others", "start", "true_walls"]
-    return [
-        rrb.Spatial2DView(
-            name=f"agent {i}: {title}",
-            origin="/",
-            contents=[f"+ agent/{i}/{image}", *[f"+ agent/{i}/{e}" for e in belief]],
-            visual_bounds=bounds,
-        )
-        for i in range(n_agents)
-    ]
+    return rrb.Spatial2DView(
+        name=title,
+        origin="/",
+        contents=[f"+ agent/{i}/{image}", *[f"+ agent/{i}/{e}" for e in belief]],
+        visual_bounds=box,
+    )
 
 
 def log_static(rec: rr.RecordingStream, scene: Scene, map_size: int, cell_m: float) -> None:
@@ -214,7 +282,15 @@ def log_static(rec: rr.RecordingStream, scene: Scene, map_size: int, cell_m: flo
         rec.log(f"agent/{i}/map", image_tf, static=True)
         rec.log(f"agent/{i}/coverage", image_tf, static=True)
         log_map_offset(rec, scene, i, (0.0, 0.0))
-    rec.log("series/coverage", rr.SeriesLines(names="coverage"), static=True)
+    for key, (name, colour) in SERIES.items():
+        rec.log(f"series/{key}", rr.SeriesLines(names=name, colors=colour, widths=2.0), static=True)
+    for i in range(scene.n_agents):
+        rec.log(
+            f"series/coverage/agent{i}",
+            rr.SeriesLines(names=f"UAV {i}", colors=rgba(i)),
+            static=True,
+        )
+    rec.log("legend", rr.TextDocument(LEGEND, media_type=rr.MediaType.MARKDOWN), static=True)
 
 
 def log_map_offset(

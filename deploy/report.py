@@ -93,9 +93,13 @@ def figure_size_in(n_agents: int) -> tuple[float, float]:
 
 def _title(data: ReportData) -> str:
     """Two lines: what was flown, then the key figures (``metrics``: label → value)."""
-    head = f"{data.world_name} · {len(data.agents)} UAVs · seed {data.seed}"
+    n = len(data.agents)
+    parts = [data.world_name, f"{n} UAVs"]
     if data.coverage_truth:
-        head += f" · {float(data.coverage_truth[-1][0]):g} s"
+        parts.append(f"{float(data.coverage_truth[-1][0]):g} s")
+    head = " · ".join([*parts, f"seed {data.seed}"])
+    if n > MAX_AGENT_PANELS:
+        head += f" (maps of the first {MAX_AGENT_PANELS}; all in the recording)"
     return head + "\n" + " · ".join(f"{k} {_fmt(v)}" for k, v in data.metrics.items())
 
 
@@ -173,14 +177,6 @@ def write_report(path: Path, data: ReportData) -> None:
     # 2. the left column, then each agent's two panels
     _draw_world(fig.add_subplot(gs[0 : nrows // 2, 0]), data)
     _draw_coverage(fig.add_subplot(gs[nrows // 2 :, 0]), data)
-    if n > MAX_AGENT_PANELS:
-        fig.text(
-            0.5,
-            0.875,
-            f"maps of the first {MAX_AGENT_PANELS} of {n} UAVs; all of them are in the recording",
-            ha="center",
-            fontsize=8,
-        )
     map_im: Any = None
     cov_im: Any = None
     per_row = ncols - 1

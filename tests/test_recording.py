@@ -125,23 +125,65 @@ def test_that_logged_positions_and_footprints_match_the_truth(rrd: Path) -> None
     assert strip == pytest.approx(camera_footprints(_truth(k)[1:2], 0.5, 0.6, 0.8)[0], abs=1e-5)
 
 
-def test_that_recording_holds_a_blueprint_with_a_view_per_agent(rrd: Path) -> None:
+def _blueprint(path: Path) -> tuple[dict[str, str], list[str]]:
+    """The recording's blueprint: ``{view name: view class}`` and the containers' names."""
     from rerun.chunk import RrdReader
 
-    reader = RrdReader(rrd)
-    names: dict[str, str] = {}
+    reader = RrdReader(path)
+    assert len(reader.blueprints()) == 1
+    views: dict[str, str] = {}
+    containers: list[str] = []
     for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
         batch = chunk.to_record_batch()
         if "ViewBlueprint:display_name" in batch.schema.names:
             kind = batch.column("ViewBlueprint:class_identifier")[0].as_py()[0]
-            names[batch.column("ViewBlueprint:display_name")[0].as_py()[0]] = kind
+            views[batch.column("ViewBlueprint:display_name")[0].as_py()[0]] = kind
+        if "ContainerBlueprint:display_name" in batch.schema.names:
+            containers += [
+                v[0] for v in batch.column("ContainerBlueprint:display_name").to_pylist() if v
+            ]
+    return views, containers
 
-    assert len(reader.blueprints()) == 1
+
+def test_that_recording_holds_a_blueprint_with_a_view_per_agent(rrd: Path) -> None:
+    views, containers = _blueprint(rrd)
+
     for i in range(N_AGENTS):
-        assert names[f"agent {i}: SLAM map"] == "2D"
-        assert names[f"agent {i}: coverage"] == "2D"
-    assert names["world (truth)"] == "2D"
-    assert names["coverage"] == "TimeSeries"
+        assert views[f"UAV {i}: SLAM map"] == "2D"
+        assert views[f"UAV {i}: coverage"] == "2D"
+    assert views["world (truth)"] == "2D"
+    assert views["how to read"] == "TextDocument"
+    for plot in ("coverage [% of free area]", "radio [packets]", "contacts"):
+        assert views[plot] == "TimeSeries"
+    assert containers == ["maps: UAVs 0–2"]  # one row, no tabs
+
+
+def test_that_a_large_swarm_s_maps_go_in_tabs_of_four(tmp_path: Path) -> None:
+    from deploy.recording import Recorder
+    from deploy.recording_scene import Scene
+
+    starts = np.array([[1.0 + 0.5 * (i % 6), 1.0 + 0.5 * (i // 6), 0.0] for i in range(9)])
+    path = tmp_path / "recording.rrd"
+    with Recorder(path, Scene("box", WALLS, starts, 9, duration_s=60.0)) as rec:
+        rec.log_truth(0, 0.0, starts, np.ones(9, dtype=bool))
+    views, containers = _blueprint(path)
+
+    assert sorted(c for c in containers if c.startswith("maps")) == [
+        "maps: UAVs 0–3", "maps: UAVs 4–7", "maps: UAVs 8–8"
+    ]  # fmt: skip
+    assert sum(v == "2D" for v in views.values()) == 1 + 2 * 9
+
+
+def test_that_a_map_view_is_cropped_to_the_building_in_its_frame() -> None:
+    from deploy.recording_scene import Scene, map_crop
+    from deploy.report import CROP_MARGIN_M
+
+    m = CROP_MARGIN_M
+    # the 8 x 5 m box from start 0 at (1, 1) facing x: (-1, -1) to (7, 4), the map 10 m wide
+    assert map_crop(Scene("box", WALLS, STARTS, 3), 0, 5.0) == pytest.approx(
+        (-1.0 - m, 5.0, -1.0 - m, 4.0 + m)
+    )
+    assert map_crop(Scene("box", WALLS[:0], STARTS, 3), 0, 5.0) == (-5.0, 5.0, -5.0, 5.0)
 
 
 def test_that_camera_footprint_is_the_papers_rectangle() -> None:

@@ -218,7 +218,7 @@ def test_that_the_report_is_also_a_vector_drawing_with_readable_labels(tmp_path:
     svg = (tmp_path / "report.svg").read_text()
 
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
-    for text in ("box · 3 UAVs · seed 4 · 60 s", "coverage 92.0 % · t90 60 s", "t50 = 30 s",
+    for text in ("box · 3 UAVs · 60 s · seed 4", "coverage 92.0 % · t90 60 s", "t50 = 30 s",
                  "t90 = 60 s", "x [m]", "last seen at [s]", "start", "end"):  # fmt: skip
         assert f"<!-- {text}" in svg or text in svg, text
 
