@@ -41,6 +41,7 @@ is x = (c − size/2 + 0.5)·cell_m, y = (r − size/2 + 0.5)·cell_m.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import rerun as rr
@@ -171,10 +172,12 @@ def build_blueprint(scene: Scene, map_half_m: float) -> rrb.Blueprint:
         contents=["+ world/**"],
         visual_bounds=rrb.VisualBounds2D(x_range=[xmin, xmax], y_range=[-ymax, -ymin]),
     )
+    d = scene.duration_s
     side = rrb.Vertical(
-        _series("coverage [% of free area]", "coverage", (0.0, 100.0), scene.duration_s),
-        _series("radio [packets]", "radio", None, scene.duration_s),
-        _series("contacts", "safety", None, scene.duration_s),
+        # the legends where rising curves leave room: below them, at the right
+        _series("coverage [% of free area]", "coverage", (0.0, 100.0), d, "RightBottom"),
+        _series("radio [packets]", "radio", None, d, "RightBottom"),
+        _series("contacts", "safety", None, d, "LeftTop"),
         rrb.TextDocumentView(name="how to read", origin="legend"),
         row_shares=[2.0, 1.3, 1.0, 1.2],
     )
@@ -196,7 +199,11 @@ def build_blueprint(scene: Scene, map_half_m: float) -> rrb.Blueprint:
 
 
 def _series(
-    name: str, group: str, y_range: tuple[float, float] | None, duration_s: float | None
+    name: str,
+    group: str,
+    y_range: tuple[float, float] | None,
+    duration_s: float | None,
+    legend: Literal["LeftTop", "RightBottom"],
 ) -> rrb.TimeSeriesView:
     """A plot of ``series/{group}/**`` over the whole mission (its legend on)."""
     end = (
@@ -211,7 +218,7 @@ def _series(
         contents=[f"+ series/{group}/**"],
         axis_x=rrb.TimeAxis(view_range=whole, link="Independent"),
         axis_y=rrb.ScalarAxis(range=y_range, zoom_lock=True) if y_range else None,
-        plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True),
+        plot_legend=rrb.PlotLegend(corner=legend, visible=True),
     )
 
 
