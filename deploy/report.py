@@ -247,9 +247,10 @@ def _draw_coverage(ax: Any, data: ReportData) -> None:
             continue
         ax.plot([t, t], [0.0, level], color="tab:red", lw=0.8, ls=":")
         ax.plot([t], [level], "o", color="tab:red", ms=4)
-        late = t > 0.7 * right  # the label left of the point, inside the axes
+        # off the rising curve: above-left of a late point, below-right of an early one
+        late = t > 0.7 * right
         ax.annotate(
-            f"t{level:.0f} = {t:g} s", (t, level), xytext=(-4 if late else 4, -10),
+            f"t{level:.0f} = {t:g} s", (t, level), xytext=(-5, 3) if late else (5, -10),
             textcoords="offset points", fontsize=7, color="tab:red",
             ha="right" if late else "left",
         )  # fmt: skip
