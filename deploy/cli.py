@@ -1,9 +1,10 @@
 """The ``nanoswarm`` command line.
 
-Subcommands: ``run`` (a whole mission), ``worlds`` (the built-in worlds), ``slam-log``
-(tinySLAM on a recorded laser log), ``certs`` (certificates for a swarm across machines),
-and one per process role (``router``, ``world``, ``agent``, ``monitor``, ``bridge``) so that
-a run can be spread over several machines.
+Subcommands: ``run`` (a whole mission), ``view`` (a run's recording), ``worlds`` (the
+built-in worlds, or a generated floor plan), ``slam-log`` (tinySLAM on a recorded laser log),
+``certs`` (certificates for a swarm across machines), and one per process role (``router``,
+``world``, ``agent``, ``monitor``, ``bridge``) so that a run can be spread over several
+machines.
 Bad input exits with status 2 and a one-line message naming the input.
 """
 
@@ -87,7 +88,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--faults", default=None, help="fault schedule (JSON)")
     r.add_argument("--viewer", action="store_true", help="open a live Rerun viewer")
-    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument(
+        "--quiet", action="store_true", help="no progress output (the results table stays)"
+    )
+    r.add_argument("--no-table", action="store_true", help="no results table at the end")
     r.add_argument(
         "--crtp",
         action="store_true",
@@ -136,6 +140,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wl.add_argument("--size", type=_plan_size, default=None, help="WIDTHxHEIGHT [m], e.g. 12x7")
     wl.add_argument("--out", default=None, help="the world file to write (with --generate)")
+
+    v = sub.add_parser("view", help="open a run's recording: native viewer, or web on 127.0.0.1")
+    v.add_argument("target", metavar="RUN_DIR|FILE.rrd")
+    v.add_argument("--web", action="store_true", help="the web viewer even with a display")
 
     s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
     s.add_argument("file")
@@ -189,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run(args)
         if args.command == "worlds":
             return _worlds() if args.generate is None else _generate(args)
+        if args.command == "view":
+            return _view(args)
         if args.command == "slam-log":
             from deploy import slam_log
 
@@ -262,19 +272,41 @@ def _run(args: argparse.Namespace) -> int:
     from agent.loader import LoadError
 
     try:
-        status = run_mission(opts)
+        return run_mission(opts, on_collected=lambda: _results(out, not args.no_table))
     except LoadError as exc:
         raise BadInputError(str(exc)) from None
+
+
+def _results(out: Path, table: bool) -> None:
+    """The end of a run at the terminal: the results table, the timing's warnings, the files."""
     summary = out / "summary.json"
     if summary.exists():
         import json
 
-        from deploy.terminal import summary_table
+        from deploy.terminal import summary_table, timing_warnings
 
-        if not args.quiet:
-            sys.stderr.write(summary_table(json.loads(summary.read_text())) + "\n")
-        sys.stderr.write(f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png\n")
-    return status
+        s = json.loads(summary.read_text())
+        if table:
+            sys.stderr.write(summary_table(s, color=sys.stderr.isatty()) + "\n")
+        for line in timing_warnings(s):
+            sys.stderr.write(f"nanoswarm: {line}\n")
+        sys.stderr.write(
+            f"nanoswarm: wrote {out}/summary.json, recording.rrd, report.png and .svg\n"
+        )
+
+
+def _view(args: argparse.Namespace) -> int:
+    from deploy.viewer import ViewerError, recording_of, view
+
+    try:
+        rrd = recording_of(Path(args.target))
+    except ViewerError as exc:
+        raise BadInputError(str(exc)) from None
+    try:
+        return view(rrd, "web" if args.web else "auto")
+    except ViewerError as exc:
+        sys.stderr.write(f"nanoswarm: {exc}\n")
+        return 1
 
 
 def _user_file(name: str) -> str:

@@ -14,15 +14,16 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from agent.host import OnboardError, OnboardHost
 from agent.interface import OnboardConfig
 from agent.loader import OnboardChoice, resolve
 from deploy.scoring import Mission, Scorer
-from deploy.summary import to_json
+from deploy.summary import OptionsSummary, to_json
 from protocol.messages import SensorFrame, Setpoint, Telemetry
+from world.estimator import EstimatorParams
 from world.process import truth_message
 from world.sim import SimConfig, Simulation
 from world.worldfile import World
@@ -68,7 +69,21 @@ def fly_local(
     def answer(frames: list[SensorFrame]) -> Answers:
         return [_answer(host, frame) for host, frame in zip(hosts, frames, strict=True)]
 
-    mission = Mission(world, n_agents, seed, onboard=resolved.name, explorer=resolved.explorer_name)
+    sim_config = sim_params or SimConfig()
+    options = OptionsSummary(
+        duration_s=duration_s,
+        speed=0.0,
+        loss=sim_config.medium.loss,
+        # a flow drift factor scales the default estimator (null: another estimator config)
+        flow_drift=1.0 if sim_config.estimator == EstimatorParams() else None,
+        map_size=config.map_size,
+        known_starts=config.layout is not None,
+        viewer=False,
+    )
+    mission = Mission(
+        world, n_agents, seed, onboard=resolved.name, explorer=resolved.explorer_name,
+        options=options,
+    )  # fmt: skip
     summary, sim, scorer = fly_lockstep(mission, duration_s, answer, sim_params)
     return LocalRun(summary, sim, [h.onboard for h in hosts], scorer)
 
@@ -89,12 +104,13 @@ def fly_lockstep(
     duration_s: float,
     answer: Answer,
     sim_params: SimConfig | None = None,
+    options: OptionsSummary | None = None,
 ) -> tuple[dict[str, Any], Simulation, Scorer]:
     """The lockstep loop of `fly_local` with the agents wherever ``answer`` keeps them (in
     this process, or in processes of their own: `bench.parallel`)."""
     world, n_agents, seed = mission.world, mission.n_agents, mission.seed
     sim = Simulation(world, n_agents, seed, sim_params)
-    scorer = Scorer(mission)
+    scorer = Scorer(mission if options is None else replace(mission, options=options))
     n_ticks = round(duration_s / sim.p.dt)
     for tick in range(n_ticks + 1):
         reading = sim.sense()

@@ -4,8 +4,8 @@ It subscribes to truth and to every agent's telemetry, scores them (`deploy.scor
 feeds the recording (`deploy.outputs`), publishes progress for the launcher, and at the end
 (the world's final tick, the world vanishing, or SIGTERM/SIGINT) writes ``summary.json``
 (`deploy.summary`: every key, null where nothing defines it yet), then finishes the Rerun
-recording and draws ``report.png``. Malformed messages, and telemetry whose UAV is not its
-key's, are counted and dropped.
+recording and draws ``report.png`` and ``report.svg``. Malformed messages, and telemetry
+whose UAV is not its key's, are counted and dropped.
 
 With ``--faults FILE`` the summary's ``faults`` section lists what the schedule injects and
 what the monitor observed (`deploy.fault_observer`); the launcher adds what it did.
@@ -28,7 +28,7 @@ import zenoh
 
 from deploy.outputs import Outputs
 from deploy.scoring import Mission, Scorer, onboard_label
-from deploy.summary import Summary, write_summary
+from deploy.summary import OptionsSummary, Summary, write_summary
 from protocol import keys
 from protocol.access import MONITOR
 from protocol.lifecycle import OneLineParser, die_with_parent, profiled, stop_on_signals
@@ -51,7 +51,7 @@ def progress_key(run: str) -> str:
 class MonitorConfig:
     run: str  # the run's name in the key space
     mission: Mission
-    out: Path  # the folder of summary.json, recording.rrd and report.png
+    out: Path  # the folder of summary.json, recording.rrd and report.png/.svg
     viewer_url: str | None = None  # gRPC URL of a live Rerun viewer
 
 
@@ -121,7 +121,12 @@ class Monitor:
         m = self.config.mission
         try:
             self.outputs = Outputs(
-                m.world, m.n_agents, self.config.out, self.config.viewer_url, onboard_label(m)
+                m.world,
+                m.n_agents,
+                self.config.out,
+                self.config.viewer_url,
+                onboard_label(m),
+                m.options.duration_s,
             )
         except Exception as exc:  # a recording failure must not cost the summary
             print(f"monitor: no recording ({type(exc).__name__}: {exc})", file=sys.stderr)
@@ -235,6 +240,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--faults", default=None, help="fault schedule (JSON)")
     p.add_argument("--onboard", default="paper", help="the agents' onboard (for the summary)")
     p.add_argument("--explorer", default=None, help="their explorer (for the summary)")
+    p.add_argument(
+        "--options",
+        type=json.loads,
+        default=None,
+        help="the run's other options for the summary, as a JSON object "
+        '(e.g. \'{"duration_s": 180, "speed": 0}\'; keys: docs/summary.md, options.*)',
+    )
     return p
 
 
@@ -251,10 +263,15 @@ def main(argv: list[str] | None = None) -> int:
     try:
         world = load_world(args.world)
         faults = load_faults(args.faults, args.agents) if args.faults else None
-    except (WorldError, FaultError) as exc:
+        options = OptionsSummary.given(
+            args.options, Path(args.faults) if args.faults else None, args.viewer_url is not None
+        )
+    except (WorldError, FaultError, ValueError, TypeError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    mission = Mission(world, args.agents, args.seed, faults, args.link, args.onboard, args.explorer)
+    mission = Mission(
+        world, args.agents, args.seed, faults, args.link, args.onboard, args.explorer, options
+    )
     config = MonitorConfig(args.run, mission, args.out, args.viewer_url)
     with profiled("monitor"), open_client(args.connect, args.peer_listen, tls) as session:
         return Monitor(session, config, stop).run()

@@ -1,5 +1,5 @@
-"""The monitor's picture files: the Rerun recording, fed as messages arrive, and report.png,
-drawn at the end."""
+"""The monitor's picture files: the Rerun recording, fed as messages arrive, and report.png
+(with report.svg), drawn at the end."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agent.params import ExplorationParams
 from deploy.metrics import CoverageTruth
 from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Scorer
 from deploy.summary import Summary
@@ -27,6 +28,7 @@ class Outputs:
         out: Path,
         viewer_url: str | None,
         onboard: str = "paper",
+        duration_s: float | None = None,
     ) -> None:
         from deploy.recording import Recorder  # rerun is slow to import: only here
         from deploy.recording_scene import Scene
@@ -38,7 +40,7 @@ class Outputs:
         self.world = world
         self.out = out
         self.offsets: dict[int, tuple[float, ...]] = {}  # the map offsets logged, per agent
-        scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents)
+        scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents, duration_s)
         self.rec = Recorder(out / "recording.rrd", scene, viewer_url=viewer_url)
         self._name_onboard(world.name, onboard)
 
@@ -58,7 +60,7 @@ class Outputs:
                 msg.tick,
                 msg.t_s,
                 {
-                    "coverage/truth": coverage.fraction,
+                    "coverage/truth": 100.0 * coverage.fraction,
                     "radio/sent": float(msg.radio.sent),
                     "radio/delivered": float(msg.radio.delivered),
                     "radio/dropped": float(msg.radio.dropped),
@@ -77,8 +79,11 @@ class Outputs:
         if msg.slam_map is not None or msg.coverage_map is not None:
             self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
             if track.coverage_map is not None:
-                frac = float(np.count_nonzero(track.coverage_map)) / track.coverage_map.size
-                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": frac})
+                # the share of the free area it knows as seen (cells beyond the walls, a
+                # map's errors, would count: at most 100 %)
+                seen_m2 = float(np.count_nonzero(track.coverage_map)) * msg.cell_m**2
+                pct = min(100.0, 100.0 * seen_m2 / max(self.world.free.area_m2, 1e-9))
+                self.rec.log_scalars(msg.tick, t_s, {f"coverage/agent{msg.uav}": pct})
 
     def close(self, scorer: Scorer, summary: Summary) -> None:
         """Finish the recording and draw the report, at once: the recording's last columns
@@ -128,6 +133,9 @@ class Outputs:
             cell_m=cell,
             coverage_truth=summary.coverage.series,
             metrics=_key_metrics(summary),
+            t50_s=summary.coverage.t50_s,
+            t90_s=summary.coverage.t90_s,
+            stamp_s=ExplorationParams().dt_stamp_s,
         )
         write_report(self.out / "report.png", data)
 
@@ -138,14 +146,17 @@ def _import_report() -> None:
     import matplotlib.figure  # noqa: F401
 
 
-def _key_metrics(summary: Summary) -> dict[str, float | int | None]:
-    """The report title's figures."""
+def _key_metrics(summary: Summary) -> dict[str, str]:
+    """The report title's figures, with their units."""
     ates = [a.ate_rmse_m for a in summary.per_agent if a.ate_rmse_m is not None]
+    icp = summary.icp.trans_err_m_median
+    cov = summary.coverage
     return {
-        "coverage": summary.coverage.final,
-        "t90_s": summary.coverage.t90_s,
-        "ATE median [m]": float(np.median(ates)) if ates else None,
-        "ICP median [m]": summary.icp.trans_err_m_median,
-        "wall contacts": summary.safety.wall_contacts,
-        "UAV contacts": summary.safety.uav_contacts,
+        "coverage": f"{100.0 * cov.final:.1f} %",
+        "t50": "–" if cov.t50_s is None else f"{cov.t50_s:g} s",
+        "t90": "–" if cov.t90_s is None else f"{cov.t90_s:g} s",
+        "SLAM ATE (median)": f"{100.0 * float(np.median(ates)):.1f} cm" if ates else "–",
+        "ICP error (median)": "–" if icp is None else f"{100.0 * icp:.1f} cm",
+        "contacts (walls / UAVs)": f"{summary.safety.wall_contacts} / "
+        f"{summary.safety.uav_contacts}",
     }

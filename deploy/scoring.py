@@ -22,13 +22,14 @@ from deploy.summary import (
     FaultsSummary,
     IcpPair,
     IcpSummary,
+    OptionsSummary,
     RadioSummary,
     RejectedBy,
     SafetySummary,
     Summary,
 )
 from protocol.geometry import transform_error_m_rad
-from protocol.messages import RadioCounters, Telemetry, Truth
+from protocol.messages import TICK_S, RadioCounters, Telemetry, Truth
 from world.faults import FaultSchedule
 from world.worldfile import World
 
@@ -40,8 +41,9 @@ COVERAGE_EVERY_TICKS = 10
 
 @dataclass(frozen=True)
 class Mission:
-    """What is scored: the world, the swarm's size, the seed, the faults, the link and the
-    onboard flown (its name, and its explorer's: `agent.loader`)."""
+    """What is scored: the world, the swarm's size, the seed, the faults, the link, the
+    onboard flown (its name, and its explorer's: `agent.loader`) and the other options the
+    summary records."""
 
     world: World
     n_agents: int
@@ -50,6 +52,7 @@ class Mission:
     link: str = "direct"  # how agents reach their UAVs: "direct" or "crtp"
     onboard: str = "paper"
     explorer: str | None = None
+    options: OptionsSummary = field(default_factory=OptionsSummary)
 
 
 def onboard_label(mission: Mission) -> str:
@@ -173,6 +176,8 @@ class Scorer:
             world=self.world.name,
             agents=self.n,
             seed=self.mission.seed,
+            options=self.mission.options,
+            interrupted=self._interrupted(),
             sim_seconds=round(sim_seconds, 3),
             wall_seconds=round(wall_seconds, 3),
             realtime_factor=round(sim_seconds / wall_seconds, 3) if wall_seconds > 0 else 0.0,
@@ -188,6 +193,14 @@ class Scorer:
             onboard=self.mission.onboard,
             explorer=self.mission.explorer,
         )
+
+    def _interrupted(self) -> bool:
+        """Whether the mission ended before its last tick (a world stopped early still sends
+        a final truth: its tick is short of the duration asked for, where that is known)."""
+        lt, duration = self.last_truth, self.mission.options.duration_s
+        if lt is None or not lt.final:
+            return True
+        return duration is not None and lt.tick < round(duration / TICK_S)
 
     def _faults(self) -> FaultsSummary | None:
         if self.mission.faults is None:
@@ -284,6 +297,7 @@ class Scorer:
             collided=r.collided,
             lost=r.lost,
             max_bytes_per_s_per_agent=self._max_rate(),
+            deliveries_per_packet=round(r.delivered / r.sent, 3) if r.sent else None,
         )
 
     def _safety(self) -> SafetySummary:

@@ -7,6 +7,7 @@ argument list from them (:meth:`args`), so that starting a process is one call.
 
 from __future__ import annotations
 
+import json
 import socket
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,6 +47,17 @@ class RunOptions:
     def onboard_args(self) -> list[str]:
         explorer = ["--explorer", self.explorer] if self.explorer is not None else []
         return ["--onboard", self.onboard, *explorer]
+
+    def recorded(self) -> dict[str, float | int | bool | None]:
+        """The options the summary records as ``options`` (the monitor's ``--options``)."""
+        return {
+            "duration_s": self.duration,
+            "speed": self.speed,
+            "loss": self.loss,
+            "flow_drift": self.flow_drift,
+            "map_size": self.map_size,
+            "known_starts": self.known_starts,
+        }
 
 
 @dataclass(frozen=True)
@@ -104,6 +116,7 @@ class MonitorSpec:
             *o.fault_args(),
             *("--link", "crtp" if o.crtp else "direct"),
             *o.onboard_args(),
+            *("--options", json.dumps(o.recorded())),
         ]
 
 
