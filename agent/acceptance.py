@@ -15,8 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._align as _kernels
 from agent.alignment import AlignConfig, Alignment
-from agent.walls import WallModel, closest, sq_dists, wall_model, wall_model_of, weights
+from agent.walls import WallModel, sq_dists, wall_model, wall_model_of
 from protocol.geometry import apply_points, invert, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -45,16 +46,17 @@ class Fit:
 
 def evaluate(P: FloatArray, model: WallModel, T: FloatArray, inlier_m: float) -> Score:
     """Inliers of P under T (within ``inlier_m`` of Q's polyline), their RMS distance, and the
-    smallest eigenvalue of their mean translational weight (``Σ W / n``)."""
-    X = apply_points(T, P)
-    _, dist, inside, k = closest(X, model)
-    ok = dist <= inlier_m
-    n = int(ok.sum())
+    smallest eigenvalue of their mean translational weight (``Σ W / n``); the distances and
+    the sum of the weights are the C kernel ``ns_fit_score``'s."""
+    P_ = np.ascontiguousarray(P, dtype=np.float64)
+    dist = np.empty(len(P_))
+    w_sum = np.empty((2, 2))
+    T_ = np.ascontiguousarray(T, dtype=np.float64)
+    n = _kernels.fit_score(P_, T_, model.segments, model.normals, inlier_m, dist, w_sum)
     if n == 0:
         return Score(0, np.inf, 0.0)
-    Ht = weights(model, inside[ok], k[ok]).sum(axis=0) / n
-    cond = float(np.linalg.eigvalsh(Ht)[0])
-    return Score(n, float(np.sqrt(np.mean(dist[ok] ** 2))), cond)
+    cond = float(np.linalg.eigvalsh(w_sum / n)[0])
+    return Score(n, float(np.sqrt(np.mean(dist[dist <= inlier_m] ** 2))), cond)
 
 
 def judge(

@@ -17,16 +17,16 @@ P's frame into Q's (:mod:`agent.alignment`).
 
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._align as _kernels
 from agent.acceptance import Fit, evaluate, judge
 from agent.alignment import AlignConfig, Alignment
 from agent.points import distance_within
-from agent.walls import WallModel, closest, sq_dists, wall_model_of, weights
+from agent.walls import WallModel, sq_dists, wall_model_of
 from protocol.geometry import apply_points, compose, rotation, wrap_angle
 
 FloatArray = NDArray[np.float64]
@@ -212,17 +212,17 @@ class _Refinement:
     polyline (within ``gate_m``); the residual ``e = x − c`` costs ``ρ(eᵀ W e)`` with ``W = n
     nᵀ`` inside a segment (point-to-line) and ``I`` at a vertex (point-to-point), ``ρ`` Cauchy
     with scale ``cauchy_m``. The 3×3 normal equations in ``(dx, dy, dθ)`` are summed over all
-    matches at once and the step composed on the left, until it is below ``step_tol``.
+    matches and the step composed on the left, until it is below ``step_tol``.
 
-    The per-point work of every running start is one set of array operations and the 3×3
-    solves one batched call, while each start keeps its own sums and stopping: a start gives
-    the same numbers alone as with others.
+    The matching and the sums of every running start are one call of the C kernel
+    ``ns_refine_sums`` and the 3×3 solves one batched call, while each start keeps its own
+    sums and stopping: a start gives the same numbers alone as with others.
     """
 
     def __init__(
         self, P: FloatArray, model: WallModel, starts: list[FloatArray], config: AlignConfig
     ) -> None:
-        self.P, self.model, self.config = P, model, config
+        self.P, self.model, self.config = np.ascontiguousarray(P), model, config
         self.Ts = [np.asarray(s, dtype=np.float64).copy() for s in starts]
         self.iterations = [0] * len(self.Ts)
 
@@ -237,57 +237,33 @@ class _Refinement:
 
     def _iterate(self, running: list[int]) -> list[int]:
         """One step of every running start; returns those still running."""
-        # 1. match: a start with fewer than three points within the gate stops
-        K = len(self.P)
-        X = np.concatenate([apply_points(self.Ts[h], self.P) for h in running])
-        c, dist, inside, k = closest(X, self.model)
-        m = dist <= self.config.gate_m
+        # 1. match and sum: a start with fewer than three points within the gate stops
+        Hs, gs, counts = self._normal_equations(np.array([self.Ts[h] for h in running]))
         keep: list[int] = []
-        counts: list[int] = []
+        rows: list[int] = []
         for a, h in enumerate(running):
             self.iterations[h] += 1
-            n = int(m[a * K : (a + 1) * K].sum())
-            if n >= 3:
+            if counts[a] >= 3:
                 keep.append(h)
-                counts.append(n)
-            else:
-                m[a * K : (a + 1) * K] = False
+                rows.append(a)
         if not keep:
             return []
-        # 2. each start's normal equations, 3. their steps, 4. composed onto the starts
-        Hs, gs = self._normal_equations(X[m], c[m], inside[m], k[m], counts)
-        return self._step(keep, _solve(Hs, gs))
+        # 2. their steps, 3. composed onto the starts
+        return self._step(keep, _solve(Hs[rows], gs[rows]))
 
-    def _normal_equations(
-        self,
-        x: FloatArray,
-        cp: FloatArray,
-        inside: NDArray[np.bool_],
-        k: NDArray[np.int64],
-        counts: list[int],
-    ) -> tuple[FloatArray, FloatArray]:
-        """The Cauchy-weighted 3×3 ``H`` and ``g`` of each start, over its own matched rows
-        (``counts`` of them, in order) of the points ``x`` and their closest points ``cp``."""
-        e = x - cp
-        W = weights(self.model, inside, k)
-        We = (W @ e[:, :, None])[:, :, 0]
-        r2 = (e * We).sum(axis=1)
-        c2 = self.config.cauchy_m * self.config.cauchy_m
-        w = 1.0 / (1.0 + r2 / c2)
-        J = np.zeros((len(x), 2, 3))
-        J[:, 0, 0] = 1.0
-        J[:, 1, 1] = 1.0
-        J[:, 0, 2] = -x[:, 1]
-        J[:, 1, 2] = x[:, 0]
-        wJt = J.transpose(0, 2, 1) * w[:, None, None]  # (n, 3, 2)
-        HH = wJt @ (W @ J)
-        gg = wJt @ We[:, :, None]
-        # each start's sums over its own rows (a segmented sum adds in another order)
-        spans = list(itertools.pairwise(np.concatenate([[0], np.cumsum(counts)])))
-        Hs = np.stack([HH[lo:hi].sum(axis=0) for lo, hi in spans])
-        gs = np.stack([gg[lo:hi].sum(axis=0)[:, 0] for lo, hi in spans])
-        Hs[:, [0, 1, 2], [0, 1, 2]] += 1e-6 * np.asarray(counts, dtype=np.float64)[:, None]
-        return Hs, gs
+    def _normal_equations(self, Ts: FloatArray) -> tuple[FloatArray, FloatArray, list[int]]:
+        """The Cauchy-weighted 3×3 ``H`` (with ``1e-6`` × matches on its diagonal) and ``g``
+        of each start ``Ts`` (h × 3), summed over its matches, and the matches' count."""
+        h = len(Ts)
+        Hs = np.empty((h, 3, 3))
+        gs = np.empty((h, 3))
+        counts = np.empty(h, dtype=np.int32)
+        c = self.config
+        _kernels.refine_sums(
+            self.P, Ts, self.model.segments, self.model.normals, c.gate_m,
+            c.cauchy_m * c.cauchy_m, Hs, gs, counts,
+        )  # fmt: skip
+        return Hs, gs, counts.tolist()
 
     def _step(self, keep: list[int], deltas: list[FloatArray | None]) -> list[int]:
         """Compose each step onto its start; those whose step reached ``step_tol`` go on."""

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._align as _kernels
 from agent.chain import TransformChain
 from agent.swarm_config import SwarmConfig
 from protocol import geometry
@@ -25,7 +26,6 @@ from protocol.radio import (
     RadioDecodeError,
     TransformPacket,
     decode_radio,
-    pose_columns,
 )
 
 Pose = tuple[float, float, float]
@@ -93,36 +93,22 @@ class Listener:
         self._max_step_m = config.max_step_m
 
     def receive(self, packets: tuple[bytes, ...], tick: int) -> None:
-        """Take in this tick's radio packets; malformed ones are counted and dropped."""
-        # most of the traffic: poses, decoded at once
-        valid, senders, xs, ys, ths = pose_columns(packets)
-        neighbours = self.neighbours
-        me = self.uav
-        hypot = math.hypot
-        fresh, jump_m, max_step_m = self._fresh, self._jump_m, self._max_step_m
-        for data, good, j, px, py, pt in zip(packets, valid, senders, xs, ys, ths, strict=True):
-            if not good:
-                self._take_packet(data, tick)
-                continue
-            if j == me:
-                continue
-            # the usual case inline (63 a tick for each of 64 UAVs): a fresh pose that moved
-            # no farther than a UAV can fly, which `restarted` would pass
-            nb = neighbours.get(j)
-            if nb is not None:
-                last = nb.pose
-                if last is not None:
-                    ticks = tick - nb.pose_tick
-                    if (
-                        0 < ticks <= fresh
-                        and hypot(px - last[0], py - last[1]) <= jump_m + max_step_m * ticks
-                    ):
-                        nb.pose, nb.pose_tick = (px, py, pt), tick
-                        continue
-            self._take_pose(j, (px, py, pt), tick)
+        """Take in this tick's radio packets, in order; malformed ones are counted and dropped.
+
+        Most of the traffic is poses (63 a tick for each of 64 UAVs): the C loop
+        ``take_poses`` decodes each (``ns_decode_pose``) and takes the usual one itself, a
+        fresh pose that moved no farther than a UAV can fly (which `restarted` would pass);
+        every other packet and pose comes back to `_take_packet` and `_take_pose`.
+        """
+        _kernels.take_poses(
+            packets if isinstance(packets, tuple) else tuple(packets), self.neighbours,
+            self.uav, tick, self._fresh, self._jump_m, self._max_step_m, self._take_packet,
+            self._take_pose,
+        )  # fmt: skip
 
     def _take_packet(self, data: bytes, tick: int) -> None:
-        """A packet that is not a valid pose: a point-set chunk, a transform, or malformed."""
+        """A packet that is not a valid pose packet: a point-set chunk, a transform, or
+        malformed."""
         try:
             pkt = decode_radio(data)
         except RadioDecodeError:
@@ -130,7 +116,7 @@ class Listener:
             return
         if pkt.sender == self.uav:
             return
-        if isinstance(pkt, PosePacket):  # (pose_columns took every valid one)
+        if isinstance(pkt, PosePacket):  # (a pose sent as a bytes-like object, not bytes)
             self._take_pose(pkt.sender, (pkt.x_m, pkt.y_m, pkt.theta_rad), tick)
         elif isinstance(pkt, PointsChunk):
             self.neighbours.setdefault(pkt.sender, Neighbour())

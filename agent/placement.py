@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._align as _kernels
 from agent.chain import TransformChain
 from agent.neighbours import Neighbour, Pose
 from agent.swarm_config import SwarmConfig
@@ -132,28 +133,12 @@ class Placement:
 
     def others(self, neighbours: dict[int, Neighbour], tick: int) -> dict[int, Pose]:
         """Where the others are, in this agent's map frame: fresh poses with a known transform,
-        or, while ICP has not placed an agent of the start layout, through `layout_prior`."""
-        resolved = self.resolve_all(tick)
-        layout = self.in_layout()
-        fresh = self.config.pose_fresh_ticks
-        ids: list[int] = []
-        Ts: list[FloatArray] = []
-        poses: list[Pose] = []
-        for j, nb in neighbours.items():
-            if nb.pose is None or tick - nb.pose_tick > fresh:
-                continue
-            T = resolved.get(j)
-            if T is None:
-                T = layout.get(j)
-                if T is None:
-                    continue
-            ids.append(j)
-            Ts.append(T)
-            poses.append(nb.pose)
-        if not ids:
-            return {}
-        placed = geometry.apply_poses_each(np.asarray(Ts), np.asarray(poses)).tolist()
-        return {j: (p[0], p[1], p[2]) for j, p in zip(ids, placed, strict=True)}
+        or, while ICP has not placed an agent of the start layout, through `layout_prior`
+        (the C loop ``place_others`` over the neighbours, ``ns_place_pose`` for each)."""
+        return _kernels.place_others(
+            neighbours, self.resolve_all(tick), self.in_layout(), tick,
+            self.config.pose_fresh_ticks,
+        )  # fmt: skip
 
     # -- plausibility ----------------------------------------------------------------------
 

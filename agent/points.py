@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._align as _kernels
 from protocol.geometry import MapFrame, centres_of
 
 FloatArray = NDArray[np.float64]
@@ -85,38 +86,41 @@ def refine_subcell(points: ArrayLike, grid: NDArray[np.uint8], cell_m: float) ->
     return out
 
 
-def _greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> list[int]:
-    """Raster-order greedy selection: first occupied cell not within ``radius`` of a kept one.
+def _greedy_cover(
+    grid: NDArray[np.uint8], occupied_below: int, radius_cells: float, limit: int
+) -> list[int]:
+    """Raster-order greedy selection: the first obstacle cell (``grid < occupied_below``) not
+    within ``radius_cells`` of a kept one.
 
-    The paper's sequential walk, without testing every cell against every kept point: it
-    walks the occupied cells once and marks the later rows of each kept point's disk in a
-    "covered" byte per cell (a slice assignment per row). Returns flat indices ``row * cols +
-    col``, at most ``limit``.
+    The paper's sequential walk, without testing every cell against every kept point: the C
+    kernel ``ns_greedy_cover`` walks the cells once and marks the rows at and after each kept
+    cell's disk in a "covered" byte per cell. Returns flat indices ``row * cols + col``, at
+    most ``limit``.
     """
-    size_r, size_c = occ.shape
-    half = _half_widths(radius_cells)
-    covered = bytearray(size_r * size_c)
-    kept: list[int] = []
+    g = np.asarray(grid)
+    if g.dtype != np.uint8:  # any other map: its obstacle mask as 0 (obstacle) and 1
+        g, occupied_below = (g >= occupied_below).astype(np.uint8), 1
+    g = np.ascontiguousarray(g)
+    rows, cols = g.shape
     if limit < 1:
-        return kept
-    ones = memoryview(b"\x01" * size_c)
-    for idx in np.flatnonzero(occ).tolist():
-        if covered[idx]:
-            continue
-        kept.append(idx)
-        if len(kept) >= limit:
-            break
-        r, c = divmod(idx, size_c)
-        base = idx - c
-        for w in half[: size_r - r]:  # the rows r, r + 1, …: earlier rows are behind the walk
-            lo = base + max(c - w, 0)
-            hi = base + min(c + w + 1, size_c)
-            covered[lo:hi] = ones[: hi - lo]
-            base += size_c
-    return kept
+        return []
+    covered = _COVERED.get(g.size)
+    if covered is None:
+        if len(_COVERED) >= 8:  # a few map sizes at most: keep the memory bounded
+            _COVERED.clear()
+        covered = _COVERED[g.size] = np.empty(g.size, dtype=np.uint8)
+    kept = np.empty(limit, dtype=np.int32)
+    n = _kernels.greedy_cover(
+        g, rows, cols, int(occupied_below), _half_widths(radius_cells), limit, covered, kept
+    )
+    out: list[int] = kept[:n].tolist()
+    return out
 
 
-def _half_widths(radius_cells: float) -> tuple[int, ...]:
+_COVERED: dict[int, NDArray[np.uint8]] = {}  # per map size: `_greedy_cover`'s work bytes
+
+
+def _half_widths(radius_cells: float) -> NDArray[np.int32]:
     """Per row offset dr = 0, 1, …: the largest dc with dr² + dc² < radius² (strictly
     within: too close to a kept point), while there is one."""
     half = _HALF_WIDTHS.get(radius_cells)
@@ -130,11 +134,11 @@ def _half_widths(radius_cells: float) -> tuple[int, ...]:
         ]
         if len(_HALF_WIDTHS) >= 64:
             _HALF_WIDTHS.clear()
-        half = _HALF_WIDTHS[radius_cells] = tuple(out)
+        half = _HALF_WIDTHS[radius_cells] = np.asarray(out, dtype=np.int32)
     return half
 
 
-_HALF_WIDTHS: dict[float, tuple[int, ...]] = {}  # per radius [cells]: the disk's half-widths
+_HALF_WIDTHS: dict[float, NDArray[np.int32]] = {}  # per radius [cells]: the disk's half-widths
 
 
 def extract_points(
@@ -165,10 +169,9 @@ def extract_points(
         raise ValueError(f"grid must be square 2-D, got shape {g.shape}")
     if spacing_m <= 0 or cell_m <= 0 or max_points < 1:
         raise ValueError("spacing_m, cell_m must be > 0, max_points >= 1")
-    occ = g < occupied_below
     spacing = float(spacing_m)
     while True:
-        kept = _greedy_cover(occ, spacing / cell_m, max_points + 1)
+        kept = _greedy_cover(g, occupied_below, spacing / cell_m, max_points + 1)
         if len(kept) <= max_points:
             break
         spacing *= SPACING_GROWTH
@@ -182,8 +185,7 @@ def count_points(
 ) -> int:
     """How many points `extract_points` keeps at ``spacing_m`` before widening it, counted
     up to ``limit`` (the walk stops there)."""
-    occ = np.asarray(grid) < occupied_below
-    return len(_greedy_cover(occ, float(spacing_m) / cell_m, limit))
+    return len(_greedy_cover(grid, occupied_below, float(spacing_m) / cell_m, limit))
 
 
 def distance_within(features: NDArray[np.bool_], radius: int) -> FloatArray:

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._align as _kernels
+
 FloatArray = NDArray[np.float64]
 
 
@@ -40,37 +42,28 @@ def sq_dists(A: FloatArray, B: FloatArray) -> FloatArray:
     return out
 
 
-def wall_model(Q: ArrayLike, neighbours: int = 2, max_link: float = 1.6) -> WallModel:
-    """Join each point of Q to its ``neighbours`` nearest within ``max_link`` × median spacing.
+def wall_model(Q: ArrayLike, max_link: float = 1.6) -> WallModel:
+    """Join each point of Q to its two nearest within ``max_link`` × median spacing.
 
     Sparse points extracted from a map lie about one spacing apart along each wall, so a wall
     becomes a chain of segments and a corner a vertex shared by two of them; a gap (a door, the
     edge of what was seen) is longer than the link limit and stays open. Points with no
-    neighbour in reach become zero-length segments (matched point-to-point).
+    neighbour in reach become zero-length segments (matched point-to-point). The segments are
+    the links as sorted unique pairs of point indices, then the isolated points in order (the
+    C kernel ``ns_wall_model``).
     """
-    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    Q_ = np.ascontiguousarray(np.asarray(Q, dtype=np.float64).reshape(-1, 2))
     n = len(Q_)
     if n < 2:
         seg = np.concatenate([Q_, Q_], axis=1)
         return WallModel(Q_, seg, np.tile([0.0, 1.0], (n, 1)))
-    kk = min(neighbours + 1, n)
-    d2 = sq_dists(Q_, Q_)
-    j = np.argsort(d2, axis=1, kind="stable")[:, :kk]
-    d = np.sqrt(np.take_along_axis(d2, j, axis=1))
-    spacing = float(np.median(d[:, 1]))
-    src = np.repeat(np.arange(n), kk - 1)
-    dst = j[:, 1:].reshape(-1)
-    ok = d[:, 1:].reshape(-1) <= max_link * spacing
-    pairs = np.unique(np.sort(np.stack([src[ok], dst[ok]], axis=1), axis=1), axis=0)
-    lonely = np.setdiff1d(np.arange(n), pairs.reshape(-1))
-    pairs = np.concatenate([pairs, np.stack([lonely, lonely], axis=1)])
-    seg = np.concatenate([Q_[pairs[:, 0]], Q_[pairs[:, 1]]], axis=1)
-    dv = seg[:, 2:] - seg[:, :2]
-    ln = np.hypot(dv[:, 0], dv[:, 1])
-    safe = np.where(ln > 0, ln, 1.0)
-    normals = np.stack([-dv[:, 1] / safe, dv[:, 0] / safe], axis=1)
-    normals[ln == 0] = (0.0, 1.0)
-    return WallModel(Q_, seg, normals)
+    near = np.empty(3 * n, dtype=np.int32)
+    dist = np.empty(3 * n)
+    keys = np.empty(2 * n, dtype=np.int64)
+    segments = np.empty((3 * n, 4))
+    normals = np.empty((3 * n, 2))
+    m = _kernels.wall_model(Q_, float(max_link), near, dist, keys, segments, normals)
+    return WallModel(Q_, segments[:m].copy(), normals[:m].copy())
 
 
 _MODELS: dict[tuple[int, int], WallModel] = {}
@@ -92,29 +85,15 @@ def closest(
     X: FloatArray, model: WallModel
 ) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
     """For each point of X: the closest point on Q's polyline, the distance [m], whether it
-    falls inside a segment (not at a vertex), and the segment index. Vectorised over the
-    ``(len(X), M)`` point-segment pairs, x and y as separate ``(len(X), M)`` planes (the same
-    arithmetic as on ``(len(X), M, 2)`` arrays, without reductions over a length-2 axis)."""
-    seg = model.segments
-    ax, ay = seg[:, 0], seg[:, 1]
-    dvx, dvy = seg[:, 2] - ax, seg[:, 3] - ay
-    L2 = dvx * dvx + dvy * dvy
-    xx, xy = X[:, 0:1], X[:, 1:2]
-    wx, wy = xx - ax, xy - ay
-    u = wx * dvx
-    u += wy * dvy
-    u /= np.maximum(L2, 1e-12)
-    np.minimum(np.maximum(u, 0.0, out=u), 1.0, out=u)
-    ex = xx - (ax + u * dvx)
-    ey = xy - (ay + u * dvy)
-    d2 = ex * ex
-    d2 += ey * ey
-    k = np.argmin(d2, axis=1)
-    r = np.arange(len(X))
-    uk = u[r, k]
-    inside = (uk > 1e-9) & (uk < 1.0 - 1e-9) & (L2[k] > 0)
-    cp: FloatArray = np.stack([ax[k] + uk * dvx[k], ay[k] + uk * dvy[k]], axis=1)
-    dist: FloatArray = np.sqrt(d2[r, k])
+    falls inside a segment (not at a vertex), and the segment index (the first of least
+    distance). The C kernel ``ns_closest`` over the point-segment pairs."""
+    X_ = np.ascontiguousarray(X, dtype=np.float64)
+    n = len(X_)
+    cp = np.empty((n, 2))
+    dist = np.empty(n)
+    inside = np.empty(n, dtype=np.bool_)
+    k = np.empty(n, dtype=np.int64)
+    _kernels.closest(X_, model.segments, model.normals, cp, dist, inside.view(np.uint8), k)
     return cp, dist, inside, k
 
 

@@ -1,0 +1,75 @@
+"""Types of the alignment's and the swarm's kernels' binding (agent/csrc/align_module.c):
+C-contiguous arrays of the dtypes the calling modules allocate."""
+
+from collections.abc import Callable
+from typing import Any
+
+from numpy.typing import NDArray
+
+def greedy_cover(
+    grid: NDArray[Any],
+    rows: int,
+    cols: int,
+    occupied_below: int,
+    half: NDArray[Any],
+    limit: int,
+    covered: NDArray[Any],
+    kept: NDArray[Any],
+) -> int: ...
+def transform(P: NDArray[Any], T: NDArray[Any], out: NDArray[Any]) -> None: ...
+def closest(
+    X: NDArray[Any],
+    segments: NDArray[Any],
+    normals: NDArray[Any],
+    cp: NDArray[Any],
+    dist: NDArray[Any],
+    inside: NDArray[Any],
+    k: NDArray[Any],
+) -> None: ...
+def refine_sums(
+    P: NDArray[Any],
+    T: NDArray[Any],
+    segments: NDArray[Any],
+    normals: NDArray[Any],
+    gate_m: float,
+    cauchy2: float,
+    H: NDArray[Any],
+    g: NDArray[Any],
+    count: NDArray[Any],
+) -> None: ...
+def fit_score(
+    P: NDArray[Any],
+    T: NDArray[Any],
+    segments: NDArray[Any],
+    normals: NDArray[Any],
+    inlier_m: float,
+    dist: NDArray[Any],
+    w_sum: NDArray[Any],
+) -> int: ...
+def wall_model(
+    Q: NDArray[Any],
+    max_link: float,
+    near: NDArray[Any],
+    dist: NDArray[Any],
+    keys: NDArray[Any],
+    segments: NDArray[Any],
+    normals: NDArray[Any],
+) -> int: ...
+def take_poses(
+    packets: tuple[bytes, ...],
+    neighbours: dict[int, Any],
+    me: int,
+    tick: int,
+    fresh_ticks: int,
+    jump_m: float,
+    max_step_m: float,
+    take_packet: Callable[[bytes, int], None],
+    take_pose: Callable[[int, tuple[float, float, float], int], None],
+) -> None: ...
+def place_others(
+    neighbours: dict[int, Any],
+    resolved: dict[int, NDArray[Any]],
+    layout: dict[int, NDArray[Any]],
+    tick: int,
+    fresh_ticks: int,
+) -> dict[int, tuple[float, float, float]]: ...

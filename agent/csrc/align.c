@@ -1,0 +1,464 @@
+/* The alignment's and the swarm's per-tick kernels: see align.h. */
+#include "align.h"
+
+#include <math.h>
+#include <string.h>
+
+#define PI 3.141592653589793
+
+/* -- the map's points -------------------------------------------------------------------- */
+
+int32_t ns_greedy_cover(ns_map8 map, int32_t occupied_below, const int32_t *half,
+                        int32_t n_half, int32_t limit, uint8_t *covered, int32_t *kept)
+{
+    const int32_t rows = map.rows, cols = map.cols;
+    const int32_t n = rows * cols;
+    int32_t n_kept = 0;
+    if (limit < 1)
+        return 0;
+    memset(covered, 0, (size_t)n);
+    for (int32_t idx = 0; idx < n; idx++) {
+        if (map.cells[idx] >= occupied_below || covered[idx])
+            continue;
+        kept[n_kept++] = idx;
+        if (n_kept >= limit)
+            break;
+        /* the disk's rows r, r + 1, ...: the rows before r are behind the walk */
+        const int32_t r = idx / cols, c = idx % cols;
+        const int32_t last = n_half < rows - r ? n_half : rows - r;
+        for (int32_t dr = 0; dr < last; dr++) {
+            const int32_t lo = c - half[dr] > 0 ? c - half[dr] : 0;
+            const int32_t hi = c + half[dr] + 1 < cols ? c + half[dr] + 1 : cols;
+            memset(covered + (size_t)(r + dr) * cols + lo, 1, (size_t)(hi - lo));
+        }
+    }
+    return n_kept;
+}
+
+/* -- SE(2) as numpy rounds it ------------------------------------------------------------ */
+
+/*
+ * numpy's `p @ R.T` goes through BLAS dgemm, which accumulates the two products of each
+ * entry as fma(p1, b1, p0 * b0); a (1 x 2) @ (2 x 2) product goes through dgemv, which
+ * accumulates them as fma(p0, b0, p1 * b1).
+ */
+static void rotate_gemm(double c, double s, double p0, double p1, double *x, double *y)
+{
+    *x = fma(p1, -s, p0 * c);
+    *y = fma(p1, c, p0 * s);
+}
+
+void ns_transform(ns_points P, const double *T, double *out)
+{
+    const double c = cos(T[2]), s = sin(T[2]);
+    for (int32_t i = 0; i < P.n; i++) {
+        double x, y;
+        rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x, &y);
+        out[2 * i] = x + T[0];
+        out[2 * i + 1] = y + T[1];
+    }
+}
+
+/* numpy's `np.pi - np.mod(np.pi - a, 2 pi)` (`protocol.geometry.wrap_angle`) */
+static double wrap_angle(double a)
+{
+    const double b = 2.0 * PI;
+    double mod = fmod(PI - a, b);
+    if (mod != 0.0) {
+        if ((mod < 0.0) != (b < 0.0))
+            mod += b;
+    } else {
+        mod = 0.0;
+    }
+    return PI - mod;
+}
+
+void ns_place_pose(const double *T, const double *pose, double *out)
+{
+    const double c = cos(T[2]), s = sin(T[2]);
+    /* (1 x 2) @ (2 x 2): dgemv's order */
+    out[0] = fma(pose[0], c, pose[1] * -s) + T[0];
+    out[1] = fma(pose[0], s, pose[1] * c) + T[1];
+    out[2] = wrap_angle(pose[2] + T[2]);
+}
+
+/* -- the walls --------------------------------------------------------------------------- */
+
+typedef struct {
+    double cx, cy; /* the closest point */
+    double d2;     /* its squared distance */
+    int32_t k;     /* its segment */
+    int inside;    /* within the segment, not at a vertex */
+} closest_t;
+
+/* The closest point of the walls to (x, y), with `agent.walls.closest`'s arithmetic: the
+ * first segment of least squared distance. */
+static closest_t closest_of(double x, double y, ns_walls walls)
+{
+    closest_t best = {0.0, 0.0, INFINITY, 0, 0};
+    double best_u = 0.0;
+    const double *seg = walls.segments;
+    for (int32_t m = 0; m < walls.n; m++, seg += 4) {
+        const double ax = seg[0], ay = seg[1];
+        const double dvx = seg[2] - ax, dvy = seg[3] - ay;
+        const double L2 = dvx * dvx + dvy * dvy;
+        double u = (x - ax) * dvx;
+        u += (y - ay) * dvy;
+        u /= L2 >= 1e-12 ? L2 : 1e-12;
+        u = u >= 0.0 ? u : 0.0;
+        u = u <= 1.0 ? u : 1.0;
+        const double ex = x - (ax + u * dvx);
+        const double ey = y - (ay + u * dvy);
+        double d2 = ex * ex;
+        d2 += ey * ey;
+        if (d2 < best.d2 || m == 0) {
+            best.d2 = d2;
+            best.k = m;
+            best_u = u;
+        }
+    }
+    seg = walls.segments + 4 * (ptrdiff_t)best.k;
+    const double dvx = seg[2] - seg[0], dvy = seg[3] - seg[1];
+    const double L2 = dvx * dvx + dvy * dvy;
+    best.inside = best_u > 1e-9 && best_u < 1.0 - 1e-9 && L2 > 0.0;
+    best.cx = seg[0] + best_u * dvx;
+    best.cy = seg[1] + best_u * dvy;
+    return best;
+}
+
+void ns_closest(ns_points X, ns_walls walls, double *cp, double *dist, uint8_t *inside,
+                int64_t *k)
+{
+    for (int32_t i = 0; i < X.n; i++) {
+        const closest_t c = closest_of(X.xy[2 * i], X.xy[2 * i + 1], walls);
+        if (cp) {
+            cp[2 * i] = c.cx;
+            cp[2 * i + 1] = c.cy;
+        }
+        if (dist)
+            dist[i] = sqrt(c.d2);
+        if (inside)
+            inside[i] = (uint8_t)c.inside;
+        if (k)
+            k[i] = c.k;
+    }
+}
+
+/* The residual weight W of a match (`agent.walls.weights`): n n^T inside a segment, I at a
+ * vertex; row-major. */
+static void weight_of(const closest_t *c, ns_walls walls, double W[4])
+{
+    if (c->inside) {
+        const double n0 = walls.normals[2 * c->k], n1 = walls.normals[2 * c->k + 1];
+        W[0] = n0 * n0;
+        W[1] = n0 * n1;
+        W[2] = n1 * n0;
+        W[3] = n1 * n1;
+    } else {
+        W[0] = 1.0;
+        W[1] = 0.0;
+        W[2] = 0.0;
+        W[3] = 1.0;
+    }
+}
+
+/* Add `v` to the running sum `acc` of `n` values; the first one is copied (numpy's
+ * reduction starts from the first element, not from 0). */
+static void accumulate(double *acc, const double *v, int n, int first)
+{
+    for (int i = 0; i < n; i++)
+        acc[i] = first ? v[i] : acc[i] + v[i];
+}
+
+/* One match's terms of the normal equations (`agent.icp._Refinement._normal_equations`),
+ * in numpy's rounding: HH (3 x 3) and gg (3). */
+static void match_terms(double x0, double x1, const closest_t *c, ns_walls walls,
+                        double cauchy2, double HH[9], double gg[3])
+{
+    double W[4];
+    weight_of(c, walls, W);
+    const double e0 = x0 - c->cx, e1 = x1 - c->cy;
+    /* We = W @ e: (2 x 2) @ (2 x 1), dgemv */
+    const double We0 = fma(W[0], e0, W[1] * e1);
+    const double We1 = fma(W[2], e0, W[3] * e1);
+    const double r2 = e0 * We0 + e1 * We1;
+    const double w = 1.0 / (1.0 + r2 / cauchy2);
+    /* J = [[1, 0, -x1], [0, 1, x0]]; wJt = J^T w (3 x 2) */
+    const double J[2][3] = {{1.0, 0.0, -x1}, {0.0, 1.0, x0}};
+    double wJt[3][2];
+    for (int r = 0; r < 3; r++) {
+        wJt[r][0] = J[0][r] * w;
+        wJt[r][1] = J[1][r] * w;
+    }
+    /* WJ = W @ J (2 x 3) and HH = wJt @ WJ (3 x 3): dgemm */
+    double WJ[2][3];
+    for (int r = 0; r < 2; r++)
+        for (int col = 0; col < 3; col++)
+            WJ[r][col] = fma(W[2 * r + 1], J[1][col], W[2 * r] * J[0][col]);
+    for (int r = 0; r < 3; r++)
+        for (int col = 0; col < 3; col++)
+            HH[3 * r + col] = fma(wJt[r][1], WJ[1][col], wJt[r][0] * WJ[0][col]);
+    /* gg = wJt @ We: numpy's own loop (the operand is not contiguous for BLAS) */
+    for (int r = 0; r < 3; r++)
+        gg[r] = wJt[r][0] * We0 + wJt[r][1] * We1;
+}
+
+void ns_refine_sums(ns_points P, const double *T, int32_t h, ns_walls walls, double gate_m,
+                    double cauchy2, double *H, double *g, int32_t *count)
+{
+    for (int32_t a = 0; a < h; a++) {
+        const double *Ta = T + 3 * (ptrdiff_t)a;
+        double *Ha = H + 9 * (ptrdiff_t)a, *ga = g + 3 * (ptrdiff_t)a;
+        const double c = cos(Ta[2]), s = sin(Ta[2]);
+        int32_t n = 0;
+        memset(Ha, 0, 9 * sizeof(double));
+        memset(ga, 0, 3 * sizeof(double));
+        for (int32_t i = 0; i < P.n; i++) {
+            double x0, x1;
+            rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
+            x0 += Ta[0];
+            x1 += Ta[1];
+            const closest_t m = closest_of(x0, x1, walls);
+            if (!(sqrt(m.d2) <= gate_m))
+                continue;
+            double HH[9], gg[3];
+            match_terms(x0, x1, &m, walls, cauchy2, HH, gg);
+            accumulate(Ha, HH, 9, n == 0);
+            accumulate(ga, gg, 3, n == 0);
+            n++;
+        }
+        const double damping = 1e-6 * (double)n;
+        Ha[0] += damping;
+        Ha[4] += damping;
+        Ha[8] += damping;
+        count[a] = n;
+    }
+}
+
+int32_t ns_fit_score(ns_points P, const double *T, ns_walls walls, double inlier_m,
+                     double *dist, double *w_sum)
+{
+    const double c = cos(T[2]), s = sin(T[2]);
+    int32_t n = 0;
+    memset(w_sum, 0, 4 * sizeof(double));
+    for (int32_t i = 0; i < P.n; i++) {
+        double x0, x1;
+        rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
+        const closest_t m = closest_of(x0 + T[0], x1 + T[1], walls);
+        dist[i] = sqrt(m.d2);
+        if (!(dist[i] <= inlier_m))
+            continue;
+        double W[4];
+        weight_of(&m, walls, W);
+        accumulate(w_sum, W, 4, n == 0);
+        n++;
+    }
+    return n;
+}
+
+/* -- the wall model ---------------------------------------------------------------------- */
+
+/* Sort `v` (n) ascending in place (heapsort: no buffer). */
+static void sort_doubles(double *v, int32_t n)
+{
+    for (int32_t start = n / 2 - 1, end = n;; ) {
+        int32_t root;
+        if (start >= 0) {
+            root = start--;
+        } else {
+            if (--end <= 0)
+                break;
+            const double t = v[0];
+            v[0] = v[end];
+            v[end] = t;
+            root = 0;
+        }
+        for (int32_t child; (child = 2 * root + 1) < end; root = child) {
+            if (child + 1 < end && v[child + 1] > v[child])
+                child++;
+            if (!(v[child] > v[root]))
+                break;
+            const double t = v[root];
+            v[root] = v[child];
+            v[child] = t;
+        }
+    }
+}
+
+static void sort_keys(int64_t *v, int32_t n)
+{
+    for (int32_t start = n / 2 - 1, end = n;; ) {
+        int32_t root;
+        if (start >= 0) {
+            root = start--;
+        } else {
+            if (--end <= 0)
+                break;
+            const int64_t t = v[0];
+            v[0] = v[end];
+            v[end] = t;
+            root = 0;
+        }
+        for (int32_t child; (child = 2 * root + 1) < end; root = child) {
+            if (child + 1 < end && v[child + 1] > v[child])
+                child++;
+            if (!(v[child] > v[root]))
+                break;
+            const int64_t t = v[root];
+            v[root] = v[child];
+            v[child] = t;
+        }
+    }
+}
+
+/* Each point's `kk` nearest points of Q (itself among them), in the order of a stable sort
+ * of its row of squared distances, and their distances. */
+static void nearest_of_each(ns_points Q, int32_t kk, int32_t *near, double *dist)
+{
+    for (int32_t i = 0; i < Q.n; i++) {
+        double best[3];
+        int32_t idx[3];
+        int32_t have = 0;
+        const double xi = Q.xy[2 * i], yi = Q.xy[2 * i + 1];
+        for (int32_t j = 0; j < Q.n; j++) {
+            const double dx = xi - Q.xy[2 * j], dy = yi - Q.xy[2 * j + 1];
+            const double d2 = dx * dx + dy * dy;
+            if (have == kk && !(d2 < best[kk - 1]))
+                continue; /* ties keep the earlier index: a stable sort's order */
+            int32_t at = have < kk ? have++ : kk - 1;
+            while (at > 0 && d2 < best[at - 1]) {
+                best[at] = best[at - 1];
+                idx[at] = idx[at - 1];
+                at--;
+            }
+            best[at] = d2;
+            idx[at] = j;
+        }
+        for (int32_t r = 0; r < kk; r++) {
+            near[3 * i + r] = idx[r];
+            dist[3 * i + r] = sqrt(best[r]);
+        }
+    }
+}
+
+/* numpy's median of the n values v[3 i + 1]; `work` holds n doubles. */
+static double median_of_second(const double *dist, int32_t n, double *work)
+{
+    for (int32_t i = 0; i < n; i++)
+        work[i] = dist[3 * i + 1];
+    sort_doubles(work, n);
+    if (n % 2)
+        return work[n / 2];
+    return (work[n / 2 - 1] + work[n / 2]) / 2.0;
+}
+
+int32_t ns_wall_model(ns_points Q, double max_link, int32_t *near, double *dist, int64_t *keys,
+                      double *segments, double *normals)
+{
+    const int32_t n = Q.n;
+    const int32_t kk = n < 3 ? n : 3;
+    nearest_of_each(Q, kk, near, dist);
+    /* 1. the links within reach, as sorted unique pairs (lo * n + hi) */
+    const double reach = max_link * median_of_second(dist, n, (double *)keys);
+    int32_t n_keys = 0;
+    for (int32_t i = 0; i < n; i++)
+        for (int32_t r = 1; r < kk; r++) {
+            if (!(dist[3 * i + r] <= reach))
+                continue;
+            const int32_t j = near[3 * i + r];
+            const int32_t lo = i < j ? i : j, hi = i < j ? j : i;
+            keys[n_keys++] = (int64_t)lo * n + hi;
+        }
+    sort_keys(keys, n_keys);
+    int32_t n_pairs = 0;
+    for (int32_t q = 0; q < n_keys; q++)
+        if (q == 0 || keys[q] != keys[q - 1])
+            keys[n_pairs++] = keys[q];
+    /* 2. the points on no link: zero-length segments, after the links (`near` is free now) */
+    uint8_t *linked = (uint8_t *)near;
+    memset(linked, 0, (size_t)n);
+    for (int32_t q = 0; q < n_pairs; q++) {
+        linked[keys[q] / n] = 1;
+        linked[keys[q] % n] = 1;
+    }
+    int32_t m = 0;
+    for (int32_t q = 0; q < n_pairs + n; q++) {
+        int32_t a, b;
+        if (q < n_pairs) {
+            a = (int32_t)(keys[q] / n);
+            b = (int32_t)(keys[q] % n);
+        } else if (!linked[q - n_pairs]) {
+            a = b = q - n_pairs;
+        } else {
+            continue;
+        }
+        double *seg = segments + 4 * (ptrdiff_t)m, *nrm = normals + 2 * (ptrdiff_t)m;
+        seg[0] = Q.xy[2 * a];
+        seg[1] = Q.xy[2 * a + 1];
+        seg[2] = Q.xy[2 * b];
+        seg[3] = Q.xy[2 * b + 1];
+        const double dvx = seg[2] - seg[0], dvy = seg[3] - seg[1];
+        const double ln = hypot(dvx, dvy);
+        if (ln == 0.0) {
+            nrm[0] = 0.0;
+            nrm[1] = 1.0;
+        } else {
+            nrm[0] = -dvy / ln;
+            nrm[1] = dvx / ln;
+        }
+        m++;
+    }
+    return m;
+}
+
+/* -- the radio --------------------------------------------------------------------------- */
+
+#define POSE_BYTES 17
+#define POSE_HEAD 0x11 /* kind 1 << 4 | version 1 */
+
+static uint8_t crc8(const uint8_t *data, size_t n)
+{
+    uint8_t c = 0;
+    for (size_t i = 0; i < n; i++) {
+        c ^= data[i];
+        for (int b = 0; b < 8; b++)
+            c = (uint8_t)(c & 0x80 ? (c << 1) ^ 0x07 : c << 1);
+    }
+    return c;
+}
+
+static int32_t le_i32(const uint8_t *p)
+{
+    const uint32_t u = (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 |
+                       (uint32_t)p[3] << 24;
+    return (int32_t)u; /* two's complement on every target the firmware runs on */
+}
+
+int ns_decode_pose(const uint8_t *packet, size_t n, int32_t *sender, double *x, double *y,
+                   double *theta)
+{
+    if (n != POSE_BYTES || packet[0] != POSE_HEAD || crc8(packet, n - 1) != packet[n - 1])
+        return 0;
+    const int16_t th = (int16_t)((uint16_t)packet[14] | (uint16_t)packet[15] << 8);
+    if (!(th > -18000 && th <= 18000))
+        return 0;
+    *sender = packet[1];
+    *x = (double)le_i32(packet + 6) / 1000.0;
+    *y = (double)le_i32(packet + 10) / 1000.0;
+    *theta = ((double)th / 100.0) * (PI / 180.0);
+    return 1;
+}
+
+int ns_pose_follows(const ns_pose_record *last, int64_t tick, double x, double y,
+                    ns_follow_limits limits)
+{
+    const int64_t ticks = tick - last->tick;
+    if (!(ticks > 0 && ticks <= limits.fresh_ticks))
+        return 0;
+    const double step = hypot(x - last->x, y - last->y);
+    const double bound = limits.jump_m + limits.max_step_m * (double)ticks;
+    /* a hypot within a few ulps of the bound: the caller's own hypot decides */
+    if (fabs(step - bound) <= 8.0 * 2.220446049250313e-16 * bound)
+        return -1;
+    return step <= bound;
+}
