@@ -37,6 +37,7 @@ def refine_sums(
     g: NDArray[Any],
     count: NDArray[Any],
 ) -> None: ...
+def compose(a: NDArray[Any], b: NDArray[Any], out: NDArray[Any]) -> float: ...
 def fit_score(
     P: NDArray[Any],
     T: NDArray[Any],
@@ -68,8 +69,7 @@ def take_poses(
 ) -> None: ...
 def place_others(
     neighbours: dict[int, Any],
-    resolved: dict[int, NDArray[Any]],
-    layout: dict[int, NDArray[Any]],
+    transforms: dict[int, tuple[float, float, float, float, float]],
     tick: int,
     fresh_ticks: int,
 ) -> dict[int, tuple[float, float, float]]: ...

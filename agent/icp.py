@@ -271,8 +271,10 @@ class _Refinement:
         for h, delta in zip(keep, deltas, strict=True):
             if delta is None:
                 continue
-            self.Ts[h] = compose(delta, self.Ts[h])
-            if np.abs(delta).max() >= self.config.step_tol:
+            T = np.empty(3)
+            size = _kernels.compose(np.ascontiguousarray(delta), self.Ts[h], T)  # `compose`'s
+            self.Ts[h] = T
+            if size >= self.config.step_tol:
                 nxt.append(h)
         return nxt
 

@@ -33,6 +33,12 @@ def close(a: FloatArray, b: FloatArray, dist_m: float, rad: float) -> bool:
     return math.hypot(a[0] - b[0], a[1] - b[1]) <= dist_m and abs(da) <= rad
 
 
+def _prepared(T: FloatArray) -> tuple[float, float, float, float, float]:
+    """``T`` as ``ns_place_pose`` takes it: ``(x, y, theta, cos theta, sin theta)``."""
+    x, y, theta = (float(v) for v in T)
+    return x, y, theta, math.cos(theta), math.sin(theta)
+
+
 class Placement:
     """Agent ``uav``'s placement of the others in its map frame ``frame`` (metres, radians)."""
 
@@ -59,6 +65,8 @@ class Placement:
         self.restarted = False  # this agent's map began mid-mission (see forget_layout)
         self._resolved_key: tuple[object, ...] | None = None
         self._resolved: dict[int, FloatArray] = {}
+        self._placing_from: tuple[dict[int, FloatArray], dict[int, FloatArray]] | None = None
+        self._placing: dict[int, tuple[float, float, float, float, float]] = {}
         self.own_pose: Pose | None = None  # this UAV's, as last sent
         self.grid: NDArray[np.uint8] | None = None  # this agent's map, as last extracted
 
@@ -135,10 +143,16 @@ class Placement:
         """Where the others are, in this agent's map frame: fresh poses with a known transform,
         or, while ICP has not placed an agent of the start layout, through `layout_prior`
         (the C loop ``place_others`` over the neighbours, ``ns_place_pose`` for each)."""
-        return _kernels.place_others(
-            neighbours, self.resolve_all(tick), self.in_layout(), tick,
-            self.config.pose_fresh_ticks,
-        )  # fmt: skip
+        resolved, layout = self.resolve_all(tick), self.in_layout()
+        if self._placing_from is None or (
+            self._placing_from[0] is not resolved or self._placing_from[1] is not layout
+        ):
+            # the transforms change far more rarely than the poses: prepared once for each
+            # set of answers (the two dicts kept, so neither identity is reused)
+            both = {**layout, **resolved}
+            self._placing = {j: _prepared(T) for j, T in both.items()}
+            self._placing_from = (resolved, layout)
+        return _kernels.place_others(neighbours, self._placing, tick, self.config.pose_fresh_ticks)
 
     # -- plausibility ----------------------------------------------------------------------
 

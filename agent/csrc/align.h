@@ -117,9 +117,16 @@ int ns_pose_follows(const ns_pose_record *last, int64_t tick, double x, double y
                     ns_follow_limits limits);
 
 /*
- * A neighbour's pose placed through `T` (this map <- its map), as numpy's
- * `protocol.geometry.apply_poses_each`: out = (R p + t, wrap(theta_p + theta_T)).
+ * A neighbour's pose placed through `T` = (x, y, theta, cos theta, sin theta) (this map <-
+ * its map), as numpy's `protocol.geometry.apply_poses_each`: out = (R p + t, wrap(theta_p +
+ * theta)).
  */
 void ns_place_pose(const double *T, const double *pose, double *out);
+
+/*
+ * `a` composed with `b` (apply b, then a), as numpy's `protocol.geometry.compose`. Returns
+ * the largest |a_i| (NaN when one is NaN), the size of `a` as a step.
+ */
+double ns_compose(const double *a, const double *b, double *out);
 
 #endif

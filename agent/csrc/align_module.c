@@ -160,6 +160,21 @@ static PyObject *refine_sums(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static PyObject *compose(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[3]; /* a, b, out */
+    if (!PyArg_ParseTuple(args, "y*y*w*", &b[0], &b[1], &b[2]))
+        return NULL;
+    int ok = check_size(&b[0], 24, "a") && check_size(&b[1], 24, "b") &&
+             check_size(&b[2], 24, "out");
+    double big = 0.0;
+    if (ok)
+        big = ns_compose(b[0].buf, b[1].buf, b[2].buf);
+    release(b, 3);
+    return ok ? PyFloat_FromDouble(big) : NULL;
+}
+
 static PyObject *fit_score(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -232,7 +247,18 @@ static int pose_of(PyObject *t, double out[3])
 
 static PyObject *float_tuple(const double v[3])
 {
-    return Py_BuildValue("(ddd)", v[0], v[1], v[2]);
+    PyObject *t = PyTuple_New(3);
+    if (t == NULL)
+        return NULL;
+    for (Py_ssize_t i = 0; i < 3; i++) {
+        PyObject *f = PyFloat_FromDouble(v[i]);
+        if (f == NULL) {
+            Py_DECREF(t);
+            return NULL;
+        }
+        PyTuple_SET_ITEM(t, i, f);
+    }
+    return t;
 }
 
 /* Whether the pose (x, y) at `tick` follows neighbour record `nb`'s last one (1), not (0), or
@@ -331,28 +357,29 @@ static PyObject *take_poses(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-/* A (3,) float64 transform's values; 0 with an error set when it is not one. */
-static int transform_of(PyObject *T, double out[3])
+/* A prepared transform (x, y, theta, cos theta, sin theta) as doubles; 0 with an error set
+ * when it is not one. */
+static int transform_of(PyObject *T, double out[5])
 {
-    Py_buffer v;
-    if (PyObject_GetBuffer(T, &v, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT) < 0)
+    if (!PyTuple_Check(T) || PyTuple_GET_SIZE(T) != 5) {
+        PyErr_SetString(PyExc_TypeError, "a transform must be a tuple (x, y, theta, c, s)");
         return 0;
-    int ok = v.len == 24 && v.itemsize == 8 && v.format != NULL && strcmp(v.format, "d") == 0;
-    if (ok)
-        memcpy(out, v.buf, 24);
-    else
-        PyErr_SetString(PyExc_ValueError, "a transform must be 3 float64 values");
-    PyBuffer_Release(&v);
-    return ok;
+    }
+    for (Py_ssize_t i = 0; i < 5; i++) {
+        out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(T, i));
+        if (out[i] == -1.0 && PyErr_Occurred())
+            return 0;
+    }
+    return 1;
 }
 
 static PyObject *place_others(PyObject *self, PyObject *args)
 {
     (void)self;
-    PyObject *neighbours, *resolved, *layout;
+    PyObject *neighbours, *transforms;
     long long tick, fresh;
-    if (!PyArg_ParseTuple(args, "O!O!O!LL", &PyDict_Type, &neighbours, &PyDict_Type, &resolved,
-                          &PyDict_Type, &layout, &tick, &fresh))
+    if (!PyArg_ParseTuple(args, "O!O!LL", &PyDict_Type, &neighbours, &PyDict_Type, &transforms,
+                          &tick, &fresh))
         return NULL;
     PyObject *out = PyDict_New();
     if (out == NULL)
@@ -379,15 +406,13 @@ static PyObject *place_others(PyObject *self, PyObject *args)
             goto fail;
         if (tick - pose_tick > fresh)
             continue;
-        PyObject *T = PyDict_GetItemWithError(resolved, j);
-        if (T == NULL && !PyErr_Occurred())
-            T = PyDict_GetItemWithError(layout, j);
+        PyObject *T = PyDict_GetItemWithError(transforms, j);
         if (T == NULL) {
             if (PyErr_Occurred())
                 goto fail;
             continue;
         }
-        double t[3], placed[3];
+        double t[5], placed[3];
         if (!transform_of(T, t))
             goto fail;
         ns_place_pose(t, pose, placed);
@@ -409,6 +434,7 @@ static PyMethodDef methods[] = {
     {"transform", transform, METH_VARARGS, "ns_transform over caller-owned buffers"},
     {"closest", closest, METH_VARARGS, "ns_closest over caller-owned buffers"},
     {"refine_sums", refine_sums, METH_VARARGS, "ns_refine_sums over caller-owned buffers"},
+    {"compose", compose, METH_VARARGS, "ns_compose over caller-owned buffers"},
     {"fit_score", fit_score, METH_VARARGS, "ns_fit_score over caller-owned buffers"},
     {"wall_model", wall_model, METH_VARARGS, "ns_wall_model over caller-owned buffers"},
     {"take_poses", take_poses, METH_VARARGS, "one tick's packets into the neighbour records"},
