@@ -16,15 +16,27 @@ def greedy_cover(
     covered: NDArray[Any],
     kept: NDArray[Any],
 ) -> int: ...
-def transform(P: NDArray[Any], T: NDArray[Any], out: NDArray[Any]) -> None: ...
-def closest(
-    X: NDArray[Any],
-    segments: NDArray[Any],
-    normals: NDArray[Any],
-    cp: NDArray[Any],
-    dist: NDArray[Any],
-    inside: NDArray[Any],
-    k: NDArray[Any],
+def distance_within(
+    features: NDArray[Any],
+    rows: int,
+    cols: int,
+    radius: int,
+    g: NDArray[Any],
+    d: NDArray[Any],
+) -> None: ...
+def likelihood(d: NDArray[Any], res: float, sigma: float) -> None: ...
+def score_volume(
+    S: NDArray[Any],
+    rows: int,
+    cols: int,
+    ci: NDArray[Any],
+    ri: NDArray[Any],
+    n_rot: int,
+    k: int,
+    shift: int,
+    n_steps: int,
+    work: NDArray[Any],
+    vol: NDArray[Any],
 ) -> None: ...
 def refine_sums(
     P: NDArray[Any],
@@ -47,6 +59,7 @@ def fit_score(
     dist: NDArray[Any],
     w_sum: NDArray[Any],
 ) -> int: ...
+def count_near(P: NDArray[Any], T: NDArray[Any], Q: NDArray[Any], reach: NDArray[Any]) -> int: ...
 def wall_model(
     Q: NDArray[Any],
     max_link: float,

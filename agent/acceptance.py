@@ -17,8 +17,8 @@ from numpy.typing import ArrayLike, NDArray
 
 import agent._align as _kernels
 from agent.alignment import AlignConfig, Alignment
-from agent.walls import WallModel, sq_dists, wall_model, wall_model_of
-from protocol.geometry import apply_points, invert, wrap_angle
+from agent.walls import WallModel, wall_model, wall_model_of
+from protocol.geometry import invert, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -156,7 +156,7 @@ def inliers_within_reach(
         return 0
     seg = wall_model_of(Q_).segments
     longest = float(np.max(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])))
-    T = np.asarray(T0, dtype=np.float64).reshape(3)
+    T = np.ascontiguousarray(T0, dtype=np.float64).reshape(3)
     reach = inlier_m + 0.5 * longest + shift_m + np.hypot(P_[:, 0], P_[:, 1]) * turn_rad
-    d = np.sqrt(sq_dists(apply_points(T, P_), Q_).min(axis=1))
-    return int(np.count_nonzero(d <= reach * (1.0 + 1e-9) + 1e-9))
+    # the points T puts within their reach of a point of Q (the C kernel ns_count_near)
+    return _kernels.count_near(np.ascontiguousarray(P_), T, np.ascontiguousarray(Q_), reach)

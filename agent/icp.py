@@ -136,8 +136,8 @@ def _score_field(
     free = np.ones((shape[1], shape[0]), dtype=bool)
     free[ij[:, 1], ij[:, 0]] = False
     # beyond 4 sigma the field is below 3.4e-4: zero there
-    d = distance_within(~free, math.ceil(4.0 * sigma_m / res_m))
-    S: FloatArray = np.exp(-0.5 * (d * res_m / sigma_m) ** 2)
+    S = distance_within(~free, math.ceil(4.0 * sigma_m / res_m))
+    _kernels.likelihood(S, res_m, sigma_m)  # exp(-(d res / sigma)² / 2), in place
     return S, lo
 
 
@@ -149,7 +149,7 @@ def _score_volume(
 
     For every rotation the rotated P is binned once to field cells; every translation of the
     grid is an integer shift of those cells (the translation step is a whole number of field
-    cells), so the whole volume is one gather-and-sum over ``(n_rot, n_x, n_y, K)`` indices.
+    cells), so the whole volume is one gather-and-sum over ``(n_rot, n_x, n_y, K)`` cells.
     """
     xy_step_m = config.xy_step_m
     res = xy_step_m / max(1, round(xy_step_m / 0.05))
@@ -168,11 +168,12 @@ def _score_volume(
     Y = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + init[1]
     ci = np.round((X - lo[0]) / res).astype(np.int64)
     ri = np.round((Y - lo[1]) / res).astype(np.int64)
-    cols = ci[:, None, None, :] + shift * steps[None, :, None, None]  # (R, nx, 1, K)
-    rows = ri[:, None, None, :] + shift * steps[None, None, :, None]  # (R, 1, ny, K)
-    cols = np.minimum(np.maximum(cols, 0), S.shape[1] - 1)
-    rows = np.minimum(np.maximum(rows, 0), S.shape[0] - 1)
-    vol: FloatArray = S[rows, cols].sum(axis=3)  # (R, nx, ny)
+    # each sum over the K points in numpy's pairwise order (the C kernel ns_score_volume)
+    vol: FloatArray = np.empty((len(thetas), len(steps), len(steps)))
+    _kernels.score_volume(
+        S, S.shape[0], S.shape[1], ci, ri, len(thetas), len(P), shift, len(steps),
+        np.empty(len(P)), vol,
+    )  # fmt: skip
     return vol, thetas, steps
 
 

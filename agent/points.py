@@ -192,22 +192,13 @@ def distance_within(features: NDArray[np.bool_], radius: int) -> FloatArray:
     """Each cell's exact Euclidean distance [cells] to the nearest ``features`` cell, where
     that is at most ``radius``; ``inf`` farther.
 
-    Two separable passes over a ``2·radius + 1`` window on squared distances: along each row
-    the nearest feature column, then down each column the best of those rows.
+    Two separable passes over a ``2·radius + 1`` window on squared distances (the C kernel
+    ``ns_distance_within``): along each row the nearest feature column, then down each column
+    the best of those rows. Every squared distance is a small integer: exact in any order.
     """
-    rows, cols = features.shape
-    # pass 1: along rows, the squared horizontal distance to the nearest feature in the row
-    g = np.where(features, 0.0, np.inf)
-    for dc in range(1, min(radius, cols - 1) + 1):
-        dc2 = float(dc * dc)
-        np.minimum(g[:, dc:], np.where(features[:, :-dc], dc2, np.inf), out=g[:, dc:])
-        np.minimum(g[:, :-dc], np.where(features[:, dc:], dc2, np.inf), out=g[:, :-dc])
-    # pass 2: down columns, add the squared vertical offset
-    d2 = g.copy()
-    for dr in range(1, min(radius, rows - 1) + 1):
-        dr2 = float(dr * dr)
-        np.minimum(d2[dr:, :], g[:-dr, :] + dr2, out=d2[dr:, :])
-        np.minimum(d2[:-dr, :], g[dr:, :] + dr2, out=d2[:-dr, :])
-    d = np.sqrt(d2)
-    d[d > radius + 1e-9] = np.inf
+    f = np.ascontiguousarray(features, dtype=np.uint8)
+    rows, cols = f.shape
+    g = np.empty((rows, cols))
+    d = np.empty((rows, cols))
+    _kernels.distance_within(f, rows, cols, int(radius), g, d)
     return d

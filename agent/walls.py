@@ -4,7 +4,8 @@ Two agents' points are different samples of the same walls (a few dozen cells, 0
 apart, quantised to the map cells), so a point of one set rarely has a true partner in the
 other. :func:`wall_model` joins each point to its nearest neighbours by segments: a point of
 the other set is then matched to the closest point on a wall (point-to-line), and to a point
-only at a corner or an isolated point.
+only at a corner or an isolated point (the matching is the C kernels' of `agent.icp` and
+`agent.acceptance`).
 """
 
 from __future__ import annotations
@@ -79,28 +80,3 @@ def wall_model_of(Q: FloatArray) -> WallModel:
             _MODELS.pop(next(iter(_MODELS)))
         hit = _MODELS[key] = wall_model(Q)
     return hit
-
-
-def closest(
-    X: FloatArray, model: WallModel
-) -> tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
-    """For each point of X: the closest point on Q's polyline, the distance [m], whether it
-    falls inside a segment (not at a vertex), and the segment index (the first of least
-    distance). The C kernel ``ns_closest`` over the point-segment pairs."""
-    X_ = np.ascontiguousarray(X, dtype=np.float64)
-    n = len(X_)
-    cp = np.empty((n, 2))
-    dist = np.empty(n)
-    inside = np.empty(n, dtype=np.bool_)
-    k = np.empty(n, dtype=np.int64)
-    _kernels.closest(X_, model.segments, model.normals, cp, dist, inside.view(np.uint8), k)
-    return cp, dist, inside, k
-
-
-def weights(model: WallModel, inside: NDArray[np.bool_], k: NDArray[np.int64]) -> FloatArray:
-    """Residual weights: ``n nᵀ`` inside a segment (slides along the wall), ``I`` at a vertex."""
-    n = model.normals[k]
-    W: FloatArray = np.where(
-        inside[:, None, None], n[:, :, None] * n[:, None, :], np.eye(2)[None, :, :]
-    )
-    return W

@@ -34,9 +34,6 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache
 
-import numpy as np
-from numpy.typing import NDArray
-
 MTU = 60
 VERSION = 1
 KIND_POSE = 1
@@ -49,6 +46,8 @@ _CHUNK = struct.Struct("<BBB")
 _TRANSFORM = struct.Struct("<IBBiihBB")
 #: Cells per point-set chunk: (MTU − header 2 − chunk header 3 − CRC 1) / 2.
 CELLS_PER_CHUNK = (MTU - _HEAD.size - _CHUNK.size - 1) // 2
+#: Bytes of a pose packet: header 2, body, CRC 1.
+POSE_BYTES = _HEAD.size + _POSE.size + 1
 
 
 class RadioDecodeError(ValueError):
@@ -304,77 +303,6 @@ def decode_radio(data: bytes) -> RadioPacket:
     raise RadioDecodeError(f"unknown kind {kind}")
 
 
-POSE_BYTES = _HEAD.size + _POSE.size + 1
-_POSE_HEAD = KIND_POSE << 4 | VERSION
-#: the whole pose packet, for reading many at once (little-endian, packed)
-_POSE_DTYPE = np.dtype(
-    [
-        ("kv", "u1"),
-        ("sender", "u1"),
-        ("tick", "<u4"),
-        ("x", "<i4"),
-        ("y", "<i4"),
-        ("th", "<i2"),
-        ("crc", "u1"),
-    ]
-)
-
-
-@cache
-def _crc_by_position(n: int) -> NDArray[np.uint8]:
-    """``(n, 256)``: row r holds the CRC-8 of a byte followed by r zero bytes. The CRC (initial
-    0, no final XOR) is linear over GF(2): a message's CRC is the XOR of its bytes' rows."""
-    return np.array(
-        [[crc8(bytes([b]) + bytes(r)) for b in range(256)] for r in range(n)], dtype=np.uint8
-    )
-
-
-def pose_columns(
-    packets: Sequence[bytes],
-) -> tuple[list[bool], list[int], list[float], list[float], list[float]]:
-    """The pose packets among ``packets``, decoded at once, as columns aligned with
-    ``packets``: ``(valid, sender, x [m], y [m], heading [rad])``. Where ``valid`` is False
-    (another kind, or a malformed pose: `decode_radio` says which) the other columns mean
-    nothing.
-
-    A swarm's radio is mostly poses (every UAV, every tick: 63 a tick for each of 64 UAVs):
-    one CRC and field check over all of them replaces a loop over their bytes, and the
-    values (the same floats as `decode_radio`'s) are computed as arrays, not one by one.
-    """
-    n_all = len(packets)
-    idx = [
-        k
-        for k, d in enumerate(packets)
-        if isinstance(d, bytes) and len(d) == POSE_BYTES and d[0] == _POSE_HEAD
-    ]
-    if not idx:
-        zeros_f = [0.0] * n_all
-        return [False] * n_all, [0] * n_all, zeros_f, zeros_f, zeros_f
-    raw = np.frombuffer(b"".join(packets[k] for k in idx), dtype=np.uint8).reshape(-1, POSE_BYTES)
-    n = POSE_BYTES - 1
-    crc = np.bitwise_xor.reduce(_crc_by_position(n)[np.arange(n - 1, -1, -1), raw[:, :n]], axis=1)
-    rec = raw.view(_POSE_DTYPE)[:, 0]
-    th = rec["th"]
-    valid: list[bool] = ((crc == raw[:, n]) & (th > -18000) & (th <= 18000)).tolist()
-    sender: list[int] = rec["sender"].tolist()
-    # x / 1000.0 and math.radians(th / 100.0), elementwise: the same IEEE operations
-    xs: list[float] = (rec["x"] / 1000.0).tolist()
-    ys: list[float] = (rec["y"] / 1000.0).tolist()
-    ths: list[float] = ((th / 100.0) * (math.pi / 180.0)).tolist()
-    if len(idx) == n_all:  # every packet pose-shaped: the usual tick
-        return valid, sender, xs, ys, ths
-    out_v, out_s, out_x, out_y, out_t = (
-        [False] * n_all,
-        [0] * n_all,
-        [0.0] * n_all,
-        [0.0] * n_all,
-        [0.0] * n_all,
-    )
-    for i, k in enumerate(idx):
-        out_v[k], out_s[k], out_x[k], out_y[k], out_t[k] = valid[i], sender[i], xs[i], ys[i], ths[i]
-    return out_v, out_s, out_x, out_y, out_t
-
-
 class PointSetAssembler:
     """Collects point-set chunks per sender; any subset of a set's chunks is usable.
 
@@ -386,6 +314,7 @@ class PointSetAssembler:
     def __init__(self) -> None:
         self._sets: dict[int, tuple[int, int, dict[int, tuple[int, ...]]]] = {}
         self._n_cells: dict[int, int] = {}  # per sender: the cells its held chunks carry
+        self._senders: tuple[int, ...] = ()
 
     def add(self, chunk: PointsChunk) -> None:
         """Record one chunk."""
@@ -416,5 +345,8 @@ class PointSetAssembler:
         return None if held is None else held[0]
 
     def senders(self) -> Sequence[int]:
-        """Senders with a set held."""
-        return sorted(self._sets)
+        """Senders with a set held, in order (senders are only ever added: the sorted list
+        is kept until one is)."""
+        if len(self._senders) != len(self._sets):
+            self._senders = tuple(sorted(self._sets))
+        return self._senders

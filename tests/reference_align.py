@@ -63,6 +63,25 @@ def greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> lis
     return kept
 
 
+def distance_within(features: NDArray[np.bool_], radius: int) -> FloatArray:
+    """Each cell's Euclidean distance [cells] to the nearest ``features`` cell within
+    ``radius`` (``inf`` farther): two separable passes of shifted minima."""
+    rows, cols = features.shape
+    g = np.where(features, 0.0, np.inf)
+    for dc in range(1, min(radius, cols - 1) + 1):
+        dc2 = float(dc * dc)
+        np.minimum(g[:, dc:], np.where(features[:, :-dc], dc2, np.inf), out=g[:, dc:])
+        np.minimum(g[:, :-dc], np.where(features[:, dc:], dc2, np.inf), out=g[:, :-dc])
+    d2 = g.copy()
+    for dr in range(1, min(radius, rows - 1) + 1):
+        dr2 = float(dr * dr)
+        np.minimum(d2[dr:, :], g[:-dr, :] + dr2, out=d2[dr:, :])
+        np.minimum(d2[:-dr, :], g[dr:, :] + dr2, out=d2[:-dr, :])
+    d = np.sqrt(d2)
+    d[d > radius + 1e-9] = np.inf
+    return d
+
+
 # -- the walls ---------------------------------------------------------------------------------
 
 
@@ -128,6 +147,60 @@ def weights(model: WallModel, inside: NDArray[np.bool_], k: NDArray[np.int64]) -
         inside[:, None, None], n[:, :, None] * n[:, None, :], np.eye(2)[None, :, :]
     )
     return W
+
+
+# -- the coarse search ------------------------------------------------------------------------
+
+
+def score_field(
+    model: WallModel, res_m: float, sigma_m: float, margin_m: float
+) -> tuple[FloatArray, FloatArray]:
+    """`agent.icp._score_field`: the field ``exp(-d²/2σ²)`` of Q's densely drawn segments."""
+    seg = model.segments
+    n_s = max(2, int(np.ceil(np.hypot(*(seg[:, 2:] - seg[:, :2]).T).max() / res_m)) + 1)
+    u = np.linspace(0.0, 1.0, n_s)
+    pts = (seg[:, None, :2] + u[None, :, None] * (seg[:, None, 2:] - seg[:, None, :2])).reshape(
+        -1, 2
+    )
+    lo = model.points.min(axis=0) - margin_m
+    hi = model.points.max(axis=0) + margin_m
+    shape = np.ceil((hi - lo) / res_m).astype(int) + 1
+    ij = np.round((pts - lo) / res_m).astype(int)
+    free = np.ones((shape[1], shape[0]), dtype=bool)
+    free[ij[:, 1], ij[:, 0]] = False
+    d = distance_within(~free, math.ceil(4.0 * sigma_m / res_m))
+    S: FloatArray = np.exp(-0.5 * (d * res_m / sigma_m) ** 2)
+    return S, lo
+
+
+def score_volume(
+    P: FloatArray, model: WallModel, init: FloatArray, config: AlignConfig
+) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
+    """`agent.icp._score_volume`: one gather of ``(n_rot, n_x, n_y, K)`` field cells, summed
+    over the points."""
+    xy_step_m = config.xy_step_m
+    res = xy_step_m / max(1, round(xy_step_m / 0.05))
+    shift = round(xy_step_m / res)
+    S, lo = score_field(
+        model, res, config.sigma_m, margin_m=config.search_xy_m + 4 * config.sigma_m
+    )
+    S = np.pad(S, 1)
+    lo = lo - res
+    n_t = round(config.search_theta_rad / config.theta_step_rad)
+    thetas = init[2] + config.theta_step_rad * np.arange(-n_t, n_t + 1)
+    n_s = round(config.search_xy_m / xy_step_m)
+    steps = np.arange(-n_s, n_s + 1)
+    c, s = np.cos(thetas), np.sin(thetas)
+    X = c[:, None] * P[None, :, 0] - s[:, None] * P[None, :, 1] + init[0]  # (R, K)
+    Y = s[:, None] * P[None, :, 0] + c[:, None] * P[None, :, 1] + init[1]
+    ci = np.round((X - lo[0]) / res).astype(np.int64)
+    ri = np.round((Y - lo[1]) / res).astype(np.int64)
+    cols = ci[:, None, None, :] + shift * steps[None, :, None, None]  # (R, nx, 1, K)
+    rows = ri[:, None, None, :] + shift * steps[None, None, :, None]  # (R, 1, ny, K)
+    cols = np.minimum(np.maximum(cols, 0), S.shape[1] - 1)
+    rows = np.minimum(np.maximum(rows, 0), S.shape[0] - 1)
+    vol: FloatArray = S[rows, cols].sum(axis=3)  # (R, nx, ny)
+    return vol, thetas, steps
 
 
 # -- the refinement and the score --------------------------------------------------------------
@@ -238,6 +311,22 @@ def evaluate(
     Ht = weights(model, inside[ok], k[ok]).sum(axis=0) / n
     cond = float(np.linalg.eigvalsh(Ht)[0])
     return n, float(np.sqrt(np.mean(dist[ok] ** 2))), cond
+
+
+def inliers_within_reach(
+    P: ArrayLike, Q: ArrayLike, T0: ArrayLike, shift_m: float, turn_rad: float, inlier_m: float
+) -> int:
+    """`agent.acceptance.inliers_within_reach`: every point of P against every point of Q."""
+    P_ = np.asarray(P, dtype=np.float64).reshape(-1, 2)
+    Q_ = np.asarray(Q, dtype=np.float64).reshape(-1, 2)
+    if len(P_) == 0 or len(Q_) == 0:
+        return 0
+    seg = wall_model(Q_).segments
+    longest = float(np.max(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])))
+    T = np.asarray(T0, dtype=np.float64).reshape(3)
+    reach = inlier_m + 0.5 * longest + shift_m + np.hypot(P_[:, 0], P_[:, 1]) * turn_rad
+    d = np.sqrt(sq_dists(apply_points(T, P_), Q_).min(axis=1))
+    return int(np.count_nonzero(d <= reach * (1.0 + 1e-9) + 1e-9))
 
 
 # -- the radio's per-tick loops ----------------------------------------------------------------

@@ -24,8 +24,8 @@ from protocol.radio import (
     encode_points,
     encode_pose,
     encode_transform,
-    pose_columns,
 )
+from tests.reference_align import pose_columns
 
 
 def _encode(p: RadioPacket) -> bytes:

@@ -35,27 +35,133 @@ int32_t ns_greedy_cover(ns_map8 map, int32_t occupied_below, const int32_t *half
     return n_kept;
 }
 
+void ns_distance_within(ns_map8 features, int32_t radius, double *g, double *d)
+{
+    const int32_t rows = features.rows, cols = features.cols;
+    const int32_t rc = radius < cols - 1 ? radius : cols - 1;
+    const int32_t rr = radius < rows - 1 ? radius : rows - 1;
+    /* 1. along rows: the squared distance to the nearest feature within rc columns */
+    for (int32_t r = 0; r < rows; r++) {
+        const uint8_t *f = features.cells + (size_t)r * cols;
+        double *gr = g + (size_t)r * cols;
+        int32_t last = -1; /* the last feature column seen, left to right */
+        for (int32_t c = 0; c < cols; c++) {
+            if (f[c])
+                last = c;
+            const int32_t dc = c - last;
+            gr[c] = last >= 0 && dc <= rc ? (double)dc * dc : INFINITY;
+        }
+        last = -1;
+        for (int32_t c = cols - 1; c >= 0; c--) {
+            if (f[c])
+                last = c;
+            const int32_t dc = last - c;
+            if (last >= 0 && dc <= rc && (double)dc * dc < gr[c])
+                gr[c] = (double)dc * dc;
+        }
+    }
+    /* 2. down columns: the best of the rows within rr, plus their squared offset; a row
+     * without a finite distance changes nothing (the minima are exact: any order) */
+    memcpy(d, g, (size_t)rows * cols * sizeof(double));
+    for (int32_t q = 0; q < rows; q++) {
+        const double *restrict gq = g + (size_t)q * cols;
+        int finite = 0;
+        for (int32_t c = 0; c < cols && !finite; c++)
+            finite = gq[c] < INFINITY;
+        if (!finite)
+            continue;
+        const int32_t lo = q - rr > 0 ? q - rr : 0, hi = q + rr < rows - 1 ? q + rr : rows - 1;
+        for (int32_t r = lo; r <= hi; r++) {
+            if (r == q)
+                continue;
+            const double off = (double)(r - q) * (r - q);
+            double *restrict dr = d + (size_t)r * cols;
+            for (int32_t c = 0; c < cols; c++) {
+                const double v = gq[c] + off;
+                dr[c] = v < dr[c] ? v : dr[c];
+            }
+        }
+    }
+    for (size_t i = 0; i < (size_t)rows * cols; i++) {
+        d[i] = sqrt(d[i]);
+        if (d[i] > radius + 1e-9)
+            d[i] = INFINITY;
+    }
+}
+
+void ns_likelihood(double *d, size_t n, double res, double sigma)
+{
+    for (size_t i = 0; i < n; i++) {
+        const double t = d[i] * res / sigma;
+        d[i] = exp(-0.5 * (t * t));
+    }
+}
+
+/* numpy's pairwise sum of n doubles (its float64 reductions along a contiguous axis) */
+static double pairwise_sum(const double *a, int32_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (int32_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        int32_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        for (i = 8; i < n - n % 8; i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    int32_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
+static int64_t clip(int64_t v, int64_t hi)
+{
+    return v < 0 ? 0 : v > hi ? hi : v;
+}
+
+void ns_score_volume(const double *S, int32_t rows, int32_t cols, ns_binned bins,
+                     int32_t shift, int32_t n_steps, double *work, double *vol)
+{
+    const int32_t n = (n_steps - 1) / 2;
+    for (int32_t a = 0; a < bins.n_rot; a++) {
+        const int64_t *ci = bins.ci + (size_t)a * bins.k, *ri = bins.ri + (size_t)a * bins.k;
+        for (int32_t b = 0; b < n_steps; b++) {
+            const int64_t dx = (int64_t)shift * (b - n);
+            for (int32_t e = 0; e < n_steps; e++) {
+                const int64_t dy = (int64_t)shift * (e - n);
+                for (int32_t i = 0; i < bins.k; i++)
+                    work[i] = S[clip(ri[i] + dy, rows - 1) * cols + clip(ci[i] + dx, cols - 1)];
+                vol[((size_t)a * n_steps + b) * n_steps + e] = pairwise_sum(work, bins.k);
+            }
+        }
+    }
+}
+
 /* -- SE(2) as numpy rounds it ------------------------------------------------------------ */
 
 /*
- * numpy's `p @ R.T` goes through BLAS dgemm, which accumulates the two products of each
- * entry as fma(p1, b1, p0 * b0); a (1 x 2) @ (2 x 2) product goes through dgemv, which
- * accumulates them as fma(p0, b0, p1 * b1).
+ * numpy's `p @ R.T` of n > 1 points goes through BLAS dgemm, which accumulates the two
+ * products of each entry as fma(p1, b1, p0 * b0); one point, (1 x 2) @ (2 x 2), goes
+ * through dgemv, which accumulates them as fma(p0, b0, p1 * b1).
  */
-static void rotate_gemm(double c, double s, double p0, double p1, double *x, double *y)
+static void rotate(double c, double s, int gemv, double p0, double p1, double *x, double *y)
 {
-    *x = fma(p1, -s, p0 * c);
-    *y = fma(p1, c, p0 * s);
-}
-
-void ns_transform(ns_points P, const double *T, double *out)
-{
-    const double c = cos(T[2]), s = sin(T[2]);
-    for (int32_t i = 0; i < P.n; i++) {
-        double x, y;
-        rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x, &y);
-        out[2 * i] = x + T[0];
-        out[2 * i + 1] = y + T[1];
+    if (gemv) {
+        *x = fma(p0, c, p1 * -s);
+        *y = fma(p0, s, p1 * c);
+    } else {
+        *x = fma(p1, -s, p0 * c);
+        *y = fma(p1, c, p0 * s);
     }
 }
 
@@ -107,8 +213,8 @@ typedef struct {
     int inside;    /* within the segment, not at a vertex */
 } closest_t;
 
-/* The closest point of the walls to (x, y), with `agent.walls.closest`'s arithmetic: the
- * first segment of least squared distance. */
+/* The closest point of the walls to (x, y), with the arithmetic of the numpy reference's
+ * `closest` (tests/reference_align.py): the first segment of least squared distance. */
 static closest_t closest_of(double x, double y, ns_walls walls)
 {
     closest_t best = {0.0, 0.0, INFINITY, 0, 0};
@@ -142,26 +248,8 @@ static closest_t closest_of(double x, double y, ns_walls walls)
     return best;
 }
 
-void ns_closest(ns_points X, ns_walls walls, double *cp, double *dist, uint8_t *inside,
-                int64_t *k)
-{
-    for (int32_t i = 0; i < X.n; i++) {
-        const closest_t c = closest_of(X.xy[2 * i], X.xy[2 * i + 1], walls);
-        if (cp) {
-            cp[2 * i] = c.cx;
-            cp[2 * i + 1] = c.cy;
-        }
-        if (dist)
-            dist[i] = sqrt(c.d2);
-        if (inside)
-            inside[i] = (uint8_t)c.inside;
-        if (k)
-            k[i] = c.k;
-    }
-}
-
-/* The residual weight W of a match (`agent.walls.weights`): n n^T inside a segment, I at a
- * vertex; row-major. */
+/* The residual weight W of a match: n n^T inside a segment (it slides along the wall), I
+ * at a vertex; row-major. */
 static void weight_of(const closest_t *c, ns_walls walls, double W[4])
 {
     if (c->inside) {
@@ -231,7 +319,7 @@ void ns_refine_sums(ns_points P, const double *T, int32_t h, ns_walls walls, dou
         memset(ga, 0, 3 * sizeof(double));
         for (int32_t i = 0; i < P.n; i++) {
             double x0, x1;
-            rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
+            rotate(c, s, P.n == 1, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
             x0 += Ta[0];
             x1 += Ta[1];
             const closest_t m = closest_of(x0, x1, walls);
@@ -259,7 +347,7 @@ int32_t ns_fit_score(ns_points P, const double *T, ns_walls walls, double inlier
     memset(w_sum, 0, 4 * sizeof(double));
     for (int32_t i = 0; i < P.n; i++) {
         double x0, x1;
-        rotate_gemm(c, s, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
+        rotate(c, s, P.n == 1, P.xy[2 * i], P.xy[2 * i + 1], &x0, &x1);
         const closest_t m = closest_of(x0 + T[0], x1 + T[1], walls);
         dist[i] = sqrt(m.d2);
         if (!(dist[i] <= inlier_m))
@@ -270,6 +358,26 @@ int32_t ns_fit_score(ns_points P, const double *T, ns_walls walls, double inlier
         n++;
     }
     return n;
+}
+
+int32_t ns_count_near(ns_points P, const double *T, ns_points Q, const double *reach)
+{
+    const double c = cos(T[2]), s = sin(T[2]);
+    int32_t count = 0;
+    for (int32_t i = 0; i < P.n; i++) {
+        double x, y;
+        rotate(c, s, P.n == 1, P.xy[2 * i], P.xy[2 * i + 1], &x, &y);
+        x += T[0];
+        y += T[1];
+        double best = INFINITY;
+        for (int32_t j = 0; j < Q.n; j++) {
+            const double dx = x - Q.xy[2 * j], dy = y - Q.xy[2 * j + 1];
+            const double d2 = dx * dx + dy * dy;
+            best = d2 < best ? d2 : best;
+        }
+        count += sqrt(best) <= reach[i] * (1.0 + 1e-9) + 1e-9;
+    }
+    return count;
 }
 
 /* -- the wall model ---------------------------------------------------------------------- */

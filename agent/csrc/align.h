@@ -48,18 +48,31 @@ int32_t ns_greedy_cover(ns_map8 map, int32_t occupied_below, const int32_t *half
                         int32_t n_half, int32_t limit, uint8_t *covered, int32_t *kept);
 
 /*
- * `P` mapped through `T` = (x, y, theta): out = R(theta) p + t, rounded as numpy's
- * `p @ R.T + t` (`protocol.geometry.apply_points`). `out` holds P.n rows.
+ * Each cell's Euclidean distance [cells] to the nearest feature cell (nonzero in
+ * `features`) where that is at most `radius`, INFINITY farther (`agent.points
+ * .distance_within`). `g` is rows * cols work doubles, `d` the rows * cols out.
  */
-void ns_transform(ns_points P, const double *T, double *out);
+void ns_distance_within(ns_map8 features, int32_t radius, double *g, double *d);
+
+/* The score field exp(-(d res / sigma)^2 / 2) of `n` distances [cells], in place. */
+void ns_likelihood(double *d, size_t n, double res, double sigma);
 
 /*
- * Each point's closest point on the walls (`agent.walls.closest`): `cp` (n × 2), `dist`
- * (n), `inside` (n, 1 when within a segment rather than at a vertex) and the segment index
- * `k` (n). Any output may be NULL.
+ * The coarse search's volume (`agent.icp._score_volume`): for rotation a (of `n_rot`), x
+ * step b and y step e (of `n_steps` each, the steps -n .. n times `shift` cells), the sum of
+ * the field `S` (rows x cols) at the `k` binned points (ci, ri) of rotation a (n_rot x k
+ * each, row-major) shifted by (b, e) and clipped to the field, summed in numpy's pairwise
+ * order. `work` holds k doubles; `vol` is n_rot x n_steps x n_steps.
  */
-void ns_closest(ns_points X, ns_walls walls, double *cp, double *dist, uint8_t *inside,
-                int64_t *k);
+typedef struct {
+    const int64_t *ci;
+    const int64_t *ri;
+    int32_t n_rot;
+    int32_t k;
+} ns_binned;
+
+void ns_score_volume(const double *S, int32_t rows, int32_t cols, ns_binned bins,
+                     int32_t shift, int32_t n_steps, double *work, double *vol);
 
 /*
  * One Gauss–Newton step's sums of the robust point-to-line ICP (`agent.icp._Refinement`)
@@ -77,6 +90,13 @@ void ns_refine_sums(ns_points P, const double *T, int32_t h, ns_walls walls, dou
  */
 int32_t ns_fit_score(ns_points P, const double *T, ns_walls walls, double inlier_m,
                      double *dist, double *w_sum);
+
+/*
+ * How many points of P mapped through `T` lie within their `reach` (P.n, [m], with a
+ * relative and absolute 1e-9 of slack) of a point of Q (`agent.acceptance
+ * .inliers_within_reach`). Q.n >= 1.
+ */
+int32_t ns_count_near(ns_points P, const double *T, ns_points Q, const double *reach);
 
 /*
  * The wall model of Q (`agent.walls.wall_model`, two neighbours): each point joined to its

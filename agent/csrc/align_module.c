@@ -77,6 +77,71 @@ static PyObject *greedy_cover(PyObject *self, PyObject *args)
     return ok ? PyLong_FromLong(count) : NULL;
 }
 
+static PyObject *distance_within(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[3]; /* features, g, d */
+    int rows, cols, radius;
+    if (!PyArg_ParseTuple(args, "y*iiiw*w*", &b[0], &rows, &cols, &radius, &b[1], &b[2]))
+        return NULL;
+    const Py_ssize_t n = (Py_ssize_t)rows * cols;
+    int ok = rows >= 0 && cols >= 0 && radius >= 0 && check_size(&b[0], n, "features") &&
+             check_size(&b[1], n * 8, "g") && check_size(&b[2], n * 8, "d");
+    if (ok) {
+        const ns_map8 features = {b[0].buf, rows, cols};
+        ns_distance_within(features, radius, b[1].buf, b[2].buf);
+    } else if (!PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "distance_within: bad shape or radius");
+    }
+    release(b, 3);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *likelihood(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer d;
+    double res, sigma;
+    if (!PyArg_ParseTuple(args, "w*dd", &d, &res, &sigma))
+        return NULL;
+    int ok = d.len % 8 == 0;
+    if (ok)
+        ns_likelihood(d.buf, (size_t)d.len / 8, res, sigma);
+    else
+        PyErr_SetString(PyExc_ValueError, "likelihood: not float64 values");
+    PyBuffer_Release(&d);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *score_volume(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[5]; /* S, ci, ri, work, vol */
+    int rows, cols, n_rot, k, shift, n_steps;
+    if (!PyArg_ParseTuple(args, "y*iiy*y*iiiiw*w*", &b[0], &rows, &cols, &b[1], &b[2], &n_rot,
+                          &k, &shift, &n_steps, &b[3], &b[4]))
+        return NULL;
+    const Py_ssize_t bins = (Py_ssize_t)n_rot * k * 8;
+    int ok = rows > 0 && cols > 0 && n_rot >= 0 && k >= 0 && n_steps > 0 && n_steps % 2 &&
+             check_size(&b[0], (Py_ssize_t)rows * cols * 8, "S") && check_size(&b[1], bins, "ci") &&
+             check_size(&b[2], bins, "ri") && check_size(&b[3], (Py_ssize_t)k * 8, "work") &&
+             check_size(&b[4], (Py_ssize_t)n_rot * n_steps * n_steps * 8, "vol");
+    if (ok) {
+        const ns_binned binned = {b[1].buf, b[2].buf, n_rot, k};
+        ns_score_volume(b[0].buf, rows, cols, binned, shift, n_steps, b[3].buf, b[4].buf);
+    } else if (!PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "score_volume: bad shape");
+    }
+    release(b, 5);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 /* the walls' buffers: segments (M x 4) and normals (M x 2) */
 static int walls_of(Py_buffer *segments, Py_buffer *normals, ns_walls *walls)
 {
@@ -91,49 +156,6 @@ static int walls_of(Py_buffer *segments, Py_buffer *normals, ns_walls *walls)
     walls->normals = normals->buf;
     walls->n = m;
     return 1;
-}
-
-static PyObject *transform(PyObject *self, PyObject *args)
-{
-    (void)self;
-    Py_buffer b[3]; /* P, T, out */
-    if (!PyArg_ParseTuple(args, "y*y*w*", &b[0], &b[1], &b[2]))
-        return NULL;
-    int32_t n = 0;
-    int ok = check_rows(&b[0], 16, "P", &n) && check_size(&b[1], 24, "T") &&
-             check_size(&b[2], b[0].len, "out");
-    if (ok) {
-        const ns_points P = {b[0].buf, n};
-        ns_transform(P, b[1].buf, b[2].buf);
-    }
-    release(b, 3);
-    if (!ok)
-        return NULL;
-    Py_RETURN_NONE;
-}
-
-static PyObject *closest(PyObject *self, PyObject *args)
-{
-    (void)self;
-    Py_buffer b[6]; /* X, segments, normals, cp, dist, inside, (k below) */
-    Py_buffer k;
-    if (!PyArg_ParseTuple(args, "y*y*y*w*w*w*w*", &b[0], &b[1], &b[2], &b[3], &b[4], &b[5],
-                          &k))
-        return NULL;
-    int32_t n = 0;
-    ns_walls walls;
-    int ok = check_rows(&b[0], 16, "X", &n) && walls_of(&b[1], &b[2], &walls) &&
-             check_size(&b[3], b[0].len, "cp") && check_size(&b[4], (Py_ssize_t)n * 8, "dist") &&
-             check_size(&b[5], n, "inside") && check_size(&k, (Py_ssize_t)n * 8, "k");
-    if (ok) {
-        const ns_points X = {b[0].buf, n};
-        ns_closest(X, walls, b[3].buf, b[4].buf, b[5].buf, k.buf);
-    }
-    release(b, 6);
-    PyBuffer_Release(&k);
-    if (!ok)
-        return NULL;
-    Py_RETURN_NONE;
 }
 
 static PyObject *refine_sums(PyObject *self, PyObject *args)
@@ -194,6 +216,28 @@ static PyObject *fit_score(PyObject *self, PyObject *args)
         count = ns_fit_score(P, b[1].buf, walls, inlier_m, b[4].buf, b[5].buf);
     }
     release(b, 6);
+    return ok ? PyLong_FromLong(count) : NULL;
+}
+
+static PyObject *count_near(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[4]; /* P, T, Q, reach */
+    if (!PyArg_ParseTuple(args, "y*y*y*y*", &b[0], &b[1], &b[2], &b[3]))
+        return NULL;
+    int32_t n = 0, m = 0;
+    int ok = check_rows(&b[0], 16, "P", &n) && check_size(&b[1], 24, "T") &&
+             check_rows(&b[2], 16, "Q", &m) && check_size(&b[3], (Py_ssize_t)n * 8, "reach");
+    if (ok && m < 1) {
+        PyErr_SetString(PyExc_ValueError, "count_near: Q is empty");
+        ok = 0;
+    }
+    int32_t count = 0;
+    if (ok) {
+        const ns_points P = {b[0].buf, n}, Q = {b[2].buf, m};
+        count = ns_count_near(P, b[1].buf, Q, b[3].buf);
+    }
+    release(b, 4);
     return ok ? PyLong_FromLong(count) : NULL;
 }
 
@@ -431,11 +475,14 @@ fail:
 
 static PyMethodDef methods[] = {
     {"greedy_cover", greedy_cover, METH_VARARGS, "ns_greedy_cover over caller-owned buffers"},
-    {"transform", transform, METH_VARARGS, "ns_transform over caller-owned buffers"},
-    {"closest", closest, METH_VARARGS, "ns_closest over caller-owned buffers"},
+    {"distance_within", distance_within, METH_VARARGS,
+     "ns_distance_within over caller-owned buffers"},
+    {"likelihood", likelihood, METH_VARARGS, "ns_likelihood over a caller-owned buffer"},
+    {"score_volume", score_volume, METH_VARARGS, "ns_score_volume over caller-owned buffers"},
     {"refine_sums", refine_sums, METH_VARARGS, "ns_refine_sums over caller-owned buffers"},
     {"compose", compose, METH_VARARGS, "ns_compose over caller-owned buffers"},
     {"fit_score", fit_score, METH_VARARGS, "ns_fit_score over caller-owned buffers"},
+    {"count_near", count_near, METH_VARARGS, "ns_count_near over caller-owned buffers"},
     {"wall_model", wall_model, METH_VARARGS, "ns_wall_model over caller-owned buffers"},
     {"take_poses", take_poses, METH_VARARGS, "one tick's packets into the neighbour records"},
     {"place_others", place_others, METH_VARARGS, "the neighbours' fresh poses, placed"},
