@@ -16,6 +16,9 @@ def greedy_cover(
     covered: NDArray[Any],
     kept: NDArray[Any],
 ) -> int: ...
+def refine_subcell(
+    P: NDArray[Any], grid: NDArray[Any], size: int, cell_m: float, out: NDArray[Any]
+) -> None: ...
 def distance_within(
     features: NDArray[Any],
     rows: int,
@@ -82,7 +85,7 @@ def take_poses(
 ) -> None: ...
 def place_others(
     neighbours: dict[int, Any],
-    transforms: dict[int, tuple[float, float, float, float, float]],
+    transforms: dict[int, bytes],
     tick: int,
     fresh_ticks: int,
 ) -> dict[int, tuple[float, float, float]]: ...

@@ -33,12 +33,6 @@ def close(a: FloatArray, b: FloatArray, dist_m: float, rad: float) -> bool:
     return math.hypot(a[0] - b[0], a[1] - b[1]) <= dist_m and abs(da) <= rad
 
 
-def _prepared(T: FloatArray) -> tuple[float, float, float, float, float]:
-    """``T`` as ``ns_place_pose`` takes it: ``(x, y, theta, cos theta, sin theta)``."""
-    x, y, theta = (float(v) for v in T)
-    return x, y, theta, math.cos(theta), math.sin(theta)
-
-
 class Placement:
     """Agent ``uav``'s placement of the others in its map frame ``frame`` (metres, radians)."""
 
@@ -66,7 +60,7 @@ class Placement:
         self._resolved_key: tuple[object, ...] | None = None
         self._resolved: dict[int, FloatArray] = {}
         self._placing_from: tuple[dict[int, FloatArray], dict[int, FloatArray]] | None = None
-        self._placing: dict[int, tuple[float, float, float, float, float]] = {}
+        self._placing: dict[int, bytes] = {}  # T_self<-j of `others`, as float64 bytes
         self.own_pose: Pose | None = None  # this UAV's, as last sent
         self.grid: NDArray[np.uint8] | None = None  # this agent's map, as last extracted
 
@@ -147,10 +141,10 @@ class Placement:
         if self._placing_from is None or (
             self._placing_from[0] is not resolved or self._placing_from[1] is not layout
         ):
-            # the transforms change far more rarely than the poses: prepared once for each
-            # set of answers (the two dicts kept, so neither identity is reused)
+            # each transform's values once for each set of answers (the two dicts are kept,
+            # so neither identity is reused)
             both = {**layout, **resolved}
-            self._placing = {j: _prepared(T) for j, T in both.items()}
+            self._placing = {j: T.tobytes() for j, T in both.items()}
             self._placing_from = (resolved, layout)
         return _kernels.place_others(neighbours, self._placing, tick, self.config.pose_fresh_ticks)
 

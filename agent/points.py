@@ -64,25 +64,14 @@ def refine_subcell(points: ArrayLike, grid: NDArray[np.uint8], cell_m: float) ->
     tinySLAM draws a wall as a trough a few cells wide, its darkest line anywhere within a
     cell: the centroid of ``255 − value`` over the cells around an extracted obstacle cell
     recovers that sub-cell position, which quantised points would carry into ICP as a bias of
-    up to half a cell.
+    up to half a cell. Only darker than unknown counts; the C kernel ``ns_refine_subcell``.
     """
-    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    if len(p) == 0:
-        return p.copy()
-    size = grid.shape[0]
-    frame = MapFrame(size, cell_m)
-    r, c, _ = points_to_cells(p, frame)
-    offs = np.arange(-1, 2)
-    rr = np.minimum(np.maximum(r[:, None, None] + offs[None, :, None], 0), size - 1)
-    cc = np.minimum(np.maximum(c[:, None, None] + offs[None, None, :], 0), size - 1)
-    w = 255.0 - grid[rr, cc].astype(np.float64)  # (K, 3, 3) darkness
-    w = np.maximum(w - (255.0 - 127.0), 0.0)  # only darker than unknown counts
-    total = w.sum(axis=(1, 2))
-    cx, cy = centres_of(frame, rr, cc)
-    ok = total > 0
-    out = p.copy()
-    out[ok, 0] = (w * cx).sum(axis=(1, 2))[ok] / total[ok]
-    out[ok, 1] = (w * cy).sum(axis=(1, 2))[ok] / total[ok]
+    p = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 2))
+    g = np.ascontiguousarray(grid, dtype=np.uint8)
+    if g.ndim != 2 or g.shape[0] != g.shape[1]:
+        raise ValueError(f"grid must be square 2-D, got shape {g.shape}")
+    out = np.empty_like(p)
+    _kernels.refine_subcell(p, g, g.shape[0], float(cell_m), out)
     return out
 
 

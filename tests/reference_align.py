@@ -29,12 +29,34 @@ from agent.neighbours import Neighbour, Pose
 from agent.points import _half_widths
 from agent.walls import WallModel, sq_dists
 from protocol import geometry
-from protocol.geometry import apply_points, compose
+from protocol.geometry import MapFrame, apply_points, centres_of, compose
 from protocol.radio import POSE_BYTES, crc8
 
 FloatArray = NDArray[np.float64]
 
 # -- the map's points --------------------------------------------------------------------------
+
+
+def refine_subcell(points: ArrayLike, grid: NDArray[np.uint8], cell_m: float) -> FloatArray:
+    """`agent.points.refine_subcell` as array operations over ``(K, 3, 3)`` neighbourhoods."""
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    if len(p) == 0:
+        return p.copy()
+    size = grid.shape[0]
+    frame = MapFrame(size, cell_m)
+    r, c = frame.cells_of(p)
+    offs = np.arange(-1, 2)
+    rr = np.minimum(np.maximum(r[:, None, None] + offs[None, :, None], 0), size - 1)
+    cc = np.minimum(np.maximum(c[:, None, None] + offs[None, None, :], 0), size - 1)
+    w = 255.0 - grid[rr, cc].astype(np.float64)  # (K, 3, 3) darkness
+    w = np.maximum(w - (255.0 - 127.0), 0.0)  # only darker than unknown counts
+    total = w.sum(axis=(1, 2))
+    cx, cy = centres_of(frame, rr, cc)
+    ok = total > 0
+    out = p.copy()
+    out[ok, 0] = (w * cx).sum(axis=(1, 2))[ok] / total[ok]
+    out[ok, 1] = (w * cy).sum(axis=(1, 2))[ok] / total[ok]
+    return out
 
 
 def greedy_cover(occ: NDArray[np.bool_], radius_cells: float, limit: int) -> list[int]:

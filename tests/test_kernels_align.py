@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 import agent.icp
 import agent.neighbours
+import agent.own_points
 import agent.placement
 import agent.points
 from agent import _align as _kernels
@@ -23,7 +24,6 @@ from agent import acceptance, icp, points, walls
 from agent.alignment import AlignConfig
 from agent.chain import TransformChain
 from agent.neighbours import Listener, Neighbour
-from agent.placement import _prepared
 from agent.swarm_config import SwarmConfig
 from deploy.local import fly_local
 from protocol.geometry import compose
@@ -84,6 +84,19 @@ def test_that_no_two_kept_cells_are_closer_than_the_radius(
     d2 = (r[:, None] - r[None, :]) ** 2 + (c[:, None] - c[None, :]) ** 2
     assert bool((d2[~np.eye(len(kept), dtype=bool)] >= radius * radius).all())
     assert kept == ref.greedy_cover(grid < 90, radius, rows * cols)
+
+
+def test_that_the_subcell_centroids_are_the_references_bit_for_bit() -> None:
+    rng = np.random.default_rng(13)
+    for _ in range(400):
+        size, cell_m = int(rng.integers(1, 120)), float(rng.choice([0.05, 0.1, 0.2]))
+        grid = rng.integers(0, 256, (size, size)).astype(np.uint8)
+        if rng.random() < 0.3:
+            grid[:] = 255  # nothing darker than unknown: the points stay
+        half = 0.6 * size * cell_m  # some beyond the map's edge
+        P = rng.uniform(-half, half, (int(rng.integers(0, 200)), 2))
+        got = points.refine_subcell(P, grid, cell_m)
+        assert np.array_equal(got, ref.refine_subcell(P, grid, cell_m)), (size, len(P))
 
 
 def test_that_the_distance_transform_is_the_references_on_random_features() -> None:
@@ -275,7 +288,7 @@ def test_that_the_others_are_placed_as_the_reference_places_them() -> None:
         resolved = {j: rng.normal(0.0, 3.0, 3) for j in ids if rng.random() < 0.6}
         layout = {j: rng.normal(0.0, 3.0, 3) for j in ids if rng.random() < 0.5}
         tick = int(rng.integers(0, 80))
-        prepared = {j: _prepared(T) for j, T in {**layout, **resolved}.items()}
+        prepared = {j: T.tobytes() for j, T in {**layout, **resolved}.items()}
         got = _kernels.place_others(neighbours, prepared, tick, 20)
         want = ref.others(neighbours, resolved, layout, tick, 20)
         assert got == want and list(got) == list(want)
@@ -297,13 +310,15 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     calls: dict[str, list[tuple[Any, ...]]] = {
-        k: [] for k in ("refine", "evaluate", "cover", "model", "packets", "others")
+        k: [] for k in ("refine", "evaluate", "cover", "model", "subcell", "packets", "others")
     }
     monkeypatch.setattr(agent.icp, "refine_all", _recorder(calls["refine"], icp.refine_all))
     monkeypatch.setattr(agent.icp, "evaluate", _recorder(calls["evaluate"], acceptance.evaluate))
     monkeypatch.setattr(agent.icp, "wall_model_of", _recorder(calls["model"], walls.wall_model_of))
     cover = _recorder(calls["cover"], points._greedy_cover)
     monkeypatch.setattr(agent.points, "_greedy_cover", cover)
+    subcell = _recorder(calls["subcell"], points.refine_subcell)
+    monkeypatch.setattr(agent.own_points, "refine_subcell", subcell)
     receive = Listener.receive
 
     def hear(self: Listener, packets: tuple[bytes, ...], tick: int) -> None:
@@ -339,6 +354,10 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
         got_m, want_m = walls.wall_model(Q), ref.wall_model(Q)
         assert np.array_equal(got_m.segments, want_m.segments)
         assert np.array_equal(got_m.normals, want_m.normals)
+    for P, grid, cell_m in calls["subcell"]:
+        assert np.array_equal(
+            points.refine_subcell(P, grid, cell_m), ref.refine_subcell(P, grid, cell_m)
+        )
     for grid, below, radius, limit in calls["cover"]:
         assert points._greedy_cover(grid, below, radius, limit) == ref.greedy_cover(
             np.asarray(grid) < below, radius, limit
@@ -348,7 +367,7 @@ def test_that_the_kernels_give_the_references_results_on_a_missions_inputs(
         twins.receive(packets, tick)
     fresh = SwarmConfig().pose_fresh_ticks
     for neighbours, resolved, layout, tick in calls["others"]:
-        prepared = {j: _prepared(T) for j, T in {**layout, **resolved}.items()}
+        prepared = {j: T.tobytes() for j, T in {**layout, **resolved}.items()}
         got_o = _kernels.place_others(neighbours, prepared, tick, fresh)
         assert got_o == ref.others(neighbours, resolved, layout, tick, fresh)
 

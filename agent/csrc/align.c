@@ -147,6 +147,41 @@ void ns_score_volume(const double *S, int32_t rows, int32_t cols, ns_binned bins
     }
 }
 
+static double pairwise_sum(const double *a, int32_t n);
+
+void ns_refine_subcell(ns_points P, ns_map8 map, double cell_m, double *out)
+{
+    const int32_t size = map.rows;
+    const double half = size / 2.0;
+    for (int32_t i = 0; i < P.n; i++) {
+        const double px = P.xy[2 * i], py = P.xy[2 * i + 1];
+        const int64_t r = (int64_t)floor(py / cell_m + half);
+        const int64_t c = (int64_t)floor(px / cell_m + half);
+        double w[9], wx[9], wy[9];
+        for (int dr = 0; dr < 3; dr++) {
+            const int64_t rr = r + dr - 1 < 0 ? 0 : r + dr - 1 > size - 1 ? size - 1 : r + dr - 1;
+            for (int dc = 0; dc < 3; dc++) {
+                const int64_t cc =
+                    c + dc - 1 < 0 ? 0 : c + dc - 1 > size - 1 ? size - 1 : c + dc - 1;
+                /* darkness beyond unknown's (127) counts */
+                const double dark = (255.0 - (double)map.cells[rr * map.cols + cc]) - 128.0;
+                const int k = 3 * dr + dc;
+                w[k] = dark >= 0.0 ? dark : 0.0;
+                wx[k] = w[k] * (((double)cc - half + 0.5) * cell_m);
+                wy[k] = w[k] * (((double)rr - half + 0.5) * cell_m);
+            }
+        }
+        const double total = pairwise_sum(w, 9);
+        if (total > 0.0) {
+            out[2 * i] = pairwise_sum(wx, 9) / total;
+            out[2 * i + 1] = pairwise_sum(wy, 9) / total;
+        } else {
+            out[2 * i] = px;
+            out[2 * i + 1] = py;
+        }
+    }
+}
+
 /* -- SE(2) as numpy rounds it ------------------------------------------------------------ */
 
 /*

@@ -48,6 +48,14 @@ int32_t ns_greedy_cover(ns_map8 map, int32_t occupied_below, const int32_t *half
                         int32_t n_half, int32_t limit, uint8_t *covered, int32_t *kept);
 
 /*
+ * Each point of P (in a square map's frame: centred, `cell_m` cells) moved to the centroid of
+ * the 3 x 3 cells around its cell, each weighted by how much darker than unknown (127) it
+ * is (`agent.points.refine_subcell`); a point with no dark cell around stays. `out` holds
+ * P.n rows.
+ */
+void ns_refine_subcell(ns_points P, ns_map8 map, double cell_m, double *out);
+
+/*
  * Each cell's Euclidean distance [cells] to the nearest feature cell (nonzero in
  * `features`) where that is at most `radius`, INFINITY farther (`agent.points
  * .distance_within`). `g` is rows * cols work doubles, `d` the rows * cols out.
@@ -138,8 +146,8 @@ int ns_pose_follows(const ns_pose_record *last, int64_t tick, double x, double y
 
 /*
  * A neighbour's pose placed through `T` = (x, y, theta, cos theta, sin theta) (this map <-
- * its map), as numpy's `protocol.geometry.apply_poses_each`: out = (R p + t, wrap(theta_p +
- * theta)).
+ * its map; the cosine and sine as numpy's `cos` and `sin` give them), as numpy's
+ * `protocol.geometry.apply_poses_each`: out = (R p + t, wrap(theta_p + theta)).
  */
 void ns_place_pose(const double *T, const double *pose, double *out);
 

@@ -11,6 +11,9 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
+#include <math.h>
+#include <string.h>
+
 #include "align.h"
 
 static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
@@ -137,6 +140,31 @@ static PyObject *score_volume(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "score_volume: bad shape");
     }
     release(b, 5);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *refine_subcell(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[3]; /* P, grid, out */
+    int size;
+    double cell_m;
+    if (!PyArg_ParseTuple(args, "y*y*idw*", &b[0], &b[1], &size, &cell_m, &b[2]))
+        return NULL;
+    int32_t n = 0;
+    int ok = size > 0 && check_rows(&b[0], 16, "P", &n) &&
+             check_size(&b[1], (Py_ssize_t)size * size, "grid") &&
+             check_size(&b[2], b[0].len, "out");
+    if (ok) {
+        const ns_points P = {b[0].buf, n};
+        const ns_map8 map = {b[1].buf, size, size};
+        ns_refine_subcell(P, map, cell_m, b[2].buf);
+    } else if (!PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "refine_subcell: bad size");
+    }
+    release(b, 3);
     if (!ok)
         return NULL;
     Py_RETURN_NONE;
@@ -401,19 +429,18 @@ static PyObject *take_poses(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
-/* A prepared transform (x, y, theta, cos theta, sin theta) as doubles; 0 with an error set
- * when it is not one. */
+/* A transform given as the 24 bytes of 3 float64 values (numpy's `tobytes`), as
+ * `ns_place_pose` takes it (x, y, theta, cos theta, sin theta); 0 with an error set when it
+ * is not one. */
 static int transform_of(PyObject *T, double out[5])
 {
-    if (!PyTuple_Check(T) || PyTuple_GET_SIZE(T) != 5) {
-        PyErr_SetString(PyExc_TypeError, "a transform must be a tuple (x, y, theta, c, s)");
+    if (!PyBytes_Check(T) || PyBytes_GET_SIZE(T) != 24) {
+        PyErr_SetString(PyExc_TypeError, "a transform must be the 24 bytes of 3 float64");
         return 0;
     }
-    for (Py_ssize_t i = 0; i < 5; i++) {
-        out[i] = PyFloat_AsDouble(PyTuple_GET_ITEM(T, i));
-        if (out[i] == -1.0 && PyErr_Occurred())
-            return 0;
-    }
+    memcpy(out, PyBytes_AS_STRING(T), 24);
+    out[3] = cos(out[2]);
+    out[4] = sin(out[2]);
     return 1;
 }
 
@@ -475,6 +502,8 @@ fail:
 
 static PyMethodDef methods[] = {
     {"greedy_cover", greedy_cover, METH_VARARGS, "ns_greedy_cover over caller-owned buffers"},
+    {"refine_subcell", refine_subcell, METH_VARARGS,
+     "ns_refine_subcell over caller-owned buffers"},
     {"distance_within", distance_within, METH_VARARGS,
      "ns_distance_within over caller-owned buffers"},
     {"likelihood", likelihood, METH_VARARGS, "ns_likelihood over a caller-owned buffer"},
