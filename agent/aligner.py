@@ -107,14 +107,11 @@ class Aligner:
             return
         self.budget.refill(tick)
         n = len(senders)
-        neighbours, rr, due_min = self.neighbours, self._rr, self._due_min
         for k in range(n):
-            j = senders[(rr + k) % n]
-            nb = neighbours.get(j)
+            j = senders[(self._rr + k) % n]
+            nb = self.neighbours.get(j)
             if nb is None:
-                nb = neighbours[j] = Neighbour()
-            if tick - nb.tried_at < due_min:
-                continue  # `_due`'s first test inline: most senders, most ticks
+                nb = self.neighbours[j] = Neighbour()
             due = self._due(j, nb, tick)
             if due is None:
                 continue

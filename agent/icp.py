@@ -273,7 +273,8 @@ class _Refinement:
             if delta is None:
                 continue
             T = np.empty(3)
-            size = _kernels.compose(np.ascontiguousarray(delta), self.Ts[h], T)  # `compose`'s
+            # `protocol.geometry.compose`, and the step's largest component
+            size = _kernels.compose(np.ascontiguousarray(delta), self.Ts[h], T)
             self.Ts[h] = T
             if size >= self.config.step_tol:
                 nxt.append(h)

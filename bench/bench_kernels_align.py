@@ -203,9 +203,16 @@ def _kernel_pairs(calls: Calls) -> dict[str, tuple[Callable[..., Any], Callable[
     """(kernel, reference) taking the captured arguments of each."""
     fresh = SwarmConfig().pose_fresh_ticks
 
+    held: list[Any] = [None, None, {}]  # `Placement.others`'s bytes, kept per set of answers
+
     def placed(nbs: Any, resolved: Any, layout: Any, tick: int) -> Any:
-        prepared = {j: T.tobytes() for j, T in {**layout, **resolved}.items()}
-        return _kernels.place_others(nbs, prepared, tick, fresh)
+        if held[0] is not resolved or held[1] is not layout:
+            held[:] = [
+                resolved,
+                layout,
+                {j: T.tobytes() for j, T in {**layout, **resolved}.items()},
+            ]
+        return _kernels.place_others(nbs, held[2], tick, fresh)
 
     return {
         "greedy_cover": (points._greedy_cover, _cover),

@@ -6,6 +6,33 @@
 
 #define PI 3.141592653589793
 
+/* numpy's pairwise sum of n doubles (its float64 reductions along a contiguous axis) */
+static double pairwise_sum(const double *a, int32_t n)
+{
+    if (n < 8) {
+        double res = 0.0;
+        for (int32_t i = 0; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    if (n <= 128) {
+        double r[8];
+        int32_t i;
+        for (int j = 0; j < 8; j++)
+            r[j] = a[j];
+        for (i = 8; i < n - n % 8; i += 8)
+            for (int j = 0; j < 8; j++)
+                r[j] += a[i + j];
+        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+        for (; i < n; i++)
+            res += a[i];
+        return res;
+    }
+    int32_t n2 = n / 2;
+    n2 -= n2 % 8;
+    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
+}
+
 /* -- the map's points -------------------------------------------------------------------- */
 
 int32_t ns_greedy_cover(ns_map8 map, int32_t occupied_below, const int32_t *half,
@@ -97,33 +124,6 @@ void ns_likelihood(double *d, size_t n, double res, double sigma)
     }
 }
 
-/* numpy's pairwise sum of n doubles (its float64 reductions along a contiguous axis) */
-static double pairwise_sum(const double *a, int32_t n)
-{
-    if (n < 8) {
-        double res = 0.0;
-        for (int32_t i = 0; i < n; i++)
-            res += a[i];
-        return res;
-    }
-    if (n <= 128) {
-        double r[8];
-        int32_t i;
-        for (int j = 0; j < 8; j++)
-            r[j] = a[j];
-        for (i = 8; i < n - n % 8; i += 8)
-            for (int j = 0; j < 8; j++)
-                r[j] += a[i + j];
-        double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-        for (; i < n; i++)
-            res += a[i];
-        return res;
-    }
-    int32_t n2 = n / 2;
-    n2 -= n2 % 8;
-    return pairwise_sum(a, n2) + pairwise_sum(a + n2, n - n2);
-}
-
 static int64_t clip(int64_t v, int64_t hi)
 {
     return v < 0 ? 0 : v > hi ? hi : v;
@@ -146,8 +146,6 @@ void ns_score_volume(const double *S, int32_t rows, int32_t cols, ns_binned bins
         }
     }
 }
-
-static double pairwise_sum(const double *a, int32_t n);
 
 void ns_refine_subcell(ns_points P, ns_map8 map, double cell_m, double *out)
 {

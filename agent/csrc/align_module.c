@@ -402,7 +402,8 @@ static PyObject *take_poses(PyObject *self, PyObject *args)
             failed = 1;
             break;
         }
-        PyObject *nb = PyDict_GetItemWithError(neighbours, key); /* borrowed */
+        PyObject *nb = PyDict_GetItemWithError(neighbours, key);
+        Py_XINCREF(nb); /* held while its attributes are read and set */
         int f = 0;
         if (nb != NULL)
             f = follows(nb, tick, p[0], p[1], limits);
@@ -421,6 +422,7 @@ static PyObject *take_poses(PyObject *self, PyObject *args)
             Py_XDECREF(r);
         }
         Py_XDECREF(pose);
+        Py_XDECREF(nb);
         Py_DECREF(key);
     }
     Py_DECREF(tick_obj);
