@@ -15,9 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import agent._align as _kernels
 from agent.alignment import AlignConfig, Alignment
-from agent.walls import WallModel, closest, sq_dists, wall_model, wall_model_of, weights
-from protocol.geometry import apply_points, invert, wrap_angle
+from agent.walls import WallModel, wall_model, wall_model_of
+from protocol.geometry import invert, wrap_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -45,16 +46,17 @@ class Fit:
 
 def evaluate(P: FloatArray, model: WallModel, T: FloatArray, inlier_m: float) -> Score:
     """Inliers of P under T (within ``inlier_m`` of Q's polyline), their RMS distance, and the
-    smallest eigenvalue of their mean translational weight (``Σ W / n``)."""
-    X = apply_points(T, P)
-    _, dist, inside, k = closest(X, model)
-    ok = dist <= inlier_m
-    n = int(ok.sum())
+    smallest eigenvalue of their mean translational weight (``Σ W / n``); the distances and
+    the sum of the weights are the C kernel ``ns_fit_score``'s."""
+    P_ = np.ascontiguousarray(P, dtype=np.float64)
+    dist = np.empty(len(P_))
+    w_sum = np.empty((2, 2))
+    T_ = np.ascontiguousarray(T, dtype=np.float64)
+    n = _kernels.fit_score(P_, T_, model.segments, model.normals, inlier_m, dist, w_sum)
     if n == 0:
         return Score(0, np.inf, 0.0)
-    Ht = weights(model, inside[ok], k[ok]).sum(axis=0) / n
-    cond = float(np.linalg.eigvalsh(Ht)[0])
-    return Score(n, float(np.sqrt(np.mean(dist[ok] ** 2))), cond)
+    cond = float(np.linalg.eigvalsh(w_sum / n)[0])
+    return Score(n, float(np.sqrt(np.mean(dist[dist <= inlier_m] ** 2))), cond)
 
 
 def judge(
@@ -154,7 +156,7 @@ def inliers_within_reach(
         return 0
     seg = wall_model_of(Q_).segments
     longest = float(np.max(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1])))
-    T = np.asarray(T0, dtype=np.float64).reshape(3)
+    T = np.ascontiguousarray(T0, dtype=np.float64).reshape(3)
     reach = inlier_m + 0.5 * longest + shift_m + np.hypot(P_[:, 0], P_[:, 1]) * turn_rad
-    d = np.sqrt(sq_dists(apply_points(T, P_), Q_).min(axis=1))
-    return int(np.count_nonzero(d <= reach * (1.0 + 1e-9) + 1e-9))
+    # the points T puts within their reach of a point of Q (the C kernel ns_count_near)
+    return _kernels.count_near(np.ascontiguousarray(P_), T, np.ascontiguousarray(Q_), reach)

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._align as _kernels
 from agent.chain import TransformChain
 from agent.neighbours import Neighbour, Pose
 from agent.swarm_config import SwarmConfig
@@ -58,6 +59,8 @@ class Placement:
         self.restarted = False  # this agent's map began mid-mission (see forget_layout)
         self._resolved_key: tuple[object, ...] | None = None
         self._resolved: dict[int, FloatArray] = {}
+        self._placing_from: tuple[dict[int, FloatArray], dict[int, FloatArray]] | None = None
+        self._placing: dict[int, bytes] = {}  # T_self<-j of `others`, as float64 bytes
         self.own_pose: Pose | None = None  # this UAV's, as last sent
         self.grid: NDArray[np.uint8] | None = None  # this agent's map, as last extracted
 
@@ -132,28 +135,18 @@ class Placement:
 
     def others(self, neighbours: dict[int, Neighbour], tick: int) -> dict[int, Pose]:
         """Where the others are, in this agent's map frame: fresh poses with a known transform,
-        or, while ICP has not placed an agent of the start layout, through `layout_prior`."""
-        resolved = self.resolve_all(tick)
-        layout = self.in_layout()
-        fresh = self.config.pose_fresh_ticks
-        ids: list[int] = []
-        Ts: list[FloatArray] = []
-        poses: list[Pose] = []
-        for j, nb in neighbours.items():
-            if nb.pose is None or tick - nb.pose_tick > fresh:
-                continue
-            T = resolved.get(j)
-            if T is None:
-                T = layout.get(j)
-                if T is None:
-                    continue
-            ids.append(j)
-            Ts.append(T)
-            poses.append(nb.pose)
-        if not ids:
-            return {}
-        placed = geometry.apply_poses_each(np.asarray(Ts), np.asarray(poses)).tolist()
-        return {j: (p[0], p[1], p[2]) for j, p in zip(ids, placed, strict=True)}
+        or, while ICP has not placed an agent of the start layout, through `layout_prior`
+        (the C loop ``place_others`` over the neighbours, ``ns_place_pose`` for each)."""
+        resolved, layout = self.resolve_all(tick), self.in_layout()
+        if self._placing_from is None or (
+            self._placing_from[0] is not resolved or self._placing_from[1] is not layout
+        ):
+            # each transform's values once for each set of answers (the two dicts are kept,
+            # so neither identity is reused)
+            both = {**layout, **resolved}
+            self._placing = {j: T.tobytes() for j, T in both.items()}
+            self._placing_from = (resolved, layout)
+        return _kernels.place_others(neighbours, self._placing, tick, self.config.pose_fresh_ticks)
 
     # -- plausibility ----------------------------------------------------------------------
 
