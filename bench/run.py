@@ -36,6 +36,7 @@ MODULES = [
     "bench.firmware",
     "bench.bench_kernels_slam",
     "bench.bench_kernels_sight",
+    "bench.bench_kernels_align",
     "bench.compare",
 ]
 
