@@ -34,7 +34,6 @@ from pathlib import Path
 from types import FrameType
 from typing import IO, Any
 
-from deploy.certs import run_certs
 from deploy.children import (
     Child,
     Children,
@@ -89,9 +88,11 @@ class Mission:
         self.logs = opts.out / "logs"
         self.logs.mkdir(parents=True, exist_ok=True)
         self._certs = contextlib.ExitStack()  # the run's own certificates, gone at its end
-        certs = None
-        if opts.tls:
-            certs = opts.certs or Path(self._certs.enter_context(run_certs(opts.agents)))
+        certs = opts.certs if opts.tls else None
+        if opts.tls and certs is None:
+            from deploy.certs import run_certs  # cryptography: only for a set of its own
+
+            certs = Path(self._certs.enter_context(run_certs(opts.agents)))
         peer = PEER_LISTEN_TLS if opts.tls else PEER_LISTEN
         run = f"r{os.getpid()}{secrets.token_hex(3)}"
         self.link = RunLink(endpoint(free_port(), tls=opts.tls), run, peer, certs)
