@@ -243,3 +243,17 @@ def test_that_auto_falls_back_to_the_web_viewer_when_the_display_is_unusable(
     with open_viewer("auto") as viewer:
         mode = viewer.mode
     assert mode == "web"
+
+
+def test_that_view_opens_a_file_or_a_run_folder_s_recording(tmp_path: Path) -> None:
+    from deploy.viewer import ViewerError, recording_of
+
+    rrd = tmp_path / "other.rrd"
+    rrd.write_bytes(b"")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "recording.rrd").write_bytes(b"")
+
+    assert recording_of(rrd) == rrd
+    assert recording_of(tmp_path / "run") == tmp_path / "run" / "recording.rrd"
+    with pytest.raises(ViewerError, match="no such file"):
+        recording_of(tmp_path / "nowhere.rrd")
