@@ -25,7 +25,7 @@ from multiprocessing.connection import Connection
 from typing import Any
 
 from agent.onboard import Onboard
-from deploy.local import Answers, fly_lockstep
+from deploy.local import Answers, fly_lockstep, local_options
 from deploy.scoring import Mission
 from protocol.messages import SensorFrame
 from world.worldfile import World, load_world
@@ -65,7 +65,9 @@ def fly_in_process(
         return out
 
     w0, c0 = time.perf_counter(), time.process_time()
-    summary, _, _ = fly_lockstep(Mission(world, n_agents, seed), duration_s, tick_all)
+    summary, _, _ = fly_lockstep(
+        Mission(world, n_agents, seed, options=local_options(duration_s)), duration_s, tick_all
+    )
     timing = {
         "wall": time.perf_counter() - w0,
         "cpu": time.process_time() - c0,
@@ -106,7 +108,9 @@ def fly_pipes(
             return out
 
         w0, c0 = time.perf_counter(), time.process_time()
-        summary, _, _ = fly_lockstep(Mission(world, n_agents, seed), duration_s, tick_all)
+        summary, _, _ = fly_lockstep(
+            Mission(world, n_agents, seed, options=local_options(duration_s)), duration_s, tick_all
+        )
         wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         agent_cpu = []
         for c in conns:

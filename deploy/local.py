@@ -69,23 +69,31 @@ def fly_local(
     def answer(frames: list[SensorFrame]) -> Answers:
         return [_answer(host, frame) for host, frame in zip(hosts, frames, strict=True)]
 
-    sim_config = sim_params or SimConfig()
-    options = OptionsSummary(
-        duration_s=duration_s,
-        speed=0.0,
-        loss=sim_config.medium.loss,
-        # a flow drift factor scales the default estimator (null: another estimator config)
-        flow_drift=1.0 if sim_config.estimator == EstimatorParams() else None,
-        map_size=config.map_size,
-        known_starts=config.layout is not None,
-        viewer=False,
-    )
+    options = local_options(duration_s, sim_params, config)
     mission = Mission(
         world, n_agents, seed, onboard=resolved.name, explorer=resolved.explorer_name,
         options=options,
     )  # fmt: skip
     summary, sim, scorer = fly_lockstep(mission, duration_s, answer, sim_params)
     return LocalRun(summary, sim, [h.onboard for h in hosts], scorer)
+
+
+def local_options(
+    duration_s: float, sim_params: SimConfig | None = None, config: OnboardConfig | None = None
+) -> OptionsSummary:
+    """The options a mission flown in this process records in its summary (lockstep)."""
+    sim_config = sim_params or SimConfig()
+    agent = config or OnboardConfig()
+    return OptionsSummary(
+        duration_s=duration_s,
+        speed=0.0,
+        loss=sim_config.medium.loss,
+        # a flow drift factor scales the default estimator (null: another estimator config)
+        flow_drift=1.0 if sim_config.estimator == EstimatorParams() else None,
+        map_size=agent.map_size,
+        known_starts=agent.layout is not None,
+        viewer=False,
+    )
 
 
 def _answer(host: OnboardHost, frame: SensorFrame) -> tuple[Setpoint | None, Telemetry | None]:
