@@ -185,9 +185,11 @@ if __name__ == "__main__":
     sys.exit(main())
 
 
-def assert_same_but_counted(attacked: Path, reference: Path, counted: dict[str, int]) -> None:
+def assert_same_but_counted(
+    attacked: Path, reference: Path, counted: dict[str, int], also_drop: tuple[str, ...] = ()
+) -> None:
     """The attacked run's summary is the reference's (the same seed, unattacked), but for the
-    forgeries the receivers counted."""
+    forgeries the receivers counted (and the keys ``also_drop``)."""
     a = json.loads((attacked / "summary.json").read_text())
     r = json.loads((reference / "summary.json").read_text())
     assert a["rejected_by"] == {
@@ -197,6 +199,7 @@ def assert_same_but_counted(attacked: Path, reference: Path, counted: dict[str, 
     }
     assert a["rejected_messages"] == r["rejected_messages"] + sum(counted.values())
     drop = ("wall_seconds", "realtime_factor", "wall_phases", "rejected_by", "rejected_messages")
+    drop += also_drop
     assert {k: v for k, v in a.items() if k not in drop} == {
         k: v for k, v in r.items() if k not in drop
     }

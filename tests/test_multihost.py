@@ -193,4 +193,7 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one_and_keeps_strange
     assert single.returncode == 0, single.stderr
     assert split["sim_seconds"] == pytest.approx(float(duration))
     assert all(a["alive_at_end"] for a in split["per_agent"])
-    assert_same_but_counted(tmp_path / "split", tmp_path / "single", attack["counted"])
+    # a monitor started by hand knows the run's options only when given --options
+    assert_same_but_counted(
+        tmp_path / "split", tmp_path / "single", attack["counted"], also_drop=("options",)
+    )
