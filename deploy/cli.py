@@ -63,6 +63,34 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=OneLineParser)
 
+    _add_run_parser(sub)
+    wl = sub.add_parser("worlds", help="list the built-in worlds, or generate a floor plan")
+    wl.add_argument(
+        "--generate", choices=["office", "house"], default=None, help="write a plan of this kind"
+    )
+    wl.add_argument("--seed", type=lambda t: _nonnegative_int("--seed", t), default=0)
+    wl.add_argument(
+        "--area", default=None, help="floor area [m²] (default: 90 for offices, 110 for houses)"
+    )
+    wl.add_argument("--size", type=_plan_size, default=None, help="WIDTHxHEIGHT [m], e.g. 12x7")
+    wl.add_argument("--out", default=None, help="the world file to write (with --generate)")
+
+    v = sub.add_parser("view", help="open a run's recording: native viewer, or web on 127.0.0.1")
+    v.add_argument("target", metavar="RUN_DIR|FILE.rrd")
+    v.add_argument("--web", action="store_true", help="the web viewer even with a display")
+
+    s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
+    s.add_argument("file")
+    s.add_argument("--out", required=True)
+
+    for role in ("router", "world", "agent", "monitor", "bridge"):
+        sub.add_parser(role, help=f"run the {role} process alone", add_help=False)
+    sub.add_parser("certs", help="certificates for a swarm across machines", add_help=False)
+    return p
+
+
+def _add_run_parser(sub: Any) -> None:
+    """``nanoswarm run``'s options, each default from `RunOptions`."""
     d = RunOptions
     r = sub.add_parser("run", help="fly a mission: router, world, agents, monitor")
     r.add_argument("--world", default=d.world, help="built-in world name or world file (.json)")
@@ -129,30 +157,6 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="replace only the paper onboard's exploration step: module:Class or file.py:Class",
     )
-
-    wl = sub.add_parser("worlds", help="list the built-in worlds, or generate a floor plan")
-    wl.add_argument(
-        "--generate", choices=["office", "house"], default=None, help="write a plan of this kind"
-    )
-    wl.add_argument("--seed", type=lambda t: _nonnegative_int("--seed", t), default=0)
-    wl.add_argument(
-        "--area", default=None, help="floor area [m²] (default: 90 for offices, 110 for houses)"
-    )
-    wl.add_argument("--size", type=_plan_size, default=None, help="WIDTHxHEIGHT [m], e.g. 12x7")
-    wl.add_argument("--out", default=None, help="the world file to write (with --generate)")
-
-    v = sub.add_parser("view", help="open a run's recording: native viewer, or web on 127.0.0.1")
-    v.add_argument("target", metavar="RUN_DIR|FILE.rrd")
-    v.add_argument("--web", action="store_true", help="the web viewer even with a display")
-
-    s = sub.add_parser("slam-log", help="tinySLAM on a recorded laser log (.dat)")
-    s.add_argument("file")
-    s.add_argument("--out", required=True)
-
-    for role in ("router", "world", "agent", "monitor", "bridge"):
-        sub.add_parser(role, help=f"run the {role} process alone", add_help=False)
-    sub.add_parser("certs", help="certificates for a swarm across machines", add_help=False)
-    return p
 
 
 def _version() -> str:

@@ -186,18 +186,29 @@ if __name__ == "__main__":
 
 
 def assert_same_but_counted(
-    attacked: Path, reference: Path, counted: dict[str, int], also_drop: tuple[str, ...] = ()
+    attacked: Path,
+    reference: Path,
+    counted: dict[str, int],
+    also_drop: tuple[str, ...] = (),
+    exact: bool = True,
 ) -> None:
     """The attacked run's summary is the reference's (the same seed, unattacked), but for the
-    forgeries the receivers counted (and the keys ``also_drop``)."""
+    forgeries the receivers counted (and the keys ``also_drop``). ``exact``: every forgery
+    reached its receiver and was counted; else each receiver counted at most the forgeries
+    (the others never reached it)."""
     a = json.loads((attacked / "summary.json").read_text())
     r = json.loads((reference / "summary.json").read_text())
-    assert a["rejected_by"] == {
-        "monitor": r["rejected_by"]["monitor"] + counted["telemetry"],
-        "world": r["rejected_by"]["world"] + counted["setpoint"],
-        "agents": r["rejected_by"]["agents"],
+    extra = {
+        "monitor": a["rejected_by"]["monitor"] - r["rejected_by"]["monitor"],
+        "world": a["rejected_by"]["world"] - r["rejected_by"]["world"],
     }
-    assert a["rejected_messages"] == r["rejected_messages"] + sum(counted.values())
+    want = {"monitor": counted["telemetry"], "world": counted["setpoint"]}
+    if exact:
+        assert extra == want
+    else:
+        assert all(0 <= extra[k] <= want[k] for k in want), (extra, want)
+    assert a["rejected_by"]["agents"] == r["rejected_by"]["agents"]
+    assert a["rejected_messages"] == r["rejected_messages"] + sum(extra.values())
     drop = ("wall_seconds", "realtime_factor", "wall_phases", "rejected_by", "rejected_messages")
     drop += also_drop
     assert {k: v for k, v in a.items() if k not in drop} == {

@@ -193,7 +193,9 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one_and_keeps_strange
     assert single.returncode == 0, single.stderr
     assert split["sim_seconds"] == pytest.approx(float(duration))
     assert all(a["alive_at_end"] for a in split["per_agent"])
-    # a monitor started by hand knows the run's options only when given --options
+    # a monitor started by hand knows the run's options only when given --options; across
+    # the namespaces a forgery may reach the router before the receivers' subscriptions do,
+    # and is then dropped unseen (tests/test_attacks.py checks the exact counts on one host)
     assert_same_but_counted(
-        tmp_path / "split", tmp_path / "single", attack["counted"], also_drop=("options",)
+        tmp_path / "split", tmp_path / "single", attack["counted"], ("options",), exact=False
     )
