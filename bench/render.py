@@ -23,6 +23,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from bench.render_kernels import kernels_section
+
 ROOT = Path(__file__).resolve().parents[1]
 DASH = "—"
 RESULTS_BEGIN = "<!-- results: written by bench/render.py from bench/results.json -->"
@@ -374,6 +376,7 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         *key_values(results, RECORDING),
         "",
         *_compare(results, "compare_section"),
+        *kernels_section(results),
         "## On the Crazyflie",
         "",
         "The on-board C kernels cross-compiled for the STM32F405 (`make firmware-size`), beside",

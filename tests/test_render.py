@@ -147,3 +147,12 @@ def test_that_a_readme_without_the_markers_is_refused(tmp_path: Path) -> None:
     args = ["--results", str(results), "--docs", str(tmp_path / "b.md"), "--readme", str(readme)]
     assert main(args) == 2
     assert readme.read_text() == "# no markers\n"
+
+
+def test_that_the_kernel_tables_show_each_kernel_against_its_reference() -> None:
+    from bench.render_kernels import kernels_section
+
+    part = {"update_map_reference_us": 150.0, "update_map_kernel_us": 7.5, "other": 1}
+    shown = "\n".join(kernels_section({"bench_kernels_slam": part}))
+    assert "| `update_map` | 150.0 µs | 7.5 µs | 20.0× |" in shown
+    assert "Not measured" in "\n".join(kernels_section({}))
