@@ -21,7 +21,7 @@ def _extensions() -> list[Extension]:
             Extension(
                 f"agent._{name}",
                 sources=[str(binding), str(CSRC / f"{name}.c")],
-                depends=[str(CSRC / f"{name}.h"), str(CSRC / "binding.h")],
+                depends=[str(CSRC / f"{name}.h")],
                 extra_compile_args=FLAGS,
             )
         )

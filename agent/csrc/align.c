@@ -415,36 +415,58 @@ int32_t ns_count_near(ns_points P, const double *T, ns_points Q, const double *r
 
 /* -- the wall model ---------------------------------------------------------------------- */
 
-/* NAME(v, n): sort `v` (n values of type T) ascending in place (heapsort: no buffer). */
-#define DEFINE_HEAPSORT(NAME, T)                                                           \
-    static void NAME(T *v, int32_t n)                                                      \
-    {                                                                                      \
-        for (int32_t start = n / 2 - 1, end = n;;) {                                       \
-            int32_t root;                                                                  \
-            if (start >= 0) {                                                              \
-                root = start--;                                                            \
-            } else {                                                                       \
-                if (--end <= 0)                                                            \
-                    break;                                                                 \
-                const T t = v[0];                                                          \
-                v[0] = v[end];                                                             \
-                v[end] = t;                                                                \
-                root = 0;                                                                  \
-            }                                                                              \
-            for (int32_t child; (child = 2 * root + 1) < end; root = child) {              \
-                if (child + 1 < end && v[child + 1] > v[child])                            \
-                    child++;                                                               \
-                if (!(v[child] > v[root]))                                                 \
-                    break;                                                                 \
-                const T t = v[root];                                                       \
-                v[root] = v[child];                                                        \
-                v[child] = t;                                                              \
-            }                                                                              \
-        }                                                                                  \
+/* Sort `v` (n) ascending in place (heapsort: no buffer). */
+static void sort_doubles(double *v, int32_t n)
+{
+    for (int32_t start = n / 2 - 1, end = n;; ) {
+        int32_t root;
+        if (start >= 0) {
+            root = start--;
+        } else {
+            if (--end <= 0)
+                break;
+            const double t = v[0];
+            v[0] = v[end];
+            v[end] = t;
+            root = 0;
+        }
+        for (int32_t child; (child = 2 * root + 1) < end; root = child) {
+            if (child + 1 < end && v[child + 1] > v[child])
+                child++;
+            if (!(v[child] > v[root]))
+                break;
+            const double t = v[root];
+            v[root] = v[child];
+            v[child] = t;
+        }
     }
+}
 
-DEFINE_HEAPSORT(sort_doubles, double)
-DEFINE_HEAPSORT(sort_keys, int64_t)
+static void sort_keys(int64_t *v, int32_t n)
+{
+    for (int32_t start = n / 2 - 1, end = n;; ) {
+        int32_t root;
+        if (start >= 0) {
+            root = start--;
+        } else {
+            if (--end <= 0)
+                break;
+            const int64_t t = v[0];
+            v[0] = v[end];
+            v[end] = t;
+            root = 0;
+        }
+        for (int32_t child; (child = 2 * root + 1) < end; root = child) {
+            if (child + 1 < end && v[child + 1] > v[child])
+                child++;
+            if (!(v[child] > v[root]))
+                break;
+            const int64_t t = v[root];
+            v[root] = v[child];
+            v[child] = t;
+        }
+    }
+}
 
 /* Each point's `kk` nearest points of Q (itself among them), in the order of a stable sort
  * of its row of squared distances, and their distances. */

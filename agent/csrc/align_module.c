@@ -14,8 +14,16 @@
 #include <math.h>
 #include <string.h>
 
-#include "binding.h"
 #include "align.h"
+
+static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
+{
+    if (b->len != want) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, want);
+        return 0;
+    }
+    return 1;
+}
 
 static int check_at_least(const Py_buffer *b, Py_ssize_t want, const char *name)
 {
@@ -37,6 +45,12 @@ static int check_rows(const Py_buffer *b, Py_ssize_t row_bytes, const char *name
     }
     *rows = (int32_t)(b->len / row_bytes);
     return 1;
+}
+
+static void release(Py_buffer *b, int n)
+{
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&b[i]);
 }
 
 /* -- arrays ------------------------------------------------------------------------------ */

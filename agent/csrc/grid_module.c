@@ -6,8 +6,16 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
-#include "binding.h"
 #include "grid.h"
+
+static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
+{
+    if (b->len != want) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, want);
+        return 0;
+    }
+    return 1;
+}
 
 static PyObject *path_lengths(PyObject *self, PyObject *args)
 {

@@ -7,8 +7,16 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
-#include "binding.h"
 #include "sight.h"
+
+static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
+{
+    if (b->len != want) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, want);
+        return 0;
+    }
+    return 1;
+}
 
 static int check_frame(int size, double cell_m)
 {
@@ -32,6 +40,12 @@ static int cells_of(Py_buffer b[4], ns_cells *cells)
     cells->keep = b[3].buf;
     cells->cap = (int32_t)cap;
     return 1;
+}
+
+static void release(Py_buffer *b, int n)
+{
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&b[i]);
 }
 
 static PyObject *footprint_cells(PyObject *self, PyObject *args)

@@ -7,14 +7,28 @@
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 
-#include "binding.h"
 #include "slam.h"
+
+static int check_size(const Py_buffer *b, Py_ssize_t want, const char *name)
+{
+    if (b->len != want) {
+        PyErr_Format(PyExc_ValueError, "%s: %zd bytes, expected %zd", name, b->len, want);
+        return 0;
+    }
+    return 1;
+}
 
 static int check(int ok, const char *what)
 {
     if (!ok && !PyErr_Occurred())
         PyErr_SetString(PyExc_ValueError, what);
     return ok;
+}
+
+static void release(Py_buffer *b, int n)
+{
+    for (int i = 0; i < n; i++)
+        PyBuffer_Release(&b[i]);
 }
 
 static PyObject *update_map(PyObject *self, PyObject *args)
