@@ -7,8 +7,9 @@ up on — and calls the pure functions of :mod:`agent.coverage`, :mod:`agent.tar
 
 Per tick: stamp the footprints (own, and the others' through the transform chain); re-choose
 the camera point when it entered the footprint or became invalid (every ``CANDIDATE_EVERY``
-ticks, when the SLAM map may have changed) — among the frontier cells when every candidate
-has been seen (`Explorer._frontier`); re-plan the path every second; steer.
+ticks, when the SLAM map may have changed) — while the map holds never-seen candidates or a
+frontier, among those only, this UAV's share first (`Explorer._exploring`); re-plan the path
+every second; steer.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ class Explorer:
         self._exclude = np.zeros((size, size), dtype=bool)
         self._frontier_done = np.zeros((size, size), dtype=bool)
         self._at_frontier = False  # the current target was chosen among frontier cells
+        self._others_xy: NDArray[np.float64] | None = None
         self.frontier_targets = 0
         self._walls_grid: NDArray[np.uint8] | None = None  # 0 where the map once held a wall
         self._tick = 0
@@ -126,6 +128,7 @@ class Explorer:
         right_of_way_xy: NDArray[np.float64] | None,
     ) -> tuple[float, float, float]:
         self._tick += 1
+        self._others_xy = others_xy
         # 1. get unstuck, or give way to a neighbour that has held this UAV up
         if self._escape_until > t_s:
             return self._escape_cmd
@@ -339,25 +342,34 @@ class Explorer:
         self._win = None
         return self._escape_cmd
 
-    def _frontier(
+    def _exploring(
         self, win: Window, uav_xy: tuple[float, float], exclude: NDArray[np.bool_]
-    ) -> NDArray[np.bool_] | None:
-        """The candidates (window grid) bordering unexplored map, when every candidate has
-        been seen at least once and such a frontier exists; else ``None``.
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]] | None:
+        """The cells (window grid) the explorer chooses among while it explores, and which of
+        them lie on the frontier; ``None``: every candidate, by the paper's score alone.
 
-        The paper's staleness alone keeps a UAV re-covering the room it has mapped: beyond a
-        door its map stays unknown, so nothing there is a candidate, and the beams sweep
-        through the door too seldom to map it. Facing a frontier, the front beam maps what
-        lies beyond.
+        Exploring comes first: with ``p.unseen_first`` the never-seen candidates, and with
+        ``p.frontier_fallback`` the candidates bordering unexplored map (`agent.target.
+        frontier_mask`: a door's fan, the end of the beams' reach) not yet looked at from
+        there — with ``p.unseen_first`` both at once, else the frontier only when no
+        never-seen candidate is left. The paper's staleness alone keeps a UAV re-covering the
+        rooms it has mapped while beyond a door its map stays unknown, so nothing there is a
+        candidate. With ``p.share_by_distance`` the cells nearer this UAV than any placed
+        neighbour go first (a Voronoi share of the map), so neighbours spread out.
         """
         p = self.p
         cand = tg.candidate_mask(self._win_grid, self.cell_m, win.to_window(uav_xy), p)
         cand &= ~exclude
-        if not cand.any() or (cand & (win.crop(self.coverage) == 0)).any():
-            return None
-        front = tg.frontier_mask(self._win_grid, cand, p)
-        front &= ~win.crop(self._frontier_done)
-        return front if front.any() else None
+        unseen = cand & (win.crop(self.coverage) == 0)
+        front = np.zeros_like(cand)
+        if p.frontier_fallback and (p.unseen_first or not unseen.any()):
+            front = tg.frontier_mask(self._win_grid, cand, self.cell_m, p)
+            front &= ~win.crop(self._frontier_done)
+        pick = (unseen if p.unseen_first else np.zeros_like(cand)) | front
+        mine = self._nearer_than_others(win, uav_xy)
+        if mine is not None and (pick & mine).any():
+            pick &= mine
+        return (pick, front & pick) if pick.any() else None
 
     def _retarget(self, t_s: float, pose: NDArray[np.float64], win: Window, elapsed: float) -> None:
         p = self.p
@@ -375,19 +387,22 @@ class Explorer:
         if t_s < self._give_way_until:
             gone = gone | self._give_way_mask
         exclude = win.crop(gone)
-        self._at_frontier = False
-        if p.frontier_fallback:
-            front = self._frontier(win, (x, y), exclude)
-            if front is not None:
-                exclude = exclude | ~front
-                self._at_frontier = True
-                self.frontier_targets += 1
+        coverage = win.crop(self.coverage)
+        front = None
+        exploring = self._exploring(win, (x, y), exclude)
+        if exploring is not None:
+            pick, front = exploring
+            exclude = exclude | ~pick
+            coverage = np.where(front, np.uint8(0), coverage)  # looked at or not: unseen
         prev = None if self.target is None else win.to_window(self.target)
         at = tg.Vantage(k, win.to_window((x, y)), cam, prev)
-        found = tg.choose_target(
-            win.crop(self.coverage), self._win_grid, self.cell_m, at, p, exclude
-        )
+        found = tg.choose_target(coverage, self._win_grid, self.cell_m, at, p, exclude)
         new = None if found is None else win.cell_to_map(found)  # a cell centre, exactly
+        self._at_frontier = False
+        if found is not None and front is not None:
+            r, c = MapFrame(win.side, self.cell_m).cell_of(float(found[0]), float(found[1]))
+            self._at_frontier = bool(front[r, c])
+            self.frontier_targets += int(self._at_frontier)
         if new is not None and new != self.target:
             self._chosen_at = t_s
             self.targets_chosen += 1
@@ -396,6 +411,22 @@ class Explorer:
         self.target = new
         self._path = None
         self._planned_at = -math.inf
+
+    def _nearer_than_others(
+        self, win: Window, uav_xy: tuple[float, float]
+    ) -> NDArray[np.bool_] | None:
+        """Window cells nearer (straight line) to this UAV than to any placed neighbour: its
+        share of the map while the swarm explores; ``None``: no neighbour placed."""
+        o = self._others_xy
+        if not self.p.share_by_distance or o is None or not len(o):
+            return None
+        gx, gy = win.crop(self._gx), win.crop(self._gy)
+        own = np.hypot(gx - uav_xy[0], gy - uav_xy[1])
+        nearest = np.full(own.shape, np.inf)
+        for ox, oy in np.asarray(o, dtype=np.float64).reshape(-1, 2):
+            nearest = np.minimum(nearest, np.hypot(gx - ox, gy - oy))
+        out: NDArray[np.bool_] = own <= nearest
+        return out
 
     def state_bytes(self) -> int:
         """Bytes on the UAV: the coverage map, excluded, bumped, remembered-wall,

@@ -50,14 +50,27 @@ class ExplorationParams:
     occupied_threshold: int = _p(
         115, "—", "0…255", "SLAM cell value ≤ this: the map believes a wall (127: unknown)"
     )
+    unseen_first: bool = _p(
+        True,
+        "—",
+        "—",
+        "while never-seen candidates remain, only they are candidates (exploration first)",
+    )
+    share_by_distance: bool = _p(
+        True,
+        "—",
+        "—",
+        "exploring, prefer candidates nearer this UAV than any placed neighbour",
+    )
     frontier_fallback: bool = _p(
         True,
         "—",
         "—",
         "no never-seen candidate left: choose among those bordering unexplored map",
     )
-    frontier_unexplored_lo: int = _p(110, "—", "0…255", "lowest value of an unexplored cell")
-    frontier_unexplored_hi: int = _p(150, "—", "0…255", "highest value of an unexplored cell")
+    frontier_wall_clear_m: float = _p(
+        0.2, "—", "m", "an unexplored cell lies farther than this from cells the map holds walls"
+    )
     frontier_min_unexplored: int = _p(
         8, "—", "cells", "unexplored cells in a frontier cell's 5 × 5 square, at least"
     )
@@ -95,7 +108,7 @@ class ExplorationParams:
     )
     scan_turn_rate_rad_s: float = _p(0.8, "—", "rad/s", "yaw rate of the scan turn")
     scan_interval_s: float = _p(
-        20.0, "—", "s", "a new target starts a scan turn if the last began this long ago"
+        60.0, "—", "s", "a new target starts a scan turn if the last began this long ago"
     )
     # --- collision avoidance (paper, section "Collision avoidance") ---
     lrf_threshold_m: float = _p(0.35, "—", "m", "move away from an LRF return closer than this")

@@ -79,22 +79,28 @@ def candidate_mask(grid: U8Grid, cell_m: float, uav_xy: XY, p: ExplorationParams
     return out
 
 
-def frontier_mask(grid: U8Grid, candidates: BoolGrid, p: ExplorationParams) -> BoolGrid:
+def frontier_mask(
+    grid: U8Grid, candidates: BoolGrid, cell_m: float, p: ExplorationParams
+) -> BoolGrid:
     """Candidate cells where the known free space meets unexplored map: where to look next.
 
-    A cell is *unexplored* when its value lies in ``p.frontier_unexplored_lo …
-    p.frontier_unexplored_hi`` (127 ± one free ray of the map update: the beams have hardly
-    crossed it). An unexplored cell is on the frontier when it touches a free cell
-    (8-neighbourhood) and at least ``p.frontier_min_unexplored`` cells of its 5 × 5 square
-    are unexplored too, so a stray unswept cell inside a mapped room is not a frontier; the
-    result is the ``candidates`` cells 8-adjacent to a frontier cell. Walls separate a room
-    from the unexplored space behind them, so frontiers lie at doors and where the beams'
-    reach ended.
+    A cell is *unexplored* when the map holds it neither free nor a wall (its value lies
+    strictly between ``p.occupied_threshold`` and ``p.free_threshold``: never crossed by a
+    beam, or crossed by too few to be believed free, as in the fan a door lets through or
+    where the beams' reach ended) and it lies farther than ``p.frontier_wall_clear_m`` from
+    the map's walls (the grey fringe along a wall is not a way on). An unexplored cell is on
+    the frontier when it touches a free cell (8-neighbourhood) and at least
+    ``p.frontier_min_unexplored`` cells of its 5 × 5 square are unexplored too, so a stray
+    unswept cell inside a mapped room is not a frontier; the result is the ``candidates``
+    cells 8-adjacent to a frontier cell.
     """
-    unexplored = (grid >= p.frontier_unexplored_lo) & (grid <= p.frontier_unexplored_hi)
+    wall = grid <= p.occupied_threshold
+    free = grid >= p.free_threshold
+    unexplored = ~wall & ~free
+    if wall.any():
+        unexplored &= ~within(wall, p.frontier_wall_clear_m, cell_m)
     if not unexplored.any():
         return np.zeros_like(candidates)
-    free = grid >= p.free_threshold
     edge = unexplored & (box_count(free, 1) > 0)
     edge &= box_count(unexplored, 2) >= p.frontier_min_unexplored
     out: BoolGrid = candidates & (box_count(edge, 1) > 0)

@@ -6,6 +6,7 @@ at a time, and prints what the exploration and SLAM targets ask about::
 
     python -m bench.sweep --preset paper --seeds 0-119 --jobs 2 --out /tmp/paper.jsonl
     python -m bench.sweep --preset others --seeds 0-11 --slam min_points=24
+    python -m bench.sweep --preset offices --seeds 0 --out /tmp/offices.jsonl
     python -m bench.sweep --world office --agents 4 --duration 240 --explore wall_release=0
     python -m bench.sweep --preset paper --seeds 0-19 --flow-drift 2
 
@@ -30,6 +31,32 @@ HERE = Path(__file__).resolve().parent
 PLANS = HERE.parent / "tests" / "data" / "worlds" / "houseexpo"
 #: the office-like HouseExpo plans flown besides the built-in ``office``
 OTHER_PLANS = ("4debe413", "604846b5", "f841045c")
+
+
+#: the ``offices`` preset: generated offices of these plan seeds, areas evenly from 60 to
+#: 120 m² (`world.generate`), 4 agents, 240 s
+OFFICE_SEEDS = range(30)
+OFFICE_AREAS_M2 = (60.0, 120.0)
+
+
+def office_plans(seeds: range = OFFICE_SEEDS) -> list[str]:
+    """World specs ``generated:office:SEED:AREA`` of the ``offices`` preset (see `world_of`)."""
+    lo, hi = OFFICE_AREAS_M2
+    n = max(len(seeds) - 1, 1)
+    return [f"generated:office:{s}:{lo + (hi - lo) * i / n:.1f}" for i, s in enumerate(seeds)]
+
+
+def world_of(spec: str) -> Any:
+    """The world of a spec: a built-in name, a file, or ``generated:KIND:SEED:AREA``."""
+    from world.worldfile import build_world, load_world
+
+    if spec.startswith("generated:"):
+        from world.generate import generate
+
+        _, kind, seed, area = spec.split(":")
+        plan = generate(kind, int(seed), area_m2=float(area))
+        return build_world(plan, plan["name"])
+    return load_world(spec)
 
 
 def other_plans() -> list[str]:
@@ -79,9 +106,8 @@ def fly(
     from protocol.messages import MAX_MAP_SIDE
     from world.estimator import EstimatorParams
     from world.sim import SimConfig
-    from world.worldfile import load_world
 
-    w = load_world(world)
+    w = world_of(world)
     params = onboard.AgentParams(
         map_size=min(w.map_cells_needed(agents), MAX_MAP_SIDE),
         slam=dataclasses.replace(SlamConfig(), **slam),
@@ -91,12 +117,15 @@ def fly(
     sim = SimConfig(estimator=EstimatorParams().scaled(flow_drift))
     s = fly_local(w, agents, seed, duration, sim_params=sim, agent_params=params).summary
     return {
-        "world": Path(world).stem,
+        "world": w.name if world.startswith("generated:") else Path(world).stem,
         "seed": seed,
         "flow_drift": flow_drift,
         "cpu_s": round(time.process_time() - t0, 2),
         "coverage": s["coverage"]["final"],
+        "t50_s": s["coverage"]["t50_s"],
         "t90_s": s["coverage"]["t90_s"],
+        "unseen_regions": s["coverage"]["unseen_regions"],
+        "unseen_m2": s["coverage"]["unseen_m2"],
         "wall_contacts": s["safety"]["wall_contacts"],
         "uav_contacts": s["safety"]["uav_contacts"],
         "uav_min_distance_m": s["safety"]["uav_min_distance_m"],
@@ -118,6 +147,8 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "coverage_mean": round(statistics.fmean(r["coverage"] for r in runs), 4),
         "coverage_worst": f"{worst['coverage']:.4f} ({worst['world']} seed {worst['seed']})",
         "below_95_percent": sum(r["coverage"] < 0.95 for r in runs),
+        "below_85_percent": sum(r["coverage"] < 0.85 for r in runs),
+        "ended_with_unseen_regions": sum(r.get("unseen_regions", 0) > 0 for r in runs),
         "wall_contacts": sum(r["wall_contacts"] for r in runs),
         "uav_contacts": sum(r["uav_contacts"] for r in runs),
         "contact_seeds": sorted(
@@ -158,9 +189,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.sweep", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--preset",
-        choices=("paper", "others"),
-        help="paper: two_rooms, 3 agents, "
-        "180 s; others: office and three HouseExpo plans, 4 agents, 240 s",
+        choices=("paper", "others", "offices"),
+        help="paper: two_rooms, 3 agents, 180 s; others: office and three HouseExpo plans, "
+        "4 agents, 240 s; offices: 30 generated offices of 60-120 m², 4 agents, 240 s",
     )
     ap.add_argument("--world", action="append", default=[], help="a world name or file (repeat)")
     ap.add_argument("--agents", type=int, default=3)
@@ -189,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
         worlds, agents, duration = ["two_rooms"], 3, 180.0
     elif a.preset == "others":
         worlds, agents, duration = other_plans(), 4, 240.0
+    elif a.preset == "offices":
+        worlds, agents, duration = office_plans(), 4, 240.0
     if not worlds:
         ap.error("give --preset or --world")
     slam, explore = _overrides(a.slam), _overrides(a.explore)

@@ -20,6 +20,9 @@ from world.worldfile import World
 FloatArray = NDArray[np.float64]
 
 BATCH_TICKS = 10  # CoverageTruth: ticks of poses stamped together
+#: a connected piece of free space no camera saw counts as an unseen region from this area
+#: [m²] (twice the camera footprint's 0.48 m²: no UAV ever looked there)
+UNSEEN_REGION_M2 = 1.0
 
 
 def to_frame(start: FloatArray, poses: FloatArray) -> FloatArray:
@@ -66,6 +69,20 @@ class CoverageTruth:
     @property
     def fraction(self) -> float:
         return float(self.seen.sum()) / max(self._total, 1)
+
+    def unseen_regions(self, min_m2: float = UNSEEN_REGION_M2) -> tuple[int, float]:
+        """The pieces of free space no camera saw (8-connected) of at least ``min_m2``
+        [m²]: how many, and their total area [m²]. Free space is reachable from the first
+        start, so each is reachable space the swarm left unexplored."""
+        from agent.grid import label
+
+        unseen = self.world.free.mask & ~self.seen
+        labels, count = label(unseen, 8)
+        if not count:
+            return 0, 0.0
+        cells = np.bincount(labels.ravel(), minlength=count + 1)[1:]
+        big = cells * self.world.free.cell_m**2 >= min_m2
+        return int(big.sum()), float(cells[big].sum()) * self.world.free.cell_m**2
 
     def update(self, poses: FloatArray, active: NDArray[np.bool_]) -> None:
         """Mark what each active UAV's camera sees at true poses ``(N, 3)`` [world frame].

@@ -234,11 +234,14 @@ class Scorer:
         return self.faults.summary(self.truth_poses, self.series, end_tick)
 
     def _coverage(self) -> CoverageSummary:
+        regions, area = self.coverage.unseen_regions()
         return CoverageSummary(
             final=round(self.coverage.fraction, 5),
             t50_s=self._time_to(0.5),
             t90_s=self._time_to(0.9),
             series=self.series,
+            unseen_regions=regions,
+            unseen_m2=round(area, 2),
         )
 
     def _time_to(self, threshold: float) -> float | None:

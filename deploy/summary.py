@@ -110,6 +110,8 @@ class CoverageSummary:
     t50_s: float | None
     t90_s: float | None
     series: list[list[float]]
+    unseen_regions: int = 0
+    unseen_m2: float = 0.0
 
 
 @dataclass

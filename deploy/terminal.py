@@ -176,7 +176,9 @@ def summary_table(summary: Mapping[str, Any], color: bool = False) -> str:
         f" wall ({_f(g('realtime_factor'), '{:.1f}', '×')} real time; flying"
         f" {_f((g('wall_phases') or {}).get('mission_s'), '{:.1f}', ' s')})",
         f"coverage final {_pct(cov.get('final'))} · t50 {_f(cov.get('t50_s'), '{:.1f}', ' s')}"
-        f" · t90 {_f(cov.get('t90_s'), '{:.1f}', ' s')}",
+        f" · t90 {_f(cov.get('t90_s'), '{:.1f}', ' s')}"
+        f" · unseen {_f(cov.get('unseen_regions'), '{}')} regions"
+        f" ({_f(cov.get('unseen_m2'), '{:.1f}', ' m²')})",
         f"ICP pairs {len(icp.get('pairs') or [])} · median error"
         f" {_f(icp.get('trans_err_m_median'), '{:.3f}', ' m')}"
         f" / {_f(icp.get('rot_err_deg_median'), '{:.2f}', '°')}",

@@ -154,3 +154,25 @@ def test_that_the_monitor_waits_for_the_final_pose_but_a_crtp_agent_may_end_two_
         ("crtp", 18): {},
         ("crtp", 16): {0: 16},
     }
+
+
+def test_that_a_room_no_camera_saw_is_one_unseen_region_of_its_area() -> None:
+    # two_rooms: two 3.6 m x 4 m rooms joined by a door at x = 3.6 m. Cameras looking all
+    # round from every free cell west of the door see the west room, never the east one
+    world = load_world("two_rooms")
+    free = world.free
+    truth = CoverageTruth(world)
+    assert truth.unseen_regions() == (1, free.area_m2)  # nothing seen: all of it
+    centres = free.centres()
+    west = centres[centres[:, 0] < 3.2]
+    for yaw in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        poses = np.column_stack([west, np.full(len(west), yaw)])
+        truth.update(poses, np.ones(len(poses), dtype=bool))
+    regions, area = truth.unseen_regions()
+    assert regions == 1
+    east_m2 = float((centres[:, 0] > 3.6).sum()) * free.cell_m**2
+    assert abs(area - east_m2) < 0.15 * east_m2
+    for yaw in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        poses = np.column_stack([centres, np.full(len(centres), yaw)])
+        truth.update(poses, np.ones(len(poses), dtype=bool))
+    assert truth.unseen_regions() == (0, 0.0)

@@ -590,13 +590,13 @@ def test_that_frontier_cells_are_at_the_door_not_along_walls_or_at_stray_cells()
     g[60, 69] = 140  # a wall cell half erased: one unexplored cell against the wall
     uav = _xy(50, 50)
     cand = candidate_mask(g, CELL, uav, P)
-    front = frontier_mask(g, cand, P)
+    front = frontier_mask(g, cand, CELL, P)
     rows, cols = np.nonzero(front)
     assert front.any()
     assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
     assert not front[38:43, 38:43].any() and not front[57:63, 66:70].any()
     closed = _box_room()
-    assert not frontier_mask(closed, candidate_mask(closed, CELL, uav, P), P).any()
+    assert not frontier_mask(closed, candidate_mask(closed, CELL, uav, P), CELL, P).any()
 
 
 def test_that_a_fully_seen_room_sends_the_explorer_to_its_door() -> None:
@@ -680,7 +680,7 @@ def test_that_only_a_new_target_starts_a_scan_turn_at_most_once_per_interval() -
     g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
     g[45:55, 15:85] = OCC
     g[46:54, 16:84] = FREE
-    ex = Explorer(SIZE, CELL)
+    ex = Explorer(SIZE, CELL, dataclasses.replace(P, scan_interval_s=20.0))
     ex.coverage[:] = 150
     ex.coverage[46:54, 78:84] = 1  # the east end: stalest by far
     x0 = _xy(50, 18)[0]
@@ -697,6 +697,62 @@ def test_that_only_a_new_target_starts_a_scan_turn_at_most_once_per_interval() -
         pose = pose + TICK_S * np.array([c * vx - s * vy, s * vx + c * vy, wz])
     assert pose[0] > _xy(50, 70)[0]  # it got there
     assert starts and starts[0] < _xy(50, 19)[0]  # the turn at the start
-    assert P.scan_interval_s == 20.0
     later = starts[1:]
     assert len(later) <= 1 and all(x > x0 + 4.5 for x in later)
+
+
+def test_that_a_doors_light_grey_fan_is_a_frontier_and_a_walls_grey_fringe_is_not() -> None:
+    # the east door opens onto a fan of cells that a few rays crossed (160: not yet believed
+    # free); along the north wall a fringe of the same grey lies between the room and the wall
+    g = _room_with_open_door()
+    g[40:60, 71:80] = 160  # the fan beyond the door
+    g[69, 30:70] = 160  # the fringe: one row along the inside of the north wall
+    uav = _xy(50, 50)
+    cand = candidate_mask(g, CELL, uav, P)
+    front = frontier_mask(g, cand, CELL, P)
+    rows, cols = np.nonzero(front)
+    assert front.any()
+    assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
+    assert not front[60:70, 30:66].any()
+
+
+def _explorer_in_two_room_corridor() -> tuple[Any, np.ndarray]:
+    """An explorer in a free 6 m × 0.8 m east-west corridor, everything seen at step 5 but
+    its two ends (cols 16-21 and 78-83), never seen."""
+    from agent.explorer import Explorer
+
+    g = np.full((SIZE, SIZE), UNKNOWN, dtype=np.uint8)
+    g[45:55, 15:85] = OCC
+    g[46:54, 16:84] = FREE
+    ex = Explorer(SIZE, CELL)
+    ex.coverage[:] = 5
+    ex.coverage[46:54, 16:22] = 0
+    ex.coverage[46:54, 78:84] = 0
+    return ex, g
+
+
+def test_that_a_never_seen_cell_comes_before_a_stale_one_nearby() -> None:
+    # at step 200 every seen cell is 195 steps stale, as good as never seen to the paper's
+    # score, which then picks the stale cell beside the camera; exploring first picks an end
+    ex, g = _explorer_in_two_room_corridor()
+    pose = np.array([*_xy(50, 50), 0.0])
+    ex.step(200.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert ex.target is not None
+    assert not 22 <= _cell(*ex.target)[1] < 78
+    paper = type(ex)(SIZE, CELL, _with(unseen_first=False))
+    paper.coverage[:] = ex.coverage
+    paper.step(200.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+    assert paper.target is not None and 22 <= _cell(*paper.target)[1] < 78
+
+
+def test_that_an_explorer_leaves_the_unseen_end_nearer_a_neighbour_to_it() -> None:
+    # the UAV is nearer the west end, a placed neighbour sits at the west end: east it goes
+    ex, g = _explorer_in_two_room_corridor()
+    pose = np.array([*_xy(50, 40), math.pi])
+    neighbour = np.array([_xy(50, 20)])
+    ex.step(200.0, pose, np.full(4, 2.0), g, neighbour)
+    assert ex.target is not None and _cell(*ex.target)[1] >= 78
+    alone = type(ex)(SIZE, CELL, _with(share_by_distance=False))
+    alone.coverage[:] = ex.coverage
+    alone.step(200.0, pose, np.full(4, 2.0), g, neighbour)
+    assert alone.target is not None and _cell(*alone.target)[1] < 22
