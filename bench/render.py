@@ -24,6 +24,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
+from bench.render_explore import explore_readme_rows, explore_section
 from bench.render_kernels import kernels_section, readme_rows
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -401,6 +402,7 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         "",
         *key_values(results, RECORDING),
         "",
+        *explore_section(results),
         *_compare(results, "compare_section"),
         *kernels_section(results),
         "## On the Crazyflie",
@@ -518,6 +520,7 @@ def readme_table(results: dict[str, Any]) -> str:
         ["flow deck's errors doubled", _slam_cell(drift)],
         ["walls 10 cm thick", _slam_cell(thick)],
         ["other plans, 4 UAVs, 240 s, seed 0", _plans_seed_0(results)],
+        *explore_readme_rows(results),
         ["30 % radio loss", fault_rows(results)[0][1]],
         [f"{counts} UAVs, `warehouse`, 30 s", f"real-time factor {factors}"],
         ["per step", _per_step_cell(results)],

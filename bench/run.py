@@ -41,6 +41,7 @@ MODULES = [
     "bench.kernels_ab",
     "bench.long_run",
     "bench.cflib_examples",
+    "bench.explore_sweep",
 ]
 
 

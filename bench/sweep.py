@@ -59,6 +59,20 @@ def world_of(spec: str) -> Any:
     return load_world(spec)
 
 
+def house_plans() -> list[str]:
+    """The ten HouseExpo plans of ``tests/data/worlds/houseexpo``, by name."""
+    return [str(p) for p in sorted(PLANS.glob("houseexpo_*.json"))]
+
+
+def sweep(
+    worlds: list[str], agents: int, duration: float, seeds: list[int], jobs: int = 2
+) -> list[dict[str, Any]]:
+    """Every world at every seed with the flown parameters, ``jobs`` missions at once."""
+    cases: list[tuple[Any, ...]] = [(w, agents, duration, s, {}, {}) for w in worlds for s in seeds]
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(fly, *zip(*cases, strict=True)))
+
+
 def other_plans() -> list[str]:
     """``office`` and the three HouseExpo plans: the worlds of the ``others`` preset."""
     return ["office"] + [str(PLANS / f"houseexpo_{h}.json") for h in OTHER_PLANS]
@@ -141,6 +155,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
     odo = [a for r in runs for a in r["odometry_ate_m"] if a is not None]
     run_medians = [statistics.median([a for a in r["ate_m"] if a is not None]) for r in runs]
     worst = min(runs, key=lambda r: r["coverage"])
+    t50 = [r["t50_s"] for r in runs if r.get("t50_s") is not None]
     t90 = [r["t90_s"] for r in runs if r["t90_s"] is not None]
     return {
         "missions": len(runs),
@@ -161,6 +176,7 @@ def summarise(runs: list[dict[str, Any]]) -> dict[str, Any]:
         "ate_worst_m": round(max(ates), 4),
         "odometry_ate_median_m": round(statistics.median(odo), 4),
         "odometry_below_25cm": f"{sum(a < 0.25 for a in odo)} of {len(odo)}",
+        "t50_s_median": statistics.median(t50) if t50 else None,
         "t90_s_median": statistics.median(t90) if t90 else None,
         "t90_not_reached": len(runs) - len(t90),
         "cpu_s_total": round(sum(r["cpu_s"] for r in runs), 1),

@@ -156,3 +156,30 @@ def test_that_the_kernel_tables_show_each_kernel_against_its_reference() -> None
     shown = "\n".join(kernels_section({"bench_kernels_slam": part}))
     assert "| `update_map` | 150.0 µs | 7.5 µs | 20.0× |" in shown
     assert "Not measured" in "\n".join(kernels_section({}))
+
+
+def test_that_the_exploration_sweeps_show_their_figures_and_dashes_without_them() -> None:
+    from bench.render_explore import explore_readme_rows, explore_section
+    from bench.sweep import summarise
+
+    def mission(world: str, coverage: float, unseen: int, uav: int) -> dict[str, Any]:
+        return {
+            "world": world, "seed": 0, "cpu_s": 1.0, "coverage": coverage, "t50_s": 60.0,
+            "t90_s": 200.0 if coverage >= 0.9 else None, "unseen_regions": unseen,
+            "unseen_m2": 2.0 * unseen, "wall_contacts": 0, "uav_contacts": uav,
+            "uav_min_distance_m": 0.31, "ate_m": [0.04, 0.12], "odometry_ate_m": [0.2, 0.3],
+            "icp_trans_err_m_median": 0.02,
+        }  # fmt: skip
+
+    runs = [mission("office_0", 0.97, 0, 0), mission("office_1", 0.80, 2, 1)]
+    results = {"explore_sweep": {"office_plan_seeds": "0-29", "offices": summarise(runs)}}
+    section = "\n".join(explore_section(results))
+    assert "plan\nseeds 0-29." in section
+    assert "coverage 88.5 % mean, worst 80.0 % (office_1 seed 0), 1 of 2 below 85 %" in section
+    assert "ended with unseen regions 1; t50 60 s, t90 200 s (1 never)" in section
+    assert "contacts 0 / 1, closest pair 31.0 cm; SLAM ATE median 8.0 cm, worst 12.0 cm" in section
+    assert "| the ten HouseExpo plans, 4 UAVs, 600 s, seeds 0-2 | — |" in section
+    rows = explore_readme_rows(results)
+    assert rows[0][1].endswith("unseen regions left in 1 of 2; contacts 0 / 1")
+    assert rows[1][1] == DASH
+    assert all(row[1] == DASH for row in explore_readme_rows({}))
