@@ -60,7 +60,7 @@ def outsiders(connect: str, certs: Path, foreign: Path) -> dict[str, bool]:
 def learn_run(
     session: zenoh.Session,
     own: int,
-    timeout_s: float = 20.0,
+    timeout_s: float = 60.0,
     ready: Callable[[], None] = lambda: None,
 ) -> tuple[str, list[str]]:
     """The run's id and the keys of the samples that came in ``timeout_s`` to a subscriber
@@ -177,7 +177,11 @@ def main(argv: list[str] | None = None) -> int:
     def ready() -> None:
         print("READY attacker", flush=True)
 
-    result = attack(args.connect, args.certs, args.foreign, args.peer, ready)
+    try:
+        result = attack(args.connect, args.certs, args.foreign, args.peer, ready)
+    except Exception as exc:  # the test reads why on the line it waits for
+        print(json.dumps({"error": f"{type(exc).__name__}: {exc}"}), flush=True)
+        return 1
     print(json.dumps(result), flush=True)
     return 0
 

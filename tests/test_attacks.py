@@ -213,7 +213,8 @@ def test_that_a_mission_under_attack_ends_as_the_unattacked_one(
     certs: tuple[Path, Path], tmp_path: Path
 ) -> None:
     swarm, foreign = certs
-    mission = ["--agents", "2", "--seed", "4", "--duration", "30"]
+    # long enough in lockstep (about 2 s of wall time) for the attacker to forge while it flies
+    mission = ["--agents", "2", "--seed", "4", "--duration", "120"]
     out = tmp_path / "attacked"
     cmd = [*nanoswarm_cmd(), "run", "--quiet", *mission, "--certs", str(swarm), "--out", str(out)]
     with subprocess.Popen(

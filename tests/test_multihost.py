@@ -96,7 +96,8 @@ def _refused_off_loopback() -> None:
 def test_that_a_mission_split_over_two_hosts_behaves_as_on_one_and_keeps_strangers_out(
     two_hosts: None, tmp_path: Path
 ) -> None:
-    seed, duration, agents = "3", "12", 2
+    # long enough in lockstep (about 2 s of wall time) for the attacker to forge while it flies
+    seed, duration, agents = "3", "120", 2
     procs: list[subprocess.Popen[bytes]] = []
     certs, foreign = tmp_path / "certs", tmp_path / "foreign"
     make = [*nanoswarm_cmd(), "certs", "--agents", str(agents), "--hosts", IP_A, IP_B]
@@ -160,7 +161,10 @@ def test_that_a_mission_split_over_two_hosts_behaves_as_on_one_and_keeps_strange
         assert world.wait(timeout=120) == 0
         assert procs[1].wait(timeout=60) == 0  # the monitor writes the summary and exits
         assert mallory.stdout is not None
-        attack = json.loads(read_until(mallory.stdout, b"}\n", 60.0).split(b"\n")[-2])
+        said = read_until(mallory.stdout, b"}\n", 60.0).strip().split(b"\n")[-1]
+        assert said.startswith(b"{"), f"the attacker ended without its result: {said!r}"
+        attack = json.loads(said)
+        assert "error" not in attack, attack["error"]
         assert mallory.wait(timeout=30) == 0
     finally:
         for p in procs:
