@@ -76,7 +76,9 @@ class RecordingBudget:
     def check(self, tick: int, t_s: float) -> None:
         """Look at the file's size (every ``check_every_ticks``): if the growth of the last
         `RATE_WINDOW_S` would fill half the budget left before the mission's end, thin the
-        data logged from here on by the power of two that keeps it within."""
+        data logged from here on by the power of two that keeps it within; if it would fill
+        less than a `RELAX_BELOW`-th, thin it half as much, but for the mission's last
+        `RATE_WINDOW_S`."""
         if tick - self._last_check < self.config.check_every_ticks or t_s < WARMUP_S:
             return
         self._last_check = tick
@@ -99,8 +101,11 @@ class RecordingBudget:
             self.stride = min(self.stride * factor, MAX_STRIDE)
             if self.decimated_from_s is None:
                 self.decimated_from_s = round(t_s, 3)
-        elif need * RELAX_BELOW <= room and self.stride > 1:
-            self.stride //= 2  # thinned more than it needs (an early pace overestimated)
+        elif need * RELAX_BELOW <= room and self.stride > 1 and left >= RATE_WINDOW_S:
+            # thinned more than it needs (an early pace overestimated); not in the last
+            # RATE_WINDOW_S, where little is left to record and the halvings would let the
+            # last flush and the file's footer through at the full pace
+            self.stride //= 2
         else:
             return
         self._sizes.clear()  # the rate changes with the stride

@@ -74,8 +74,8 @@ def test_that_a_run_that_does_not_fit_the_disk_is_refused_with_the_estimate(
 
 
 def test_that_a_run_keeps_its_recording_within_the_budget_and_says_so(tmp_path: Path) -> None:
-    """120 s of the paper mission record about 1.5 MB: with a budget of 1 MB it is thinned
-    (as the end nears, the little left to record may be let through in full again)."""
+    """120 s of the paper mission record about 1.5 MB: with a budget of 1 MB it is thinned,
+    and the file, its last flush and footer included, stays within it."""
     out = tmp_path / "o"
     proc = run_cli(["--duration", "120", "--recording-budget", "1", "--out", str(out)])
     assert proc.returncode == 0, proc.stderr
