@@ -393,7 +393,7 @@ class Explorer:
         if exploring is not None:
             pick, front = exploring
             exclude = exclude | ~pick
-            coverage = np.where(front, np.uint8(0), coverage)  # looked at or not: unseen
+            coverage = np.where(front, np.uint8(0), coverage)  # frontiers count as never seen
         prev = None if self.target is None else win.to_window(self.target)
         at = tg.Vantage(k, win.to_window((x, y)), cam, prev)
         found = tg.choose_target(coverage, self._win_grid, self.cell_m, at, p, exclude)

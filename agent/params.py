@@ -54,7 +54,7 @@ class ExplorationParams:
         True,
         "—",
         "—",
-        "while never-seen candidates remain, only they are candidates (exploration first)",
+        "while never-seen candidates or a frontier remain, choose among those only",
     )
     share_by_distance: bool = _p(
         True,
@@ -66,7 +66,8 @@ class ExplorationParams:
         True,
         "—",
         "—",
-        "no never-seen candidate left: choose among those bordering unexplored map",
+        "candidates bordering unexplored map count as never seen (without unseen_first: "
+        "once no never-seen candidate is left)",
     )
     frontier_wall_clear_m: float = _p(
         0.2, "—", "m", "an unexplored cell lies farther than this from cells the map holds walls"
