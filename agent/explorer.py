@@ -366,7 +366,7 @@ class Explorer:
             front = tg.frontier_mask(self._win_grid, cand, self.cell_m, p)
             front &= ~win.crop(self._frontier_done)
         pick = (unseen if p.unseen_first else np.zeros_like(cand)) | front
-        mine = self._nearer_than_others(win, uav_xy)
+        mine = self._nearer_than_others(win, uav_xy, pick)
         if mine is not None and (pick & mine).any():
             pick &= mine
         return (pick, front & pick) if pick.any() else None
@@ -413,19 +413,22 @@ class Explorer:
         self._planned_at = -math.inf
 
     def _nearer_than_others(
-        self, win: Window, uav_xy: tuple[float, float]
+        self, win: Window, uav_xy: tuple[float, float], cells: NDArray[np.bool_]
     ) -> NDArray[np.bool_] | None:
-        """Window cells nearer (straight line) to this UAV than to any placed neighbour: its
-        share of the map while the swarm explores; ``None``: no neighbour placed."""
+        """Of ``cells`` (window grid), those nearer (straight line) to this UAV than to any
+        placed neighbour: its share of the map while the swarm explores; ``None``: no
+        neighbour placed."""
         o = self._others_xy
         if not self.p.share_by_distance or o is None or not len(o):
             return None
-        gx, gy = win.crop(self._gx), win.crop(self._gy)
+        rows, cols = np.nonzero(cells)
+        gx, gy = win.crop(self._gx)[rows, cols], win.crop(self._gy)[rows, cols]
         own = np.hypot(gx - uav_xy[0], gy - uav_xy[1])
-        nearest = np.full(own.shape, np.inf)
-        for ox, oy in np.asarray(o, dtype=np.float64).reshape(-1, 2):
-            nearest = np.minimum(nearest, np.hypot(gx - ox, gy - oy))
-        out: NDArray[np.bool_] = own <= nearest
+        others = np.asarray(o, dtype=np.float64).reshape(-1, 2)
+        nearest = np.hypot(gx[:, None] - others[None, :, 0], gy[:, None] - others[None, :, 1])
+        out = np.zeros_like(cells)
+        keep = own <= nearest.min(axis=1)
+        out[rows[keep], cols[keep]] = True
         return out
 
     def state_bytes(self) -> int:
