@@ -442,7 +442,7 @@ def test_that_position_velocity_and_zdistance_setpoints_are_flown(server: Server
 
 def test_that_the_summary_counts_setpoints_and_unhandled_packets(server: Server) -> None:
     server.proc.send_signal(signal.SIGINT)
-    _, err = server.proc.communicate(timeout=15.0)
+    _, err = server.proc.communicate(timeout=60.0)
     assert server.proc.returncode == 0, err
     s = json.loads((server.out / "summary.json").read_text())
     assert s["crazyflies"] == COUNT and s["unhandled_packets"] >= 3

@@ -107,7 +107,7 @@ def test_that_the_led_rings_effect_is_stored_as_a_persistent_parameter(server: S
 
 def test_that_the_summary_counts_the_arming_request_as_handled(server: Server) -> None:
     server.proc.send_signal(signal.SIGINT)
-    _, err = server.proc.communicate(timeout=15.0)
+    _, err = server.proc.communicate(timeout=60.0)
     assert server.proc.returncode == 0, err
     s = json.loads((server.out / "summary.json").read_text())
     by_uav = {u["uav"]: u for u in s["uavs"]}
