@@ -33,7 +33,7 @@ def run() -> dict[str, Any]:
         "office_plan_seeds": f"{OFFICE_SEEDS.start}-{OFFICE_SEEDS.stop - 1}",
     }
     for name, (plans, agents, duration, seeds) in SETS.items():
-        runs = sweep(plans(), agents, duration, seeds, jobs)
+        runs = list(sweep(plans(), agents, duration, seeds, jobs))
         out[name] = summarise(runs)
         out[name]["runs"] = [
             {k: r[k] for k in ("world", "seed", "coverage", "unseen_regions", "uav_contacts")}

@@ -23,6 +23,7 @@ import json
 import statistics
 import sys
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -65,12 +66,19 @@ def house_plans() -> list[str]:
 
 
 def sweep(
-    worlds: list[str], agents: int, duration: float, seeds: list[int], jobs: int = 2
-) -> list[dict[str, Any]]:
-    """Every world at every seed with the flown parameters, ``jobs`` missions at once."""
-    cases: list[tuple[Any, ...]] = [(w, agents, duration, s, {}, {}) for w in worlds for s in seeds]
+    worlds: list[str],
+    agents: int,
+    duration: float,
+    seeds: list[int],
+    jobs: int = 2,
+    changes: tuple[dict[str, Any], dict[str, Any], float] = ({}, {}, 1.0),
+) -> Iterator[dict[str, Any]]:
+    """`fly`'s figures of every world at every seed, ``jobs`` missions at once, in order as
+    they finish; ``changes``: the SLAM and exploration overrides and the flow-drift factor
+    (none: the flown parameters)."""
+    cases = [(w, agents, duration, s, *changes) for w in worlds for s in seeds]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
-        return list(pool.map(fly, *zip(*cases, strict=True)))
+        yield from pool.map(fly, *zip(*cases, strict=True))
 
 
 def other_plans() -> list[str]:
@@ -240,25 +248,22 @@ def main(argv: list[str] | None = None) -> int:
         worlds, agents, duration = office_plans(), 4, 240.0
     if not worlds:
         ap.error("give --preset or --world")
-    slam, explore = _overrides(a.slam), _overrides(a.explore)
-    drift = a.flow_drift
-    jobs = [(w, agents, duration, s, slam, explore, drift) for w in worlds for s in _seeds(a.seeds)]
+    changes = (_overrides(a.slam), _overrides(a.explore), a.flow_drift)
     runs = []
     out = a.out.open("w") if a.out else None
     t0 = time.monotonic()
-    with ProcessPoolExecutor(max_workers=a.jobs) as pool:
-        for r in pool.map(fly, *zip(*jobs, strict=True)):
-            runs.append(r)
-            if out:
-                out.write(json.dumps(r) + "\n")
-                out.flush()
-            print(
-                f"sweep: {r['world']} seed {r['seed']}: coverage {r['coverage']:.3f}, "
-                f"contacts {r['wall_contacts']}/{r['uav_contacts']}, "
-                f"ATE max {max(x for x in r['ate_m'] if x is not None):.3f} m",
-                file=sys.stderr,
-                flush=True,
-            )
+    for r in sweep(worlds, agents, duration, _seeds(a.seeds), a.jobs, changes):
+        runs.append(r)
+        if out:
+            out.write(json.dumps(r) + "\n")
+            out.flush()
+        print(
+            f"sweep: {r['world']} seed {r['seed']}: coverage {r['coverage']:.3f}, "
+            f"contacts {r['wall_contacts']}/{r['uav_contacts']}, "
+            f"ATE max {max(x for x in r['ate_m'] if x is not None):.3f} m",
+            file=sys.stderr,
+            flush=True,
+        )
     if out:
         out.close()
     print(f"sweep: {len(runs)} missions in {time.monotonic() - t0:.0f} s", file=sys.stderr)
