@@ -12,6 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.grid import label
 from protocol.geometry import in_frame, wrap_angles_atan2
 from world.camera import L_M, R_C_M, W_M
 from world.geometry import distance_to_walls, segments_cross
@@ -74,8 +75,6 @@ class CoverageTruth:
         """The pieces of free space no camera saw (8-connected) of at least ``min_m2``
         [m²]: how many, and their total area [m²]. Free space is reachable from the first
         start, so each is reachable space the swarm left unexplored."""
-        from agent.grid import label
-
         unseen = self.world.free.mask & ~self.seen
         labels, count = label(unseen, 8)
         if not count:

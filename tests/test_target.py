@@ -584,18 +584,24 @@ def _room_with_open_door() -> np.ndarray:
     return g
 
 
+def _frontier_at_the_door(g: np.ndarray) -> np.ndarray:
+    """The frontier of ``g`` seen from the room's centre, checked to lie at its east door
+    only (rows 45-54 of column 70)."""
+    front = frontier_mask(g, candidate_mask(g, CELL, _xy(50, 50), P), CELL, P)
+    rows, cols = np.nonzero(front)
+    assert front.any()
+    assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
+    return front
+
+
 def test_that_frontier_cells_are_at_the_door_not_along_walls_or_at_stray_cells() -> None:
     g = _room_with_open_door()
     g[40, 40] = UNKNOWN  # a stray unswept cell inside the room
     g[60, 69] = 140  # a wall cell half erased: one unexplored cell against the wall
-    uav = _xy(50, 50)
-    cand = candidate_mask(g, CELL, uav, P)
-    front = frontier_mask(g, cand, CELL, P)
-    rows, cols = np.nonzero(front)
-    assert front.any()
-    assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
+    front = _frontier_at_the_door(g)
     assert not front[38:43, 38:43].any() and not front[57:63, 66:70].any()
     closed = _box_room()
+    uav = _xy(50, 50)
     assert not frontier_mask(closed, candidate_mask(closed, CELL, uav, P), CELL, P).any()
 
 
@@ -707,12 +713,7 @@ def test_that_a_doors_light_grey_fan_is_a_frontier_and_a_walls_grey_fringe_is_no
     g = _room_with_open_door()
     g[40:60, 71:80] = 160  # the fan beyond the door
     g[69, 30:70] = 160  # the fringe: one row along the inside of the north wall
-    uav = _xy(50, 50)
-    cand = candidate_mask(g, CELL, uav, P)
-    front = frontier_mask(g, cand, CELL, P)
-    rows, cols = np.nonzero(front)
-    assert front.any()
-    assert cols.min() >= 68 and rows.min() >= 43 and rows.max() <= 56  # at the door only
+    front = _frontier_at_the_door(g)
     assert not front[60:70, 30:66].any()
 
 
