@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 DASH = "—"
 
-#: (label, set, what the row reads in it)
+#: (the table's label, the set's key in results.json)
 SETS = (
     ("30 generated offices of 60-120 m², 4 UAVs, 240 s, seed 0", "offices"),
     ("the ten HouseExpo plans, 4 UAVs, 600 s, seeds 0-2", "houses"),
@@ -50,6 +51,14 @@ def _cell(s: dict[str, Any]) -> str:
     )
 
 
+def _sets(results: dict[str, Any]) -> Iterator[tuple[str, dict[str, Any] | None]]:
+    """Each set's label and figures (None: not measured)."""
+    r = results.get("explore_sweep")
+    for label, key in SETS:
+        s = r.get(key) if isinstance(r, dict) else None
+        yield label, s if isinstance(s, dict) else None
+
+
 def explore_section(results: dict[str, Any]) -> list[str]:
     """docs/benchmarks.md's section on the exploration sweeps."""
     r = results.get("explore_sweep")
@@ -65,19 +74,16 @@ def explore_section(results: dict[str, Any]) -> list[str]:
         "| buildings | measured |",
         "|---|---|",
     ]
-    for label, key in SETS:
-        s = r.get(key) if isinstance(r, dict) else None
-        lines.append(f"| {label} | {_cell(s) if isinstance(s, dict) else DASH} |")
+    for label, s in _sets(results):
+        lines.append(f"| {label} | {DASH if s is None else _cell(s)} |")
     return [*lines, ""]
 
 
 def explore_readme_rows(results: dict[str, Any]) -> list[list[str]]:
     """The README's rows of the sweeps (coverage, unseen regions, contacts)."""
-    r = results.get("explore_sweep")
     rows = []
-    for label, key in SETS:
-        s = r.get(key) if isinstance(r, dict) else None
-        if not isinstance(s, dict):
+    for label, s in _sets(results):
+        if s is None:
             rows.append([label, DASH])
             continue
         rows.append(
