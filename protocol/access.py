@@ -18,10 +18,11 @@ declare subscribers only for what it reads, and hold only its own liveliness tok
   monitor's token.
 
 The world, the monitor and the bridge also watch every token. What the router forwards it
-has checked on the way in, so the other processes take anything from the ``router``;
-whatever a process sends out is allowed (a subscriber gets only what it was allowed to
-subscribe to). The keys hold a wildcard for the run's id (the certificates are a swarm's,
-not a run's).
+has checked on the way in, so the other processes take anything from the ``router``. On the
+way out a process sends a role samples only on the keys that role may subscribe to: a peer
+that has just linked, before its declarations are known, may otherwise be sent a sample it
+never could have subscribed to; declarations and tokens go out to every role. The keys hold
+a wildcard for the run's id (the certificates are a swarm's, not a run's).
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ _ALL = [
     "liveliness_query",
     "declare_liveliness_subscriber",
 ]
+
+
+#: the messages that carry a sample to a subscriber
+_DATA = ("put", "delete")
 
 
 def agent_name(uav: int) -> str:
@@ -120,7 +125,14 @@ def policy(uavs: Iterable[int]) -> dict[str, Any]:
             "id": "out",
             "permission": "allow",
             "flows": ["egress"],
-            "messages": _ALL,
+            "messages": [m for m in _ALL if m not in _DATA],
+            "key_exprs": [f"{ROOT}/**"],
+        },
+        {
+            "id": "out:data",
+            "permission": "allow",
+            "flows": ["egress"],
+            "messages": list(_DATA),
             "key_exprs": [f"{ROOT}/**"],
         },
         {
@@ -132,9 +144,20 @@ def policy(uavs: Iterable[int]) -> dict[str, Any]:
         },
     ]
     subjects = [{"id": ROUTER, "cert_common_names": [ROUTER]}]
-    policies = [{"rules": ["out", "router"], "subjects": [ROUTER]}]
+    policies = [{"rules": ["out", "out:data", "router"], "subjects": [ROUTER]}]
     for role, rights in grants.items():
-        ids = []
+        # data goes out to a role only on the keys it may subscribe to (a peer that links
+        # before its declarations are known is sent nothing else)
+        ids = [f"{role}:out"]
+        rules.append(
+            {
+                "id": ids[-1],
+                "permission": "allow",
+                "flows": ["egress"],
+                "messages": list(_DATA),
+                "key_exprs": rights.get("declare_subscriber", []),
+            }
+        )
         for kind, exprs in rights.items():
             ids.append(f"{role}:{kind}")
             rules.append(

@@ -186,6 +186,47 @@ def test_that_an_agent_certificate_says_only_what_its_agent_may(
     assert got["agent1"] == [] and got["tokens"] == []
 
 
+def test_that_a_peer_linking_to_an_agent_is_sent_nothing_it_may_not_subscribe_to(
+    certs: tuple[Path, Path],
+) -> None:
+    # agent 0 (a peer) puts its setpoints without pause; a peer holding agent 0's
+    # certificate links to it again and again and listens on ``nanoswarm/**``. Agent 0 sends
+    # a peer that has just linked samples before it knows the peer's declarations, so
+    # without egress rules a few of them reach it (7 of 30 links when that was measured)
+    swarm, _ = certs
+    run, loc = "egress", endpoint(free_port(), tls=True)
+    sniffed: list[str] = []
+    with (
+        open_router(loc, Tls.of(swarm, "router", range(2))),
+        open_client(loc, "tls/127.0.0.1:0", Tls.of(swarm, "world", range(2))) as world,
+        open_client(loc, "tls/127.0.0.1:0", Tls.of(swarm, agent_name(0), [0])) as agent0,
+    ):
+        sub = world.declare_subscriber(keys.setpoint(run, 0), lambda s: None)
+        stop = threading.Event()
+
+        def pump() -> None:
+            pub = agent0.declare_publisher(keys.setpoint(run, 0))
+            while not stop.wait(0.002):
+                pub.put(Setpoint(0, 0, 0.0, 0.0, 0.0).encode())
+
+        pumping = threading.Thread(target=pump)
+        pumping.start()
+        try:
+            for _ in range(20):
+                tls = Tls.of(swarm, agent_name(0), [0])
+                with open_client(loc, "tls/127.0.0.1:0", tls) as mallory:
+                    sniff = mallory.declare_subscriber(
+                        f"{keys.ROOT}/**", lambda s: sniffed.append(str(s.key_expr))
+                    )
+                    time.sleep(0.3)  # listening: how long it listens is the test
+                    sniff.undeclare()
+        finally:
+            stop.set()
+            pumping.join()
+            sub.undeclare()
+    assert sniffed == [], sorted(set(sniffed))
+
+
 def test_that_a_setpoint_or_telemetry_under_another_uavs_key_is_counted() -> None:
     from deploy.bridge_commander import Limits, on_setpoint
     from deploy.bridge_link import Link
