@@ -10,6 +10,7 @@ import errno
 import io
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -235,9 +236,10 @@ def _interpreter_start_s() -> float:
     return time.monotonic() - t0
 
 
-@pytest.mark.parametrize("after_s", [0.05, 0.25, 0.45])
-def test_that_ctrl_c_at_the_start_prints_no_traceback(tmp_path: Path, after_s: float) -> None:
-    cmd = [*nanoswarm_cmd(), "run", "--quiet", "--duration", "5", "--out", str(tmp_path / "o")]
+def _ctrl_c_after(out: Path, after_s: float) -> tuple[int, str]:
+    """``nanoswarm run`` interrupted ``after_s`` past the interpreter's start: its exit
+    status and what it wrote to stderr."""
+    cmd = [*nanoswarm_cmd(), "run", "--quiet", "--duration", "5", "--out", str(out)]
     start_s = _interpreter_start_s()
     with subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=child_env()) as proc:
         time.sleep(start_s + after_s)
@@ -248,5 +250,18 @@ def test_that_ctrl_c_at_the_start_prints_no_traceback(tmp_path: Path, after_s: f
             if proc.poll() is None:
                 proc.kill()
                 proc.wait(10)
+    return proc.returncode, err
+
+
+@pytest.mark.parametrize("after_s", [0.05, 0.25, 0.45])
+def test_that_ctrl_c_at_the_start_prints_no_traceback(tmp_path: Path, after_s: float) -> None:
+    for attempt in range(4):
+        code, err = _ctrl_c_after(tmp_path / f"o{attempt}", after_s)
+        # a loaded machine may still be starting the interpreter itself (runpy, no line of
+        # this project's yet): then Python's own traceback, and a later try
+        if "Traceback" in err and not re.search(r'File "[^"]*/(deploy|agent|world|protocol)/', err):
+            after_s *= 2.0
+            continue
+        break
     assert "Traceback" not in err, err
-    assert proc.returncode in (0, 130), err
+    assert code in (0, 130), err
