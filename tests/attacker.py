@@ -216,6 +216,5 @@ def assert_same_but_counted(
     assert a["rejected_messages"] == r["rejected_messages"] + sum(extra.values())
     drop = ("wall_seconds", "realtime_factor", "wall_phases", "rejected_by", "rejected_messages")
     drop += also_drop
-    assert {k: v for k, v in a.items() if k not in drop} == {
-        k: v for k, v in r.items() if k not in drop
-    }
+    differ = sorted(k for k in a.keys() | r.keys() if k not in drop and a.get(k) != r.get(k))
+    assert not differ, {k: (a.get(k), r.get(k)) for k in differ}
