@@ -13,8 +13,12 @@ The paper's laws ("Position control design", "Heading control design"):
 
 For |e_θ| < π, sin e / √(1 + cos e) = √2 sin(e/2) exactly (half-angle identities, cos(e/2) > 0),
 which is what is evaluated: it is finite at e_θ = π (cos = −1), where it gives the law's peak
-√2 k_θ, and odd. With the defaults k_c = S_x and √2 k_θ < S_θ the saturations never bind,
-so the closed loop is exactly the paper's (the stability theorem applies unchanged).
+√2 k_θ, and odd. The defaults put both gains above their saturations (k_c = 0.4 m/s
+against S_x = 0.3 m/s, √2 k_θ = 1.27 rad/s against S_θ = 1 rad/s): the UAV then flies at S_x
+while its heading is within about 21° of the target's bearing instead of slowing with every
+degree, and turns at S_θ beyond about 104°. A saturation scales a command and keeps its
+direction, so the paper's argument still holds with the saturated gains: |e_θ| decreases
+monotonically to 0, and then ‖e_c‖ does.
 
 `heading_law`, `position_law` and `exploration_command` accept arrays with leading batch
 dimensions, so tests integrate many initial conditions at once; `exploration_command_one`

@@ -89,10 +89,10 @@ class ExplorationParams:
     )
     exclude_radius_m: float = _p(0.3, "—", "m", "radius excluded around a given-up camera point")
     # --- position and heading laws (paper eqs. modified, utheta) ---
-    k_c: float = _p(0.3, "k_c", "m/s", "position law gain (translational speed bound)")
+    k_c: float = _p(0.4, "k_c", "m/s", "position law gain (S_x bounds the speed it asks)")
     k_s: float = _p(1.5, "k_s", "1/rad", "sech² width: translation fades as |e_θ| grows")
     k_t: float = _p(6.0, "k_t", "1/m", "tanh slope: speed ramps down within ~1/k_t of target")
-    k_theta: float = _p(0.7, "k_θ", "rad/s", "heading law gain (peak rate √2·k_θ at e_θ = π)")
+    k_theta: float = _p(0.9, "k_θ", "rad/s", "heading law gain (√2·k_θ at e_θ = π, S_θ bounds it)")
     s_x: float = _p(0.3, "S_x", "m/s", "saturation of the commanded planar speed ‖u‖")
     s_theta: float = _p(1.0, "S_θ", "rad/s", "saturation of the commanded yaw rate |u_θ|")
     near_guard: bool = _p(
