@@ -12,9 +12,11 @@ with ``PYTHONPATH`` set to its tree:
   95th percentile [ms];
 - scan matching: candidate poses scored per CPU second of matching over the ``exp2.dat``
   log (`deploy.slam_log`);
-- the CLI: real-time factors of the paper mission (lockstep) and of 64 UAVs on warehouse at
-  ``--speed 1``, the largest missed-setpoint count of any agent, and the agents' largest
-  resident memory sampled from /proc while they fly.
+- the CLI: real-time factors of the paper mission and of 64 UAVs on warehouse in lockstep
+  (start-up and shut-down included, and of the flying phase alone), the largest
+  missed-setpoint count of any agent of 64 at ``--speed 1`` (where the world paces the ticks,
+  so the factor is at most 1), and the agents' largest resident memory sampled from /proc
+  while they fly.
 
 Run alone: ``python -m bench.kernels_ab [--pairs N]``. Without git or the commit, only this
 tree is measured (the result says why).
@@ -176,16 +178,21 @@ def cli_run(tree: Path, run_args: list[str]) -> dict[str, float]:
             raise RuntimeError(f"bench.kernels_ab: {tree}: nanoswarm run exited {code}")
         s = json.loads((Path(tmp) / "summary.json").read_text())
     missed = [int(a.get("missed_setpoints") or 0) for a in s.get("per_agent") or []]
+    flying_s = float((s.get("wall_phases") or {}).get("mission_s") or "nan")
     return {
         "realtime_factor": float(s["realtime_factor"]),
+        "flying_realtime_factor": float(s["sim_seconds"]) / flying_s,
         "missed_setpoints_max": float(max(missed, default=0)),
         "agent_rss_mb_max": max(rss) if rss else float("nan"),
     }
 
 
 PAPER_CLI = ["--world", "two_rooms", "--agents", "3", "--duration", "180", "--seed", "0"]
-SCALE_CLI = ["--world", "warehouse", "--agents", "64", "--duration", "30", "--speed", "1"]
-SCALE_CLI += ["--map-size", "100", "--known-starts"]
+SCALE_LOCKSTEP = ["--world", "warehouse", "--agents", "64", "--duration", "30"]
+SCALE_LOCKSTEP += ["--map-size", "100", "--known-starts"]
+#: at ``--speed 1`` the world paces the ticks: the factor is 1 at best, the missed setpoints
+#: are the figure
+SCALE_CLI = [*SCALE_LOCKSTEP, "--speed", "1"]
 
 #: each measurement: a name and how it runs in a tree
 MEASURES: list[tuple[str, Callable[[Path], dict[str, float]]]] = [
@@ -193,6 +200,7 @@ MEASURES: list[tuple[str, Callable[[Path], dict[str, float]]]] = [
     ("tick_64", lambda t: _in_tree(t, ["tick", json.dumps(SCALE)])),
     ("match_exp2", lambda t: _in_tree(t, ["match"])),
     ("cli_paper", lambda t: cli_run(t, PAPER_CLI)),
+    ("cli_64_lockstep", lambda t: cli_run(t, SCALE_LOCKSTEP)),
     ("cli_64", lambda t: cli_run(t, SCALE_CLI)),
 ]
 

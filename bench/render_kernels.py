@@ -67,8 +67,9 @@ AB_ROWS = (
     ("scan matching on `exp2.dat`", "match_exp2.poses_per_s", "{:,.0f} poses/s"),
     ("paper mission, CLI lockstep: real-time factor", "cli_paper.realtime_factor", "{:.1f}×"),
     ("paper mission: agent RSS, largest", "cli_paper.agent_rss_mb_max", "{:.0f} MB"),
-    ("64 UAVs, CLI at speed 1: real-time factor", "cli_64.realtime_factor", "{:.2f}×"),
-    ("64 UAVs: missed setpoints, worst agent", "cli_64.missed_setpoints_max", "{:.0f}"),
+    ("64 UAVs, CLI lockstep: real-time factor", "cli_64_lockstep.realtime_factor", "{:.2f}×"),
+    ("64 UAVs, CLI lockstep: flying phase", "cli_64_lockstep.flying_realtime_factor", "{:.2f}×"),
+    ("64 UAVs at speed 1: missed setpoints, worst agent", "cli_64.missed_setpoints_max", "{:.0f}"),
     ("64 UAVs: agent RSS, largest", "cli_64.agent_rss_mb_max", "{:.0f} MB"),
 )
 
