@@ -81,6 +81,31 @@ def test_that_the_world_discards_a_setpoint_for_a_tick_it_has_stepped_past() -> 
     assert moved[1] < 1e-9 and sim.motion.pose[1, 2] - before[1, 2] > 0.05  # UAV 1 turned
 
 
+def test_that_an_answer_repeated_after_it_was_taken_is_neither_counted_nor_sent_again() -> None:
+    # in lockstep the world sends an unanswered frame again after 0.5 s and a slow agent
+    # then answers twice, the same answer: the second may come a tick or two later
+    sim = Simulation(load_world("two_rooms"), 2, seed=0)
+    sim.sense()  # tick 0
+    packet = bytes(20)
+    answer = Setpoint(0, 0, 0.1, 0.0, 0.0, (packet,))
+    inbox = Inbox()
+    _arrive(inbox, answer)
+    _arrive(inbox, Setpoint(0, 1, 0.0, 0.0, 0.0))
+    assert _take_all(inbox, sim, {0, 1}) == [True, True]
+    sent = sim.medium.sent
+    for _ in range(2):
+        sim.step()
+        sim.sense()  # ticks 1, 2
+        _arrive(inbox, answer)  # the repeat
+        assert _take_all(inbox, sim, {0, 1}) == [False]
+    assert sim.medium.sent == sent  # its packet went on the air once
+    assert sim.late_setpoints.tolist() == [0, 0] and sim.discarded_setpoints.tolist() == [0, 0]
+    # another answer to an old tick is late, as before
+    _arrive(inbox, Setpoint(0, 0, 0.2, 0.0, 0.0, (packet,)))
+    assert _take_all(inbox, sim, {0, 1}) == [False]
+    assert sim.late_setpoints.tolist() == [1, 0] and sim.medium.sent == sent + 1
+
+
 def test_that_a_uav_without_setpoints_levels_then_stops_its_motors_and_lies_on_the_floor() -> None:
     sim = Simulation(load_world("two_rooms"), 2, seed=0)
     sim.sense()

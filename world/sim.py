@@ -23,6 +23,7 @@ sensor dropouts (the Multi-ranger's five beams report no return in the window).
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,9 @@ from world.motion import Motion, MotionParams
 from world.rssi import RssiConfig, RssiModel
 from world.sensors import RangerParams, read_ranger
 from world.worldfile import World
+
+#: how many of its last answers taken the world keeps per UAV to know a repeat
+TAKEN_KEPT = 8
 
 
 def flight_heights(n: int, base_m: float, step_m: float, top_m: float) -> NDArray[np.float64]:
@@ -120,6 +124,8 @@ class Simulation:
         self.tick = 0
         self._cmd = np.zeros((n, 3))
         self._cmd_tick = np.full(n, -(10**9))
+        #: each UAV's last answers taken (a repeat of one is not counted or sent again)
+        self._taken: list[deque[tuple[object, ...]]] = [deque(maxlen=TAKEN_KEPT) for _ in range(n)]
         self.distance_m = np.zeros(n)
         self.missed_setpoints = np.zeros(n, dtype=np.int64)
         self.late_setpoints = np.zeros(n, dtype=np.int64)
@@ -164,8 +170,15 @@ class Simulation:
         """Record UAV ``uav``'s answer to tick ``tick`` (None: the current one); whether it
         was taken. An answer to an older tick, or a second one to this tick, is discarded
         (:meth:`discard`): the UAV is not steered with it; a late one's packets are sent all
-        the same (now, late), a second one's are not (they repeat the first's)."""
+        the same (now, late), a second one's are not (they repeat the first's). An answer
+        equal to one of the last `TAKEN_KEPT` taken is a repeat: neither counted nor sent."""
         tick = self.tick if tick is None else tick
+        answer = (tick, vx, vy, yaw_rate, radio)
+        if answer in self._taken[uav]:
+            # the same answer again: in lockstep the world sends an unanswered frame again
+            # and the agent repeats its answer, which may arrive after the first was taken;
+            # it has steered the UAV and its packets are on the air: nothing more to do
+            return False
         if tick != self.tick or self._cmd_tick[uav] == self.tick:
             if tick < self.tick and self.alive[uav]:
                 # the radio has no ticks: what a slow onboard hands it goes on the air late
@@ -174,6 +187,7 @@ class Simulation:
             return False
         self._cmd[uav] = (vx, vy, yaw_rate)
         self._cmd_tick[uav] = self.tick
+        self._taken[uav].append(answer)
         if self.alive[uav]:
             self.medium.send(uav, radio)
         return True
