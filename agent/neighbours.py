@@ -78,6 +78,15 @@ class RssiNear:
     hold: bool = True
     #: ... at most this long [s] when all those are of higher id than its own
     lower_max_s: float = 5.0
+    #: a placed neighbour whose mean RSSI puts it within ``contradicts_within_m`` [m] is
+    #: taken as not placed while that mean is ``contradicts_db`` or more above the law's at
+    #: the distance it is placed at (a wrong alignment: 1 s of 4 dB shadowing averages to
+    #: 1.3 dB, so 5 dB is 3.8 σ, and a distance 1.8 times the one heard)
+    contradicts_within_m: float = 0.6
+    contradicts_db: float = 5.0
+    #: the path-loss law's figures, for distances from RSSI [dBm at 1 m; exponent]
+    p0_dbm: float = -45.0
+    exponent: float = 2.0
 
 
 class RssiTracker:
@@ -88,6 +97,7 @@ class RssiTracker:
         self.uav = uav
         self.config = config or RssiNear()
         self._heard: dict[int, deque[tuple[int, int]]] = {}
+        self._near: tuple[int, dict[int, float]] | None = None  # the last tick's answer
 
     def take(self, packets: Sequence[bytes], rssi: Sequence[int], tick: int) -> None:
         """This tick's packets and their RSSI bytes (−dBm); none without a stamp for each."""
@@ -97,9 +107,22 @@ class RssiTracker:
             if len(data) < 3 or data[1] == self.uav:
                 continue
             self._heard.setdefault(data[1], deque()).append((tick, -int(magnitude)))
+        self._near = None
+
+    def distance_m(self, mean_dbm: float) -> float:
+        """The distance [m] the path-loss law gives a mean RSSI [dBm]."""
+        c = self.config
+        return float(10.0 ** ((c.p0_dbm - mean_dbm) / (10.0 * c.exponent)))
+
+    def mean_dbm(self, distance_m: float) -> float:
+        """The path-loss law's mean RSSI [dBm] at ``distance_m`` (0.1 m at least)."""
+        c = self.config
+        return c.p0_dbm - 10.0 * c.exponent * math.log10(max(distance_m, 0.1))
 
     def near(self, tick: int) -> dict[int, float]:
         """``{sender: mean RSSI [dBm]}`` of the senders near by their last second's packets."""
+        if self._near is not None and self._near[0] == tick:
+            return self._near[1]
         c = self.config
         out = {}
         for j, heard in self._heard.items():
@@ -109,6 +132,7 @@ class RssiTracker:
                 mean = sum(v for _, v in heard) / len(heard)
                 if mean >= c.near_dbm:
                     out[j] = mean
+        self._near = (tick, out)
         return out
 
 

@@ -48,6 +48,14 @@ def ranges_m(ranges_mm: tuple[int, ...] | NDArray[np.int64]) -> NDArray[np.float
     return out
 
 
+def slowed(vx: float, vy: float, speed_m_s: float) -> tuple[float, float]:
+    """``(vx, vy)`` scaled down to at most ``speed_m_s``, its direction kept."""
+    v = math.hypot(vx, vy)
+    if v <= speed_m_s:
+        return vx, vy
+    return vx * speed_m_s / v, vy * speed_m_s / v
+
+
 @dataclass(frozen=True)
 class AgentParams(OnboardConfig):
     """The built-in onboard's configuration: what every onboard is told (its map's geometry,
@@ -128,22 +136,30 @@ class Onboard:
         # "after the initial SLAM and ICP phases, the UAVs start to explore"): turning in
         # place near the start wall until aligned with a neighbour, so that the others'
         # positions are known before anyone moves
+        # (a neighbour whose RSSI contradicts its placement counts as not placed)
+        trusted = self.swarm.trusted(tick, others)
         if self._syncing(t_s, tick):
             vx, vy, yaw_rate = 0.0, 0.0, SYNC_YAW_RATE
-        elif self.swarm.hold_for_rssi(tick, others):
+        elif self.swarm.hold_for_rssi(tick, trusted):
             # a neighbour near by its RSSI that this agent cannot place: turn in place, as
             # in the initial phase, until it is placed or gone (`agent.avoidance.rssi_hold`)
             vx, vy, yaw_rate = 0.0, 0.0, SYNC_YAW_RATE
         else:
             # kept clear of: the others, and a silent one where it was last heard until it
             # must be down (`Swarm.in_the_air`); the agents of lower id have the right of
-            # way (`Explorer._held_by`)
+            # way (`Explorer._held_by`); and, slowly, where the near ones not placed may be
+            # by their RSSI along this UAV's track (`agent.rssi_fix`)
             air = self.swarm.in_the_air(tick)
             near = np.array(list(air.values()), dtype=np.float64).reshape(-1, 3)[:, :2]
             lower = np.array([j < self.uav for j in air], dtype=bool)
             step = self.explorer.step(t_s, self.pose, beams, grid, near, near[lower])
-            # no setpoint closes in on a wall a held setpoint would reach (`guard_setpoint`)
-            vx, vy, yaw_rate = guard_setpoint(step, beams, self.pose, near)
+            # no setpoint closes in on a wall a held setpoint would reach (`guard_setpoint`),
+            # nor on where a neighbour not placed may be
+            sensed = self.swarm.sensed(tick, trusted)
+            guarded = np.vstack([near, sensed.plausible])
+            vx, vy, yaw_rate = guard_setpoint(step, beams, self.pose, guarded)
+            if sensed.near:
+                vx, vy = slowed(vx, vy, self.swarm.fix.config.near_speed_m_s)
         # 6. transmit
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         radio = tuple(self.swarm.outgoing(tick, own))

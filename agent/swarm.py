@@ -13,6 +13,7 @@ the transforms it cannot align itself and survives a missing link.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -23,6 +24,7 @@ from agent.avoidance import rssi_hold
 from agent.chain import TransformChain
 from agent.neighbours import Airborne, Listener, Neighbour, Pose, RssiTracker
 from agent.placement import Placement
+from agent.rssi_fix import RssiFix, Sensed
 from agent.swarm_config import SwarmConfig
 from protocol import geometry
 from protocol.geometry import MapFrame
@@ -57,6 +59,8 @@ class Swarm:
         self.neighbours: dict[int, Neighbour] = {}
         self.airborne = Airborne()
         self.rssi = RssiTracker(uav)
+        self.fix = RssiFix(uav)
+        self._near_at: dict[int, int] = {}  # the last tick each neighbour was near by RSSI
         self.rssi_holds = 0  # times this agent began to hold for a near, unplaced neighbour
         self.rssi_hold_ticks = 0  # ticks it held so
         # ticks: since unplaced neighbours have been near (None: far), last near, last held
@@ -77,6 +81,8 @@ class Swarm:
         self.listener.receive(packets, tick)
         if rssi:
             self.rssi.take(packets, rssi, tick)
+            own = self.placement.own_pose
+            self.fix.take(packets, rssi, tick, None if own is None else (own[0], own[1]))
 
     def hold_for_rssi(self, tick: int, placed: dict[int, Pose]) -> bool:
         """Whether to hold this tick for a neighbour near by its RSSI that is not among the
@@ -99,6 +105,46 @@ class Swarm:
             self.rssi_hold_ticks += 1
             self._last_hold = tick
         return hold
+
+    def trusted(self, tick: int, placed: dict[int, Pose]) -> dict[int, Pose]:
+        """The ``placed`` less those whose RSSI contradicts their placement: heard within
+        ``contradicts_within_m``, their mean RSSI ``contradicts_db`` or more above the law's
+        at the distance they are placed at (`agent.neighbours.RssiNear`)."""
+        own = self.placement.own_pose
+        if own is None:
+            return placed
+        c, rssi = self.rssi.config, self.rssi
+        out = dict(placed)
+        for j, mean in rssi.near(tick).items():
+            pose = placed.get(j)
+            if pose is None or rssi.distance_m(mean) >= c.contradicts_within_m:
+                continue
+            placed_m = math.hypot(pose[0] - own[0], pose[1] - own[1])
+            if mean - rssi.mean_dbm(placed_m) >= c.contradicts_db:
+                del out[j]
+        return out
+
+    def sensed(self, tick: int, placed: dict[int, Pose]) -> Sensed:
+        """Where the near neighbours not among the ``placed`` may be by their RSSI along this
+        UAV's track (`agent.rssi_fix`). What was heard of a neighbour placed, or not near
+        for two RSSI windows, is dropped: it may move from then on."""
+        near = self.rssi.near(tick)
+        for j in near:
+            self._near_at[j] = tick
+        gap = 2 * self.rssi.config.window_ticks
+        for j in self.fix.heard():
+            if j in placed or tick - self._near_at.get(j, tick) > gap:
+                self.fix.forget(j)
+        own = self.placement.own_pose
+        unplaced = [j for j in near if j not in placed]
+        plausible: list[FloatArray] = []
+        reach = self.fix.config.guard_reach_m
+        for j in unplaced:
+            where = None if own is None else self.fix.where(j, tick, (own[0], own[1]))
+            if where is not None and own is not None:
+                d = np.hypot(where[:, 0] - own[0], where[:, 1] - own[1])
+                plausible.append(where[d < reach])
+        return Sensed(np.vstack(plausible) if plausible else np.zeros((0, 2)), bool(unplaced))
 
     @property
     def rejected(self) -> int:
@@ -178,7 +224,8 @@ class Swarm:
         assembler = self.listener.assembler
         held = sum(assembler.n_cells(s) for s in assembler.senders())
         return int(
-            2 * (len(self.aligner.points.sent) + held)
+            self.fix.state_bytes()
+            + 2 * (len(self.aligner.points.sent) + held)
             + 16 * len(self.neighbours)
             + 24 * len(self.chain.edges())
         )

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from agent.onboard import AgentParams
+from agent.rssi_fix import FloatArray, RssiFix
 from agent.swarm import Swarm
+from deploy.local import fly_local
 from protocol.geometry import MapFrame
-from protocol.messages import SensorFrame, decode_as
+from protocol.messages import MAX_MAP_SIDE, SensorFrame, decode_as
 from protocol.radio import PosePacket, encode_pose
 from world.rssi import RssiConfig, RssiModel, rssi_byte
 from world.sim import SimConfig, Simulation
 from world.worldfile import load_world
+
+DATA = Path(__file__).parent / "data" / "worlds" / "houseexpo"
 
 
 def test_that_the_mean_rssi_falls_by_ten_n_db_a_decade_of_distance() -> None:
@@ -86,3 +94,72 @@ def test_that_an_agent_holds_for_an_unplaced_neighbour_of_lower_id_its_rssi_says
     assert 40 <= swarms[0].rssi_hold_ticks <= 50 and swarms[0].rssi_holds == 1
     # once it has placed its neighbour it keeps clear by the field instead: no hold
     assert not swarms[1].hold_for_rssi(160, placed={0: (0.0, 0.0, 0.0)})
+
+
+def _plausible(track: list[tuple[float, float]], q: tuple[float, float], seed: int) -> FloatArray:
+    """Where `RssiFix` says a sender held still at ``q`` [m] may be, from one packet heard at
+    each point of ``track`` (one a tick), its RSSI drawn by the world's radio model."""
+    model = RssiModel(np.random.default_rng(seed))
+    fix = RssiFix(0)
+    for k, (x, y) in enumerate(track):
+        dbm = int(model.draw_dbm(np.array([math.hypot(q[0] - x, q[1] - y)]))[0])
+        fix.take((bytes([0, 1, 0, 0]),), (rssi_byte(dbm),), k, (x, y))
+    where = fix.where(1, len(track), track[-1])
+    assert where is not None
+    return where
+
+
+def _line(a: tuple[float, float], b: tuple[float, float], ticks: int) -> list[tuple[float, float]]:
+    return [(a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s) for s in np.linspace(0, 1, ticks)]
+
+
+def test_that_standing_still_a_held_neighbour_may_be_anywhere_on_a_ring_of_its_distance() -> None:
+    q = (0.8, 0.5)  # 0.94 m away
+    ring = _plausible([(0.0, 0.0)] * 150, q, seed=1)
+    d = np.hypot(ring[:, 0], ring[:, 1])
+    # 150 packets of 4 dB: the mean within 0.33 dB, the distance within 4 %, and the ring one
+    # grid cell thick either way
+    assert np.all(np.abs(d - math.hypot(*q)) < 0.2)
+    bearings = np.sort(np.degrees(np.arctan2(ring[:, 1], ring[:, 0])))
+    assert np.max(np.diff(np.r_[bearings, bearings[0] + 360.0])) < 30.0, "a gap in the ring"
+
+
+def test_that_the_ring_shrinks_to_arcs_once_this_uav_turns_a_corner() -> None:
+    q = (0.8, 0.5)
+    still = [(0.0, 0.0)] * 100
+    corner = still + _line((0.0, 0.0), (0.4, 0.0), 40) + _line((0.4, 0.0), (0.4, -0.4), 40)
+    for seed in range(20):
+        ring, arc = _plausible(still, q, seed), _plausible(corner, q, seed)
+        # the truth stays plausible on (nearly) every draw: a 95 % bound, and no gap between
+        # grid points
+        for where in (ring, arc):
+            gap = np.min(np.hypot(where[:, 0] - q[0], where[:, 1] - q[1]))
+            assert gap < 0.1, f"seed {seed}: the neighbour {gap:.2f} m from every plausible point"
+        assert len(arc) < len(ring) / 2, f"seed {seed}: {len(arc)} points of the ring's {len(ring)}"
+
+
+def test_that_the_lowest_id_flying_on_keeps_clear_of_the_unplaced_uavs_in_its_start_row() -> None:
+    # four UAVs put down in a row 0.5 m apart that cannot place each other for the first
+    # minute: agent 0 flies on after its 5 s hold, beside the three still holding
+    world = load_world(str(DATA / "houseexpo_4b85e003.json"))
+    params = AgentParams(map_size=min(world.map_cells_needed(4), MAX_MAP_SIDE))
+    run = fly_local(world, 4, seed=1, duration_s=50.0, agent_params=params)
+    safety = run.summary["safety"]
+    assert safety["uav_contacts"] == 0
+    assert safety["uav_min_distance_m"] >= 0.2
+
+
+def test_that_a_neighbour_heard_much_nearer_than_it_is_placed_counts_as_not_placed() -> None:
+    swarm = Swarm(0, MapFrame(100, 0.1))
+    swarm.outgoing(0, (0.0, 0.0, 0.0))  # this UAV's own pose, at the origin
+    model = RssiModel(np.random.default_rng(5))
+    for k in range(10):  # a second of packets from UAV 1, 0.3 m away
+        dbm = int(model.draw_dbm(np.array([0.3]))[0])
+        swarm.receive(
+            (encode_pose(PosePacket.from_si(1, k, (0.3, 0.0, 0.0))),), k, (rssi_byte(dbm),)
+        )
+    right, wrong = {1: (0.35, 0.0, 0.0)}, {1: (1.4, 0.0, 0.0)}
+    assert swarm.trusted(9, right) == right
+    # placed 1.4 m away, heard about 0.3 m away: a wrong alignment, kept clear of by RSSI
+    assert swarm.trusted(9, wrong) == {}
+    assert swarm.hold_for_rssi(9, swarm.trusted(9, wrong)) and not swarm.hold_for_rssi(9, right)
