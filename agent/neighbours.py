@@ -97,16 +97,22 @@ class RssiTracker:
         self.uav = uav
         self.config = config or RssiNear()
         self._heard: dict[int, deque[tuple[int, int]]] = {}
+        self._sums: dict[int, int] = {}  # each sender's RSSI summed over its kept packets
         self._near: tuple[int, dict[int, float]] | None = None  # the last tick's answer
 
     def take(self, packets: Sequence[bytes], rssi: Sequence[int], tick: int) -> None:
         """This tick's packets and their RSSI bytes (−dBm); none without a stamp for each."""
         if len(rssi) != len(packets):
             return
+        heard, sums = self._heard, self._sums
         for data, magnitude in zip(packets, rssi, strict=True):
             if len(data) < 3 or data[1] == self.uav:
                 continue
-            self._heard.setdefault(data[1], deque()).append((tick, -int(magnitude)))
+            j, dbm = data[1], -int(magnitude)
+            if j not in heard:
+                heard[j], sums[j] = deque(), 0
+            heard[j].append((tick, dbm))
+            sums[j] += dbm
         self._near = None
 
     def distance_m(self, mean_dbm: float) -> float:
@@ -125,11 +131,12 @@ class RssiTracker:
             return self._near[1]
         c = self.config
         out = {}
+        sums, old = self._sums, tick - c.window_ticks
         for j, heard in self._heard.items():
-            while heard and heard[0][0] <= tick - c.window_ticks:
-                heard.popleft()
+            while heard and heard[0][0] <= old:
+                sums[j] -= heard.popleft()[1]
             if len(heard) >= c.min_packets:
-                mean = sum(v for _, v in heard) / len(heard)
+                mean = sums[j] / len(heard)
                 if mean >= c.near_dbm:
                     out[j] = mean
         self._near = (tick, out)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,16 +75,22 @@ class RssiFix:
         packets: Sequence[bytes],
         rssi: Sequence[int],
         tick: int,
-        own_xy: tuple[float, float] | None,
+        own_xy: tuple[float, float],
+        senders: Collection[int],
     ) -> None:
-        """This tick's packets and their RSSI bytes (−dBm), heard at ``own_xy`` [m, own map]."""
-        if own_xy is None or len(rssi) != len(packets):
+        """This tick's packets from ``senders`` and their RSSI bytes (−dBm), heard at
+        ``own_xy`` [m, own map]; those older than ``keep_ticks`` go."""
+        if len(rssi) != len(packets):
             return
         x, y = float(own_xy[0]), float(own_xy[1])
+        old = tick - self.config.keep_ticks
         for data, magnitude in zip(packets, rssi, strict=True):
-            if len(data) < 3 or data[1] == self.uav:
+            if len(data) < 3 or data[1] == self.uav or data[1] not in senders:
                 continue
-            self._heard.setdefault(data[1], deque()).append((tick, x, y, -float(magnitude)))
+            heard = self._heard.setdefault(data[1], deque())
+            heard.append((tick, x, y, -float(magnitude)))
+            while heard[0][0] <= old:
+                heard.popleft()
 
     def heard(self) -> list[int]:
         """The senders whose packets are kept."""

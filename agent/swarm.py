@@ -81,8 +81,10 @@ class Swarm:
         self.listener.receive(packets, tick)
         if rssi:
             self.rssi.take(packets, rssi, tick)
-            own = self.placement.own_pose
-            self.fix.take(packets, rssi, tick, None if own is None else (own[0], own[1]))
+            # where the near ones may be needs only their packets (`sensed`)
+            own, near = self.placement.own_pose, self.rssi.near(tick)
+            if near and own is not None:
+                self.fix.take(packets, rssi, tick, (own[0], own[1]), near)
 
     def hold_for_rssi(self, tick: int, placed: dict[int, Pose]) -> bool:
         """Whether to hold this tick for a neighbour near by its RSSI that is not among the

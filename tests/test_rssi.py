@@ -103,7 +103,7 @@ def _plausible(track: list[tuple[float, float]], q: tuple[float, float], seed: i
     fix = RssiFix(0)
     for k, (x, y) in enumerate(track):
         dbm = int(model.draw_dbm(np.array([math.hypot(q[0] - x, q[1] - y)]))[0])
-        fix.take((bytes([0, 1, 0, 0]),), (rssi_byte(dbm),), k, (x, y))
+        fix.take((bytes([0, 1, 0, 0]),), (rssi_byte(dbm),), k, (x, y), senders=(1,))
     where = fix.where(1, len(track), track[-1])
     assert where is not None
     return where

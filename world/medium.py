@@ -150,4 +150,6 @@ class Medium:
         """The RSSI bytes of packets from ``senders`` received by ``r``."""
         assert self.rssi is not None
         d = np.hypot(*(xy[senders] - xy[r]).T)
-        return [min(max(-int(v), 0), 255) for v in self.rssi.draw_dbm(d)]
+        # draw_dbm's values lie in −255 … 0: their magnitudes are the bytes (`rssi_byte`)
+        out: list[int] = (-self.rssi.draw_dbm(d)).tolist()
+        return out
