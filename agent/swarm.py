@@ -81,8 +81,15 @@ class Swarm:
         self.listener.receive(packets, tick)
         if rssi:
             self.rssi.take(packets, rssi, tick)
-            # where the near ones may be needs only their packets (`sensed`)
+            # where the near ones may be needs only their packets (`sensed`); what was
+            # heard of one not near for two RSSI windows goes: it may have moved since
             own, near = self.placement.own_pose, self.rssi.near(tick)
+            for j in near:
+                self._near_at[j] = tick
+            gap = 2 * self.rssi.config.window_ticks
+            for j in self.fix.heard():
+                if tick - self._near_at.get(j, tick) > gap:
+                    self.fix.forget(j)
             if near and own is not None:
                 self.fix.take(packets, rssi, tick, (own[0], own[1]), near)
 
@@ -128,14 +135,11 @@ class Swarm:
 
     def sensed(self, tick: int, placed: dict[int, Pose]) -> Sensed:
         """Where the near neighbours not among the ``placed`` may be by their RSSI along this
-        UAV's track (`agent.rssi_fix`). What was heard of a neighbour placed, or not near
-        for two RSSI windows, is dropped: it may move from then on."""
+        UAV's track (`agent.rssi_fix`). What was heard of a neighbour placed is dropped: it
+        may move from then on."""
         near = self.rssi.near(tick)
-        for j in near:
-            self._near_at[j] = tick
-        gap = 2 * self.rssi.config.window_ticks
         for j in self.fix.heard():
-            if j in placed or tick - self._near_at.get(j, tick) > gap:
+            if j in placed:
                 self.fix.forget(j)
         own = self.placement.own_pose
         unplaced = [j for j in near if j not in placed]
