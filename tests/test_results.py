@@ -258,8 +258,12 @@ def test_that_ctrl_c_at_the_start_prints_no_traceback(tmp_path: Path, after_s: f
     for attempt in range(4):
         code, err = _ctrl_c_after(tmp_path / f"o{attempt}", after_s)
         # a loaded machine may still be starting the interpreter itself (runpy, no line of
-        # this project's yet): then Python's own traceback, and a later try
-        if "Traceback" in err and not re.search(r'File "[^"]*/(deploy|agent|world|protocol)/', err):
+        # this project's yet): then Python's own traceback, and a later try; or it has not
+        # yet installed its SIGINT handler: killed by the signal, having printed nothing
+        early = code == -signal.SIGINT and not err.strip()
+        if early or (
+            "Traceback" in err and not re.search(r'File "[^"]*/(deploy|agent|world|protocol)/', err)
+        ):
             after_s *= 2.0
             continue
         break
