@@ -81,9 +81,8 @@ class RssiNear:
     #: a placed neighbour whose mean RSSI puts it within ``contradicts_within_m`` [m] is
     #: taken as not placed while that mean is ``contradicts_db`` or more above the law's at
     #: the distance it is placed at (a wrong alignment: 1 s of 4 dB shadowing averages to
-    #: 1.3 dB, so 5 dB is 3.8 σ, and a distance 1.8 times the one heard; farther than
-    #: 0.45 m, a placement off by a third is no danger yet)
-    contradicts_within_m: float = 0.45
+    #: 1.3 dB, so 5 dB is 3.8 σ, and a distance 1.8 times the one heard)
+    contradicts_within_m: float = 0.6
     contradicts_db: float = 5.0
     #: the path-loss law's figures, for distances from RSSI [dBm at 1 m; exponent]
     p0_dbm: float = -45.0

@@ -79,8 +79,8 @@ def load_world_from(plan: dict[str, object]):  # type: ignore[no-untyped-def]
 
 def test_that_a_swarm_explores_a_small_generated_office_to_its_last_room() -> None:
     # an 8 m x 6 m office (a corridor, three rooms through 0.7-1.2 m doors, furniture), three
-    # UAVs for 180 s in process: nine tenths of the free space seen, no room left unseen,
-    # no contact
+    # UAVs for 180 s in process: nine tenths of the free space seen, no room left unseen (at
+    # most one unseen region, under a third of the smallest room), no contact
     import agent.onboard as onboard
     from deploy.local import fly_local
     from world.worldfile import build_world
@@ -90,6 +90,8 @@ def test_that_a_swarm_explores_a_small_generated_office_to_its_last_room() -> No
     params = onboard.AgentParams(map_size=world.map_cells_needed(3))
     s = fly_local(world, 3, 0, 180.0, agent_params=params).summary
     assert s["coverage"]["final"] > 0.90
-    assert s["coverage"]["unseen_regions"] <= 1 and s["coverage"]["unseen_m2"] < 2.0
+    smallest_m2 = min((x1 - x0) * (y1 - y0) for x0, y0, x1, y1 in plan["rooms"])
+    assert s["coverage"]["unseen_regions"] <= 1
+    assert s["coverage"]["unseen_m2"] < smallest_m2 / 3
     assert s["safety"]["wall_contacts"] == 0 and s["safety"]["uav_contacts"] == 0
     assert s["safety"]["uav_min_distance_m"] >= 0.3
