@@ -133,6 +133,8 @@ class Recorder:
         self._flushes = 0
         self._flushed_at = 0  # the true poses logged by the last flush
         self._lut = coverage_lut()
+        # the same table as one 32-bit word per value: a map's colours in one gather
+        self._lut_words = np.ascontiguousarray(self._lut).view(np.uint32).reshape(-1)
         self._closed = False
 
         self._truth_ticks: list[int] = []
@@ -220,7 +222,8 @@ class Recorder:
         if slam_map is not None:
             self._buffer_image(f"agent/{agent_id}/map", tick, t_s, slam_map, "L")
         if coverage_map is not None:
-            rgba = self._lut[np.asarray(coverage_map, dtype=np.uint8)]
+            cov = np.asarray(coverage_map, dtype=np.uint8)
+            rgba = self._lut_words[cov].view(np.uint8).reshape(*cov.shape, 4)
             self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, rgba, "RGBA")
 
     def _buffer_image(

@@ -251,6 +251,21 @@ def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> Non
     np.testing.assert_array_equal(got[30], bigger)
 
 
+def test_that_logged_coverage_maps_are_the_colour_table_pixel_for_pixel(tmp_path: Path) -> None:
+    from deploy.recording import Recorder
+    from deploy.recording_scene import Scene, coverage_lut
+
+    cov = np.random.default_rng(4).integers(0, 256, (70, 90), dtype=np.uint8)
+    path = tmp_path / "coverage.rrd"
+    with Recorder(path, Scene("box", WALLS, STARTS, 1)) as rec:
+        rec.log_agent_maps(0, 0.0, 0, None, cov)
+    (batch,) = _chunks(path)["agent/0/coverage"]
+    buf = batch.column("Image:buffer").to_pylist()[0][0]
+    fmt = batch.column("Image:format").to_pylist()[0][0]
+    got = np.asarray(buf, dtype=np.uint8).reshape(fmt["height"], fmt["width"], 4)
+    np.testing.assert_array_equal(got, coverage_lut()[cov])
+
+
 def test_that_buffered_maps_are_sent_before_they_outgrow_the_buffer(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
