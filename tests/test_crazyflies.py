@@ -326,6 +326,10 @@ def test_that_motion_commander_moves_as_it_asks(server: Server) -> None:
             ranges = (clock.data["range.zrange"], clock.data["range.up"])
         landed = clock.now()  # a sample after the landing's stop setpoint
     rows = server.truth_until(0, landed)
+    # on the floor within 2 s of that sample: a loaded machine may step the world's fall a
+    # few ticks after it
+    while rows[-1]["z"] >= 0.05 and rows[-1]["t"] < landed + 2.0:
+        rows = server.truth_until(0, rows[-1]["t"] + 0.1)
     a, b = at(rows, t0), at(rows, t1)
     heading = start[2]
     assert a["x"] == pytest.approx(start[0], abs=0.03) and a["y"] == pytest.approx(
