@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,6 +60,25 @@ class Airborne:
 
 
 @dataclass(frozen=True)
+class PathLoss:
+    """The path-loss law agents assume of the radio: a mean RSSI of ``p0_dbm`` at 1 m,
+    falling by 10 · ``exponent`` dB a decade of distance, with ``sigma_db`` of shadowing a
+    packet (`world.rssi`'s figures: −45 dBm, distance squared, 4 dB)."""
+
+    p0_dbm: float = -45.0
+    exponent: float = 2.0
+    sigma_db: float = 4.0
+
+    def distance_m(self, mean_dbm: float) -> float:
+        """The distance [m] the law gives a mean RSSI [dBm]."""
+        return float(10.0 ** ((self.p0_dbm - mean_dbm) / (10.0 * self.exponent)))
+
+    def mean_dbm(self, distance_m: float) -> float:
+        """The law's mean RSSI [dBm] at ``distance_m`` (0.1 m at least)."""
+        return self.p0_dbm - 10.0 * self.exponent * math.log10(max(distance_m, 0.1))
+
+
+@dataclass(frozen=True)
 class RssiNear:
     """When a neighbour's RSSI says it is near.
 
@@ -84,9 +103,8 @@ class RssiNear:
     #: 1.3 dB, so 5 dB is 3.8 σ, and a distance 1.8 times the one heard)
     contradicts_within_m: float = 0.6
     contradicts_db: float = 5.0
-    #: the path-loss law's figures, for distances from RSSI [dBm at 1 m; exponent]
-    p0_dbm: float = -45.0
-    exponent: float = 2.0
+    #: the law RSSI is read by, for distances
+    law: PathLoss = field(default_factory=PathLoss)
 
 
 class RssiTracker:
@@ -114,16 +132,6 @@ class RssiTracker:
             heard[j].append((tick, dbm))
             sums[j] += dbm
         self._near = None
-
-    def distance_m(self, mean_dbm: float) -> float:
-        """The distance [m] the path-loss law gives a mean RSSI [dBm]."""
-        c = self.config
-        return float(10.0 ** ((c.p0_dbm - mean_dbm) / (10.0 * c.exponent)))
-
-    def mean_dbm(self, distance_m: float) -> float:
-        """The path-loss law's mean RSSI [dBm] at ``distance_m`` (0.1 m at least)."""
-        c = self.config
-        return c.p0_dbm - 10.0 * c.exponent * math.log10(max(distance_m, 0.1))
 
     def near(self, tick: int) -> dict[int, float]:
         """``{sender: mean RSSI [dBm]}`` of the senders near by their last second's packets."""

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from agent.neighbours import PathLoss
+
 FloatArray = NDArray[np.float64]
 
 #: χ² of two degrees of freedom at 95 %: a candidate fits within this many σ² of the best
@@ -39,12 +41,9 @@ CHI2_2DOF_95 = 5.99
 
 @dataclass(frozen=True)
 class RssiFixConfig:
-    """The path-loss law the fit assumes, and the fit's sampling. The law's figures are the
-    radio's (`agent.neighbours.RssiNear`: −45 dBm at 1 m, distance squared, 4 dB shadowing)."""
+    """The fit's sampling, and how the UAV keeps clear of what it gives (the law it fits is
+    `agent.neighbours.PathLoss`)."""
 
-    p0_dbm: float = -45.0
-    exponent: float = 2.0
-    sigma_db: float = 4.0
     #: packets kept per neighbour [ticks]: a held neighbour stays where it was this long
     keep_ticks: int = 200
     #: own positions pooled into square bins of this side [m]
@@ -64,8 +63,11 @@ class RssiFix:
     """Each sender's packets (own position, RSSI) over the last ``keep_ticks``, and the fit of
     where the sender is (module docstring)."""
 
-    def __init__(self, uav: int, config: RssiFixConfig | None = None) -> None:
+    def __init__(
+        self, uav: int, law: PathLoss | None = None, config: RssiFixConfig | None = None
+    ) -> None:
         self.uav = uav
+        self.law = law or PathLoss()
         self.config = config or RssiFixConfig()
         self._heard: dict[int, deque[tuple[int, float, float, float]]] = {}
         self._fits: dict[int, tuple[int, FloatArray | None]] = {}
@@ -104,17 +106,13 @@ class RssiFix:
     def where(self, j: int, tick: int, own_xy: tuple[float, float]) -> FloatArray | None:
         """Where ``j`` may be (`locate`); None when nothing of it is kept. Fitted again every
         ``every_ticks``."""
-        c = self.config
         last = self._fits.get(j)
-        if last is not None and tick - last[0] < c.every_ticks:
+        if last is not None and tick - last[0] < self.config.every_ticks:
             return last[1]
-        heard = self._heard.get(j)
+        heard = self._heard.get(j)  # no older than keep_ticks: `take` drops those
         fit = None
         if heard:
-            while heard and heard[0][0] <= tick - c.keep_ticks:
-                heard.popleft()
-            if heard:
-                fit = locate(np.array(heard, dtype=np.float64)[:, 1:], own_xy, c)
+            fit = locate(np.array(heard, dtype=np.float64)[:, 1:], own_xy, self.law, self.config)
         self._fits[j] = (tick, fit)
         return fit
 
@@ -133,7 +131,9 @@ class Sensed:
     near: bool
 
 
-def locate(samples: FloatArray, own_xy: tuple[float, float], c: RssiFixConfig) -> FloatArray:
+def locate(
+    samples: FloatArray, own_xy: tuple[float, float], law: PathLoss, c: RssiFixConfig
+) -> FloatArray:
     """The grid points ``(M, 2)`` [m] where the fixed sender of ``samples`` ``(N, 3)``
     (x, y [m], RSSI [dBm]) may be.
 
@@ -152,12 +152,12 @@ def locate(samples: FloatArray, own_xy: tuple[float, float], c: RssiFixConfig) -
     gx = (float(own_xy[0]) + axis)[:, None, None]
     gy = (float(own_xy[1]) + axis)[None, :, None]
     d = np.maximum(np.sqrt((gx - px) ** 2 + (gy - py) ** 2), 0.1)
-    slope = 10.0 * c.exponent / math.log(10.0)  # dB per unit of ln(distance)
-    model = c.p0_dbm - slope * np.log(d)
+    slope = 10.0 * law.exponent / math.log(10.0)  # dB per unit of ln(distance)
+    model = law.p0_dbm - slope * np.log(d)
     within_cell = slope * (c.step_m / math.sqrt(2.0)) / d
     residual = np.maximum(np.abs(r - model) - within_cell, 0.0)
     cost = (residual**2 * w).sum(axis=2)
-    ok = cost <= cost.min() + CHI2_2DOF_95 * c.sigma_db**2
+    ok = cost <= cost.min() + CHI2_2DOF_95 * law.sigma_db**2
     ix, iy = np.nonzero(ok)
     cells = np.stack([float(own_xy[0]) + axis[ix], float(own_xy[1]) + axis[iy]], axis=1)
     return cells

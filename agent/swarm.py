@@ -59,7 +59,7 @@ class Swarm:
         self.neighbours: dict[int, Neighbour] = {}
         self.airborne = Airborne()
         self.rssi = RssiTracker(uav)
-        self.fix = RssiFix(uav)
+        self.fix = RssiFix(uav, self.rssi.config.law)
         self._near_at: dict[int, int] = {}  # the last tick each neighbour was near by RSSI
         self.rssi_holds = 0  # times this agent began to hold for a near, unplaced neighbour
         self.rssi_hold_ticks = 0  # ticks it held so
@@ -122,14 +122,14 @@ class Swarm:
         own = self.placement.own_pose
         if own is None:
             return placed
-        c, rssi = self.rssi.config, self.rssi
+        c = self.rssi.config
         out = dict(placed)
-        for j, mean in rssi.near(tick).items():
+        for j, mean in self.rssi.near(tick).items():
             pose = placed.get(j)
-            if pose is None or rssi.distance_m(mean) >= c.contradicts_within_m:
+            if pose is None or c.law.distance_m(mean) >= c.contradicts_within_m:
                 continue
             placed_m = math.hypot(pose[0] - own[0], pose[1] - own[1])
-            if mean - rssi.mean_dbm(placed_m) >= c.contradicts_db:
+            if mean - c.law.mean_dbm(placed_m) >= c.contradicts_db:
                 del out[j]
         return out
 
@@ -137,17 +137,18 @@ class Swarm:
         """Where the near neighbours not among the ``placed`` may be by their RSSI along this
         UAV's track (`agent.rssi_fix`). What was heard of a neighbour placed is dropped: it
         may move from then on."""
-        near = self.rssi.near(tick)
         for j in self.fix.heard():
             if j in placed:
                 self.fix.forget(j)
         own = self.placement.own_pose
-        unplaced = [j for j in near if j not in placed]
+        unplaced = [j for j in self.rssi.near(tick) if j not in placed]
         plausible: list[FloatArray] = []
         reach = self.fix.config.guard_reach_m
         for j in unplaced:
-            where = None if own is None else self.fix.where(j, tick, (own[0], own[1]))
-            if where is not None and own is not None:
+            if own is None:
+                break
+            where = self.fix.where(j, tick, (own[0], own[1]))
+            if where is not None:
                 d = np.hypot(where[:, 0] - own[0], where[:, 1] - own[1])
                 plausible.append(where[d < reach])
         return Sensed(np.vstack(plausible) if plausible else np.zeros((0, 2)), bool(unplaced))
