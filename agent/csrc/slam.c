@@ -12,6 +12,19 @@
 #define PW_BLOCK 128 /* numpy's pairwise summation block */
 #define MAX_CELLS 0x1p30 /* a ray ending farther from the map [cells] has no cells */
 
+/* On x86-64 with GNU C the nearest-cell scorer is built twice, for processors with fused
+ * multiply-add (where `fma` is one instruction rather than a call into the C library) and
+ * for any; the loader picks one. Both round every product-sum once, so they agree bit for
+ * bit. Elsewhere (the Cortex-M4 among them) it is built once. */
+#if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define FMA_CLONES __attribute__((target_clones("fma", "default")))
+#endif
+#endif
+#ifndef FMA_CLONES
+#define FMA_CLONES
+#endif
+
 /* ---- the map update ------------------------------------------------------------------- */
 
 /* One ray in cell units: its start, unit direction, the integer-DDA steps and, for a hit
@@ -382,7 +395,7 @@ static double score_bilinear(const ns_scorer *sc, const double pose[3], double l
 }
 
 /* The nearest-cell reads in double, the coordinates again as the BLAS product's. */
-static double score_nearest(const ns_scorer *sc, const double pose[3], double limit)
+FMA_CLONES static double score_nearest(const ns_scorer *sc, const double pose[3], double limit)
 {
     const int32_t np = sc->n_points, hp = sc->frame.rows + 2 * PAD, wp = sc->frame.cols + 2 * PAD;
     const double ox = sc->frame.cols / 2.0 + PAD - 0.0, oy = sc->frame.rows / 2.0 + PAD - 0.0;
