@@ -95,6 +95,39 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
     return check
 
 
+def _ints(lo: int, hi: int, max_len: int, exact: int | None = None) -> Validator:
+    """A list of at most ``max_len`` integers in ``[lo, hi]`` (exactly ``exact`` of them
+    when given), as a tuple. A list of plain ints is checked in a few C-level passes (a
+    frame's RSSI bytes from 63 neighbours in 3 us, 14 item by item); anything else goes
+    through the item-by-item validator, which names the problem."""
+    slow = _list(_int(lo, hi), max_len, exact)
+
+    def check(v: Any) -> tuple[int, ...]:
+        n = len(v) if type(v) is list else -1
+        sized = 0 <= n <= max_len and (exact is None or n == exact)
+        if sized and (not v or (set(map(type, v)) == {int} and lo <= min(v) and max(v) <= hi)):
+            return tuple(v)
+        out: tuple[int, ...] = slow(v)
+        return out
+
+    return check
+
+
+def _bytes_items(max_item: int, max_len: int) -> Validator:
+    """A list of at most ``max_len`` byte strings of at most ``max_item`` bytes each, as a
+    tuple; the common case in C-level passes, as `_ints`."""
+    slow = _list(_bytes(max_item), max_len)
+
+    def check(v: Any) -> tuple[bytes, ...]:
+        sized = type(v) is list and len(v) <= max_len
+        if sized and (not v or (set(map(type, v)) == {bytes} and max(map(len, v)) <= max_item)):
+            return tuple(v)
+        out: tuple[bytes, ...] = slow(v)
+        return out
+
+    return check
+
+
 def _rows(width: int, max_len: int) -> Validator:
     """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats.
 
@@ -137,7 +170,7 @@ def _optional(inner: Validator) -> Validator:
 _pose = _list(_float, 3, exact=3)
 _tick = _int(0, 2**40)
 _uav = _int(0, MAX_UAVS - 1)
-_radio = _list(_bytes(MAX_RADIO_ITEM_BYTES), MAX_RADIO_ITEMS)
+_radio = _bytes_items(MAX_RADIO_ITEM_BYTES, MAX_RADIO_ITEMS)
 
 M = TypeVar("M", bound="Message")
 _FIELD_NAMES: dict[type, tuple[str, ...]] = {}  # per message class, in wire order
@@ -185,10 +218,10 @@ class SensorFrame(Message):
         _tick,
         _float,
         _uav,
-        _list(_int(0, NO_RETURN_MM), 6, exact=6),
+        _ints(0, NO_RETURN_MM, 6, exact=6),
         _pose,
         _radio,
-        _list(_int(0, 255), MAX_RADIO_ITEMS),
+        _ints(0, 255, MAX_RADIO_ITEMS),
     )
 
 
@@ -328,11 +361,11 @@ class Truth(Message):
         _int(0, 2**40),
         _counters(RadioCounters),
         _bool,
-        _list(_int(0, 2**62), MAX_UAVS),
-        _list(_int(0, 2**40), MAX_UAVS),
+        _ints(0, 2**62, MAX_UAVS),
+        _ints(0, 2**40, MAX_UAVS),
         _int(0, 2**40),
-        _list(_int(0, 2**40), MAX_UAVS),
-        _list(_int(0, 2**40), MAX_UAVS),
+        _ints(0, 2**40, MAX_UAVS),
+        _ints(0, 2**40, MAX_UAVS),
         _list(_bool, MAX_UAVS),
     )
 
