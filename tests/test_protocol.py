@@ -217,6 +217,49 @@ def test_that_the_fast_row_check_accepts_and_rejects_exactly_what_the_item_check
     assert outcome(fast) == outcome(slow)
 
 
+_ITEM = st.one_of(
+    st.integers(-3, 300),
+    st.integers(-(2**70), 2**70),
+    st.booleans(),
+    st.binary(max_size=6),
+    st.floats(allow_nan=True),
+    st.none(),
+)
+
+
+@settings(max_examples=400, deadline=None)
+@given(
+    st.one_of(
+        st.lists(st.integers(-3, 300), max_size=7),
+        st.lists(st.binary(max_size=6), max_size=7),
+        st.lists(_ITEM, max_size=7),
+        st.tuples(st.integers(0, 255), st.integers(0, 255)),
+        _ITEM,
+    )
+)
+def test_that_the_fast_list_checks_accept_and_reject_exactly_what_the_item_check_does(
+    value: object,
+) -> None:
+    # the radio packets of a frame and their RSSI bytes are validated by C-level passes;
+    # the answer (the tuple, or a MessageError) must be the item-by-item validator's
+    from protocol import messages as m
+
+    pairs = [
+        (m._ints(0, 255, 5), m._list(m._int(0, 255), 5)),
+        (m._ints(0, 255, 6, exact=2), m._list(m._int(0, 255), 6, exact=2)),
+        (m._bytes_items(4, 5), m._list(m._bytes(4), 5)),
+    ]
+
+    def outcome(check: object) -> object:
+        try:
+            return check(value)  # type: ignore[operator]
+        except MessageError:
+            return "rejected"
+
+    for fast, slow in pairs:
+        assert outcome(fast) == outcome(slow)
+
+
 def test_that_wait_matching_returns_once_a_subscriber_elsewhere_is_known_and_not_before() -> None:
     import threading
     import time
