@@ -8,7 +8,7 @@ from pathlib import Path
 
 import msgpack
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from protocol import keys
@@ -237,6 +237,14 @@ _ITEM = st.one_of(
         _ITEM,
     )
 )
+@example([-1, 3])
+@example([0, 256])
+@example([255, True])
+@example([1.0])
+@example([0, 1, 2, 3, 4, 5])
+@example([b"abcd", b"abcde"])
+@example([b"ab", bytearray(b"c")])
+@example((1, 2))
 def test_that_the_fast_list_checks_accept_and_reject_exactly_what_the_item_check_does(
     value: object,
 ) -> None:
