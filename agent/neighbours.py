@@ -17,7 +17,6 @@ second, and names those whose mean says they are near (:class:`RssiNear`).
 from __future__ import annotations
 
 import math
-from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -25,10 +24,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 import agent._align as _kernels
+import agent._rssi as _rssi
 from agent.chain import TransformChain
 from agent.swarm_config import SwarmConfig
 from protocol import geometry
-from protocol.messages import TICK_S
+from protocol.messages import MAX_RADIO_ITEMS, TICK_S
 from protocol.radio import (
     PointsChunk,
     PointSetAssembler,
@@ -109,44 +109,38 @@ class RssiNear:
 
 class RssiTracker:
     """The RSSI of each sender's packets over the last ``config.window_ticks`` (the sender
-    is a packet's second byte, `protocol.radio`)."""
+    is a packet's second byte, `protocol.radio`), in the C kernels ``ns_rssi_*``
+    (``agent/csrc/rssi.c``; their Python reference is in ``tests/reference_rssi.py``).
+
+    It keeps each sender's packets of the window, at most ``MAX_RADIO_ITEMS`` a tick (a
+    frame's most), and their sums; ticks come in non-decreasing order."""
 
     def __init__(self, uav: int, config: RssiNear | None = None) -> None:
         self.uav = uav
         self.config = config or RssiNear()
-        self._heard: dict[int, deque[tuple[int, int]]] = {}
-        self._sums: dict[int, int] = {}  # each sender's RSSI summed over its kept packets
+        cap = MAX_RADIO_ITEMS * max(self.config.window_ticks, 1)
+        self._state = np.zeros(_rssi.STATE_BYTES, dtype=np.uint8)
+        self._queue = np.zeros(cap * _rssi.PACKET_BYTES, dtype=np.uint8)
+        _rssi.init(self._state, cap)
         self._near: tuple[int, dict[int, float]] | None = None  # the last tick's answer
 
     def take(self, packets: Sequence[bytes], rssi: Sequence[int], tick: int) -> None:
         """This tick's packets and their RSSI bytes (−dBm); none without a stamp for each."""
         if len(rssi) != len(packets):
             return
-        heard, sums = self._heard, self._sums
-        for data, magnitude in zip(packets, rssi, strict=True):
-            if len(data) < 3 or data[1] == self.uav:
-                continue
-            j, dbm = data[1], -int(magnitude)
-            if j not in heard:
-                heard[j], sums[j] = deque(), 0
-            heard[j].append((tick, dbm))
-            sums[j] += dbm
+        _rssi.take(
+            self._state, self._queue, tuple(packets), tuple(rssi), self.uav, tick,
+            self.config.window_ticks,
+        )  # fmt: skip
         self._near = None
 
     def near(self, tick: int) -> dict[int, float]:
-        """``{sender: mean RSSI [dBm]}`` of the senders near by their last second's packets."""
+        """``{sender: mean RSSI [dBm]}`` of the senders near by their last second's packets,
+        in the order first heard."""
         if self._near is not None and self._near[0] == tick:
             return self._near[1]
         c = self.config
-        out = {}
-        sums, old = self._sums, tick - c.window_ticks
-        for j, heard in self._heard.items():
-            while heard and heard[0][0] <= old:
-                sums[j] -= heard.popleft()[1]
-            if len(heard) >= c.min_packets:
-                mean = sums[j] / len(heard)
-                if mean >= c.near_dbm:
-                    out[j] = mean
+        out = _rssi.near(self._state, self._queue, tick, c.window_ticks, c.min_packets, c.near_dbm)
         self._near = (tick, out)
         return out
 
