@@ -85,7 +85,7 @@ class Outputs:
             self.offsets[msg.uav] = msg.map_offset
             self.rec.log_map_offset(msg.uav, msg.map_offset)
         if msg.tick % TRUTH_LOG_EVERY == 0 and self._keeps("pose", msg.uav):
-            others = {int(o[0]): (o[1], o[2], o[3]) for o in msg.others}
+            others = np.array(msg.others, dtype=np.float64).reshape(-1, 4)
             self.rec.log_agent_pose(msg.tick, t_s, msg.uav, np.asarray(msg.pose), others)
         if (msg.slam_map is not None or msg.coverage_map is not None) and self._keeps(
             "maps", msg.uav

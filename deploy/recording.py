@@ -40,6 +40,7 @@ from deploy.recording_scene import (
     log_static,
     rgba,
 )
+from deploy.report import AGENT_COLOURS
 from world.camera import L_M, R_C_M, W_M
 
 FloatArray = NDArray[np.float64]
@@ -90,6 +91,10 @@ def _times(ticks: list[int], t_s: list[float]) -> list[rr.TimeColumn]:
     ]
 
 
+#: every agent's colour (`rgba`), by id modulo the palette's length
+_RGBA = np.array([rgba(i) for i in range(len(AGENT_COLOURS))], dtype=np.uint8)
+
+
 class _PoseBuffer:
     """Columns of one agent's pose reports awaiting `send_columns`."""
 
@@ -97,7 +102,7 @@ class _PoseBuffer:
         self.ticks: list[int] = []
         self.t_s: list[float] = []
         self.poses: list[FloatArray] = []
-        self.others: list[Mapping[int, Any]] = []
+        self.others: list[FloatArray] = []  # each report's (K, 4) rows: id, x, y, yaw
         self.path: list[FloatArray] = []  # decimated estimated trajectory
         self.last: FloatArray | None = None
         self.n = 0  # reports so far
@@ -192,10 +197,11 @@ class Recorder:
         t_s: float,
         agent_id: int,
         pose_map: FloatArray,
-        believed_others: Mapping[int, Any],
+        believed_others: Mapping[int, Any] | FloatArray,
     ) -> None:
         """Buffer agent ``agent_id``'s pose estimate (x, y [m], yaw [rad]) in its map frame and
-        its belief ``{j: (x, y, yaw)}`` about the others, also in its own map frame."""
+        its belief about the others, also in its own map frame: ``{j: (x, y, yaw)}``, or the
+        ``(K, 4)`` rows ``(j, x, y, yaw)`` as telemetry carries them."""
         b = self._agents.get(agent_id)
         if b is None:
             b = self._agents[agent_id] = _PoseBuffer()
@@ -206,7 +212,10 @@ class Recorder:
         b.ticks.append(int(tick))
         b.t_s.append(float(t_s))
         b.poses.append(p)
-        b.others.append(dict(believed_others))
+        if isinstance(believed_others, Mapping):
+            rows = [(float(j), *map(float, q)) for j, q in believed_others.items()]
+            believed_others = np.array(rows, dtype=np.float64)
+        b.others.append(np.asarray(believed_others, dtype=np.float64).reshape(-1, 4))
         b.last = p
 
     def log_agent_maps(
@@ -384,13 +393,14 @@ class Recorder:
         )
         lengths = [len(o) for o in b.others]
         if sum(lengths):
-            ids = [j for o in b.others for j in o]
-            op = np.array([o[j] for o in b.others for j in o], dtype=np.float64).reshape(-1, 3)
+            rows = np.concatenate(b.others)
+            ids = rows[:, 0].astype(np.int64)
+            op = rows[:, 1:]
             cols = rr.Arrows2D.columns(
                 origins=op[:, :2],
                 vectors=_headings(op),
-                colors=[rgba(j) for j in ids],
-                labels=[str(j) for j in ids],
+                colors=_RGBA[ids % len(_RGBA)],
+                labels=[str(j) for j in ids.tolist()],
             )
             rec.send_columns(f"agent/{i}/others", indexes=idx, columns=cols.partition(lengths))
         b.ticks, b.t_s, b.poses, b.others = [], [], [], []

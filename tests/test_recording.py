@@ -314,3 +314,24 @@ def test_that_a_file_gets_its_columns_in_fewer_chunks_than_flushes_and_every_row
     at_flush = [config.flush_every * (f + 1) - 1 for f in range(flushes)]
     assert _ticks(chunks["world/uav/0/trail"]) == at_flush
     assert _ticks(chunks["agent/0/path"]) == [t - 1 for t in at_flush] + [ticks - 1]
+
+
+def test_that_an_agents_belief_of_the_others_is_logged_with_their_ids_and_colours(
+    tmp_path: Path,
+) -> None:
+    from deploy.recording import Recorder
+    from deploy.recording_scene import Scene, rgba
+
+    path = tmp_path / "others.rrd"
+    rows = np.array([[12.0, 1.0, 2.0, 0.5], [1.0, 3.0, 4.0, 0.0]])
+    with Recorder(path, Scene("box", WALLS, STARTS, 2)) as rec:
+        rec.log_agent_pose(0, 0.0, 0, np.zeros(3), {12: (1.0, 2.0, 0.5), 1: (3.0, 4.0, 0.0)})
+        rec.log_agent_pose(1, TICK_S, 0, np.zeros(3), rows)  # as telemetry carries them
+    batches = _chunks(path)["agent/0/others"]
+    colours = [c for b in batches for c in b.column("Arrows2D:colors").to_pylist()]
+    labels = [c for b in batches for c in b.column("Arrows2D:labels").to_pylist()]
+    origins = [c for b in batches for c in b.column("Arrows2D:origins").to_pylist()]
+    packed = [int.from_bytes(bytes(rgba(j)), "big") for j in (12, 1)]
+    assert colours == [packed, packed]
+    assert labels == [["12", "1"], ["12", "1"]]
+    assert origins == [[[1.0, 2.0], [3.0, 4.0]]] * 2
