@@ -4,7 +4,8 @@ An agent spends a fifth of a second of CPU importing numpy, Zenoh and its own co
 it can answer its first frame, and each would hold its own copy of the modules; the launcher
 starts this process once instead, as ``python -m deploy.forkserver --run R agent.process``
 (the arguments only mark its command line, which its agents share). It imports
-`agent.process` (opening no Zenoh session and starting no thread), prints
+`agent.process` and the default onboard (opening no Zenoh session and starting no
+thread), prints
 ``READY forkserver``, then reads one JSON request per line on stdin,
 ``{"argv": [...], "log": PATH}``, and answers each with ``PID <pid>``: an agent process
 running ``agent.process.main(argv)`` with its stderr in ``PATH``.
@@ -117,6 +118,11 @@ def _fork_agent(argv: list[str], log_path: str) -> int:
 
 def main() -> int:
     import agent.process  # noqa: F401 -- the point of this process: import once, fork many
+    from agent.loader import OnboardChoice, resolve
+
+    # the default onboard's code too (a twentieth of a second an agent, which 64 agents
+    # starting at once would spend in turn); another onboard is imported by its agents
+    resolve(OnboardChoice("paper", None))
 
     _prctl(PR_SET_NAME, SERVER_NAME.encode())
 
