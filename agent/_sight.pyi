@@ -70,6 +70,14 @@ def within(
     wide: NDArray[Any],
     out: NDArray[Any],
 ) -> None: ...
+def box_count(
+    mask: NDArray[Any],
+    rows: int,
+    cols: int,
+    radius: int,
+    table: NDArray[Any],
+    out: NDArray[Any],
+) -> None: ...
 def wall_ends(
     occ: NDArray[Any],
     rows: int,

@@ -200,11 +200,13 @@ def pad(mask: BoolGrid, n: int) -> BoolGrid:
 
 def box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
     """For every cell, how many ``mask`` cells lie in the (2·radius + 1)² square around it
-    (outside the grid counts as not set): one summed-area table, four lookups a cell."""
-    n = 2 * radius + 1
-    table = np.zeros((mask.shape[0] + n, mask.shape[1] + n), dtype=np.int32)
-    table[1:, 1:] = pad(mask, radius).astype(np.int32).cumsum(0).cumsum(1)
-    out: NDArray[np.int32] = table[n:, n:] - table[:-n, n:] - table[n:, :-n] + table[:-n, :-n]
+    (outside the grid counts as not set): one summed-area table, four lookups a cell (the
+    kernel ``ns_box_count``)."""
+    m = np.ascontiguousarray(mask, dtype=bool)
+    rows, cols = m.shape
+    table = np.empty((rows + 1) * (cols + 1), dtype=np.int32)
+    out: NDArray[np.int32] = np.empty((rows, cols), dtype=np.int32)
+    _sight.box_count(m, rows, cols, radius, table, out)
     return out
 
 

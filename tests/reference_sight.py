@@ -8,6 +8,8 @@ check each kernel against it, bit for bit.
 - `stamp_poses`: the two, then the stamp.
 - `visible_from`: lines of sight through a mask, all segments sampled at once.
 - `within`: the dilation by a disk, one shifted OR per row run of the disk.
+- `box_count`: the mask cells in the square around each cell, from one summed-area table
+  of the padded mask (two cumulative sums) and four shifted views of it.
 - `nearest_occupied`: the nearest believed-occupied cell of a window, one expression.
 - `wall_ends`, `extend_wall_ends`: the ends of mapped walls (each occupied cell's disk of
   neighbours gathered at once) and their continuation, all ends a step at a time.
@@ -177,6 +179,16 @@ def within(mask: BoolGrid, radius_m: float, cell_m: float) -> BoolGrid:
     out: BoolGrid = np.zeros(mask.shape, dtype=bool)
     for dr, w in half.items():
         out |= wide[w][reach - dr : reach - dr + rows, reach : reach + cols]
+    return out
+
+
+def box_count(mask: BoolGrid, radius: int) -> NDArray[np.int32]:
+    """For every cell, how many ``mask`` cells lie in the (2·radius + 1)² square around it,
+    off the grid none."""
+    n = 2 * radius + 1
+    table = np.zeros((mask.shape[0] + n, mask.shape[1] + n), dtype=np.int32)
+    table[1:, 1:] = pad(np.asarray(mask, dtype=bool), radius).astype(np.int32).cumsum(0).cumsum(1)
+    out: NDArray[np.int32] = table[n:, n:] - table[:-n, n:] - table[n:, :-n] + table[:-n, :-n]
     return out
 
 

@@ -205,6 +205,19 @@ def test_that_within_is_the_references_on_random_masks() -> None:
         ), (shape, cell, radius)
 
 
+def test_that_box_counts_are_the_references_on_random_masks() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        shape = (int(rng.integers(0, 45)), int(rng.integers(0, 45)))
+        mask = rng.random(shape) < rng.choice([0.0, 0.05, 0.3, 0.9, 1.0])
+        if rng.random() < 0.3 and shape[1] > 2:
+            mask = mask[:, ::2]  # not contiguous
+        radius = int(rng.integers(0, 6))
+        got = traversable.box_count(mask, radius)
+        assert got.dtype == np.int32
+        assert np.array_equal(got, ref.box_count(mask, radius)), (mask.shape, radius)
+
+
 # --------------------------------------------------------------------------- wall ends
 
 

@@ -257,6 +257,35 @@ static void or_into(uint8_t *restrict dst, const uint8_t *restrict src, size_t n
         dst[i] |= src[i];
 }
 
+void ns_box_count(const uint8_t *mask, int32_t rows, int32_t cols, int32_t radius,
+                  int32_t *table, int32_t *out)
+{
+    const ptrdiff_t w = (ptrdiff_t)cols + 1;
+    for (int32_t c = 0; c <= cols; c++)
+        table[c] = 0;
+    for (int32_t r = 0; r < rows; r++) {
+        const uint8_t *m = mask + (ptrdiff_t)r * cols;
+        const int32_t *above = table + (ptrdiff_t)r * w;
+        int32_t *row = table + (ptrdiff_t)(r + 1) * w, run = 0;
+        row[0] = 0;
+        for (int32_t c = 0; c < cols; c++) {
+            run += m[c] != 0;
+            row[c + 1] = above[c + 1] + run;
+        }
+    }
+    for (int32_t r = 0; r < rows; r++) {
+        const int32_t r0 = r - radius > 0 ? r - radius : 0;
+        const int32_t r1 = r + radius + 1 < rows ? r + radius + 1 : rows;
+        const int32_t *lo = table + (ptrdiff_t)r0 * w, *hi = table + (ptrdiff_t)r1 * w;
+        int32_t *o = out + (ptrdiff_t)r * cols;
+        for (int32_t c = 0; c < cols; c++) {
+            const int32_t c0 = c - radius > 0 ? c - radius : 0;
+            const int32_t c1 = c + radius + 1 < cols ? c + radius + 1 : cols;
+            o[c] = hi[c1] - lo[c1] - hi[c0] + lo[c0];
+        }
+    }
+}
+
 void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
                int32_t reach, uint8_t *wide, uint8_t *out)
 {

@@ -112,6 +112,15 @@ int32_t ns_visible_from(const uint8_t *mask, const ns_frame *f, double x0, doubl
 void ns_within(const uint8_t *mask, int32_t rows, int32_t cols, const int32_t *half,
                int32_t reach, uint8_t *wide, uint8_t *out);
 
+/*
+ * For every cell of a rows x cols mask (bytes 0 or 1), how many mask cells lie in the
+ * (2 radius + 1)^2 square around it, off the grid none: one summed-area table in `table`
+ * ((rows + 1) x (cols + 1) int32 of work), four lookups a cell into `out` (rows x cols
+ * int32).
+ */
+void ns_box_count(const uint8_t *mask, int32_t rows, int32_t cols, int32_t radius,
+                  int32_t *table, int32_t *out);
+
 /* Wall ends: cells (row, col) and per end the unit (drow, dcol) `ahead` (2 doubles each)
  * pointing away from the wall's body; `cap` entries each, `n` of them set. */
 typedef struct {

@@ -211,6 +211,27 @@ static PyObject *within(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static PyObject *box_count(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[3]; /* mask, table, out */
+    int rows, cols, radius;
+    if (!PyArg_ParseTuple(args, "y*iiiw*w*", &b[0], &rows, &cols, &radius, &b[1], &b[2]))
+        return NULL;
+    const Py_ssize_t n = (Py_ssize_t)rows * cols;
+    int ok = rows >= 0 && cols >= 0 && radius >= 0 && check_size(&b[0], n, "mask") &&
+             check_size(&b[1], (Py_ssize_t)(rows + 1) * (cols + 1) * 4, "table") &&
+             check_size(&b[2], n * 4, "out");
+    if (ok)
+        ns_box_count(b[0].buf, rows, cols, radius, b[1].buf, b[2].buf);
+    else if (!PyErr_Occurred())
+        PyErr_SetString(PyExc_ValueError, "box_count: bad shape or radius");
+    release(b, 3);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *wall_ends(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -295,6 +316,7 @@ static PyMethodDef methods[] = {
     {"stamp", stamp, METH_VARARGS, "ns_stamp"},
     {"visible_from", visible_from, METH_VARARGS, "ns_visible_from"},
     {"within", within, METH_VARARGS, "ns_within"},
+    {"box_count", box_count, METH_VARARGS, "ns_box_count"},
     {"wall_ends", wall_ends, METH_VARARGS, "ns_wall_ends"},
     {"extend_wall_ends", extend_wall_ends, METH_VARARGS, "ns_extend_wall_ends"},
     {"nearest_occupied", nearest_occupied, METH_VARARGS, "ns_nearest_occupied"},
