@@ -41,11 +41,13 @@ def fly(tree: Path, run_args: list[str], out: Path) -> dict[str, Any]:
     """One ``nanoswarm run`` with ``tree`` first on the path: its figures and its CPU [s]."""
     shutil.rmtree(out, ignore_errors=True)
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cli = [sys.executable, "-m", "deploy.cli", "run", *run_args, "--out", str(out)]
+    cli = [sys.executable, "-m", "deploy.cli", "run", *run_args, "--out", str(out.resolve())]
     before = _children_cpu_s()
     proc = subprocess.run(
         cli,
         env=env,
+        # `-m` puts the working folder first on the path, before PYTHONPATH: run in the tree
+        cwd=tree,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,

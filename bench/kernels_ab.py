@@ -162,6 +162,9 @@ def cli_run(tree: Path, run_args: list[str]) -> dict[str, float]:
         proc = subprocess.Popen(
             [sys.executable, "-m", "deploy.cli", "run", "--quiet", *run_args, "--out", tmp],
             env=env,
+            # `-m` puts the working folder first on the path, before PYTHONPATH: run in the
+            # tree, or a run started in another tree would import that one's code
+            cwd=tree,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
