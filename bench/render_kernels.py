@@ -111,9 +111,13 @@ def readme_rows(results: dict[str, Any]) -> list[list[str]]:
         return _fig(ab.get(f"speedup.{key}"), "{:.1f}×")
 
     rss = _fig(ab.get("kernels.cli_64.agent_rss_mb_max"), "{:.0f} MB")
+    cli = (
+        f"{_fig(ab.get('kernels.cli_64_lockstep.realtime_factor'), '{:.2f}×')} real time "
+        f"against {_fig(ab.get('baseline.cli_64_lockstep.realtime_factor'), '{:.2f}×')}"
+    )
     cell = (
         f"agent tick {s('tick_paper.median_ms')} faster (95th percentile "
         f"{s('tick_paper.p95_ms')}), at 64 UAVs {s('tick_64.median_ms')}; scan matching "
-        f"{s('match_exp2.poses_per_s')}; agent RSS {rss}"
+        f"{s('match_exp2.poses_per_s')}; 64 UAVs through the CLI {cli}; agent RSS {rss}"
     )
     return [[f"C kernels against numpy (`{ab.get('baseline_commit', '?')}`)", cell]]
