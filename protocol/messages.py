@@ -97,16 +97,18 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
 
 def _ints(lo: int, hi: int, max_len: int, exact: int | None = None) -> Validator:
     """A list of at most ``max_len`` integers in ``[lo, hi]`` (exactly ``exact`` of them
-    when given), as a tuple. A list of plain ints is checked in a few C-level passes (a
-    frame's RSSI bytes from 63 neighbours in 3 us, 14 item by item); anything else goes
-    through the item-by-item validator, which names the problem."""
+    when given), as a tuple. A tuple of plain ints (as `decode` has msgpack give arrays) is
+    checked in a few C-level passes (a frame's RSSI bytes from 63 neighbours in 3 us, 14
+    item by item); anything else goes through the item-by-item validator, which names the
+    problem."""
     slow = _list(_int(lo, hi), max_len, exact)
 
     def check(v: Any) -> tuple[int, ...]:
-        n = len(v) if type(v) is list else -1
+        n = len(v) if type(v) is tuple else -1
         sized = 0 <= n <= max_len and (exact is None or n == exact)
         if sized and (not v or (set(map(type, v)) == {int} and lo <= min(v) and max(v) <= hi)):
-            return tuple(v)
+            out_v: tuple[int, ...] = v
+            return out_v
         out: tuple[int, ...] = slow(v)
         return out
 
@@ -119,9 +121,10 @@ def _bytes_items(max_item: int, max_len: int) -> Validator:
     slow = _list(_bytes(max_item), max_len)
 
     def check(v: Any) -> tuple[bytes, ...]:
-        sized = type(v) is list and len(v) <= max_len
+        sized = type(v) is tuple and len(v) <= max_len
         if sized and (not v or (set(map(type, v)) == {bytes} and max(map(len, v)) <= max_item)):
-            return tuple(v)
+            out_v: tuple[bytes, ...] = v
+            return out_v
         out: tuple[bytes, ...] = slow(v)
         return out
 
@@ -131,19 +134,20 @@ def _bytes_items(max_item: int, max_len: int) -> Validator:
 def _rows(width: int, max_len: int) -> Validator:
     """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats.
 
-    The common case (a list of lists of floats, as msgpack decodes them) is checked with a
-    few C-level passes (a 64-UAV telemetry message decodes in 38 us, 87 item by item);
-    anything else goes through the item-by-item validator, which names the problem."""
+    The common case (a tuple of tuples of floats, as `decode` has msgpack give them) is
+    checked with a few C-level passes; anything else goes through the item-by-item
+    validator, which names the problem."""
     slow = _list(_list(_float, width, exact=width), max_len)
 
     def check(v: Any) -> tuple[tuple[float, ...], ...]:
-        rows_ok = type(v) is list and len(v) <= max_len and set(map(type, v)) <= {list}
+        rows_ok = type(v) is tuple and len(v) <= max_len and set(map(type, v)) <= {tuple}
         if rows_ok and set(map(len, v)) <= {width}:
             flat = [x for row in v for x in row]
             # a NaN or an infinity makes the sum non-finite (so does an overflow of finite
             # values: those take the slow path and pass)
             if set(map(type, flat)) <= {float} and math.isfinite(sum(flat)):
-                return tuple(map(tuple, v))
+                out_v: tuple[tuple[float, ...], ...] = v
+                return out_v
         out: tuple[tuple[float, ...], ...] = slow(v)
         return out
 
@@ -385,10 +389,11 @@ def decode(data: bytes | bytearray | memoryview, expect: type[M] | None = None) 
     if len(data) > MAX_MESSAGE_BYTES:
         raise MessageError(f"message of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=True)
+        # arrays as tuples: the fields' own type, so the checks need not copy them
+        obj = msgpack.unpackb(bytes(data), raw=False, strict_map_key=True, use_list=False)
     except Exception as exc:  # msgpack raises several unrelated types
         raise MessageError(f"not msgpack: {type(exc).__name__}") from None
-    if not isinstance(obj, list) or len(obj) < 2:
+    if not isinstance(obj, tuple) or len(obj) < 2:
         raise MessageError("not a message array")
     kind, version = obj[0], obj[1]
     if version != VERSION or isinstance(version, bool):

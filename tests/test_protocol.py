@@ -188,8 +188,16 @@ _CELL = st.one_of(
 )
 
 
+def _as_decoded(value: object) -> object:
+    """``value`` with its lists as tuples, as `decode` has msgpack give arrays."""
+    if isinstance(value, list | tuple):
+        return tuple(_as_decoded(v) for v in value)
+    return value
+
+
 @settings(max_examples=400, deadline=None)
 @given(
+    st.booleans(),
     st.one_of(
         st.lists(
             st.lists(st.floats(allow_nan=False, allow_infinity=False), min_size=4, max_size=4)
@@ -197,20 +205,25 @@ _CELL = st.one_of(
         st.lists(st.lists(_CELL, min_size=3, max_size=5), max_size=6),
         st.lists(st.one_of(st.lists(_CELL, max_size=4), _CELL), max_size=4),
         _CELL,
-    )
+    ),
 )
+@example(True, [[1, 2.0, 3.0, 4.0]])
+@example(True, [[True, 2.0, 3.0, 4.0]])
+@example(True, [[1e308, 1e308, 1e308, 1e308]])
+@example(True, [[0.0, 1.0, 2.0, float("nan")]])
 def test_that_the_fast_row_check_accepts_and_rejects_exactly_what_the_item_check_does(
-    value: object,
+    decoded: bool, value: object
 ) -> None:
     # beliefs and poses of a large swarm are validated by a few C-level passes; the answer
     # (the rows, or a MessageError) must be the item-by-item validator's
     from protocol import messages as m
 
     fast, slow = m._rows(4, 5), m._list(m._list(m._float, 4, exact=4), 5)
+    value = _as_decoded(value) if decoded else value
 
-    def outcome(check: object) -> object:
+    def outcome(check: object) -> str:
         try:
-            return check(value)  # type: ignore[operator]
+            return repr(check(value))  # type: ignore[operator]  # (repr: 1 and 1.0 differ)
         except MessageError:
             return "rejected"
 
@@ -229,24 +242,25 @@ _ITEM = st.one_of(
 
 @settings(max_examples=400, deadline=None)
 @given(
+    st.booleans(),
     st.one_of(
         st.lists(st.integers(-3, 300), max_size=7),
         st.lists(st.binary(max_size=6), max_size=7),
         st.lists(_ITEM, max_size=7),
         st.tuples(st.integers(0, 255), st.integers(0, 255)),
         _ITEM,
-    )
+    ),
 )
-@example([-1, 3])
-@example([0, 256])
-@example([255, True])
-@example([1.0])
-@example([0, 1, 2, 3, 4, 5])
-@example([b"abcd", b"abcde"])
-@example([b"ab", bytearray(b"c")])
-@example((1, 2))
+@example(True, [-1, 3])
+@example(True, [0, 256])
+@example(True, [255, True])
+@example(True, [1.0])
+@example(True, [0, 1, 2, 3, 4, 5])
+@example(True, [b"abcd", b"abcde"])
+@example(True, [b"ab", bytearray(b"c")])
+@example(True, (1, 2))
 def test_that_the_fast_list_checks_accept_and_reject_exactly_what_the_item_check_does(
-    value: object,
+    decoded: bool, value: object
 ) -> None:
     # the radio packets of a frame and their RSSI bytes are validated by C-level passes;
     # the answer (the tuple, or a MessageError) must be the item-by-item validator's
@@ -258,9 +272,11 @@ def test_that_the_fast_list_checks_accept_and_reject_exactly_what_the_item_check
         (m._bytes_items(4, 5), m._list(m._bytes(4), 5)),
     ]
 
-    def outcome(check: object) -> object:
+    value = _as_decoded(value) if decoded else value
+
+    def outcome(check: object) -> str:
         try:
-            return check(value)  # type: ignore[operator]
+            return repr(check(value))  # type: ignore[operator]
         except MessageError:
             return "rejected"
 
