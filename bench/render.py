@@ -26,6 +26,7 @@ from typing import Any
 
 from bench.render_explore import explore_readme_rows, explore_section
 from bench.render_kernels import kernels_section, readme_rows
+from bench.scale import LARGEST
 
 ROOT = Path(__file__).resolve().parents[1]
 DASH = "—"
@@ -294,8 +295,24 @@ def fault_rows(results: dict[str, Any]) -> list[list[str]]:
     ]
 
 
+def _scale_runs(results: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """``bench.scale``'s runs, each with its column's heading: the UAVs on `warehouse`,
+    then the largest swarm on its own plan."""
+    out = [
+        (fmt(r.get("agents"), "{:.0f}"), r)
+        for r in dig(results, "scale", "warehouse_30s") or []
+        if isinstance(r, dict)
+    ]
+    n, world = LARGEST
+    big = dig(results, "scale", f"{world}_{n}_30s")
+    if isinstance(big, dict):
+        out.append((f"{n} on `{world}`", big))
+    return out
+
+
 def scale_table(results: dict[str, Any]) -> list[str]:
-    runs = [r for r in dig(results, "scale", "warehouse_30s") or [] if isinstance(r, dict)]
+    labelled = _scale_runs(results)
+    runs = [r for _, r in labelled]
 
     def row(label: str, key: str, spec: str, scale: float = 1.0) -> list[str]:
         return [label, *(fmt(r.get(key), spec, scale) for r in runs)]
@@ -313,8 +330,9 @@ def scale_table(results: dict[str, Any]) -> list[str]:
         row("pairs placed", "icp_pairs", "{:.0f}"),
         row("their ICP error, median", "icp_trans_err_m_median", "{:.1f} cm", 100),
         row("wall contacts", "wall_contacts", "{:.0f}"),
+        row("UAV contacts", "uav_contacts", "{:.0f}"),
     ]
-    return table(["UAVs", *(fmt(r.get("agents"), "{:.0f}") for r in runs)], rows)
+    return table(["UAVs", *(label for label, _ in labelled)], rows)
 
 
 # ---------------------------------------------------------------- the documents
@@ -380,8 +398,9 @@ def benchmarks_md(results: dict[str, Any]) -> str:
         "",
         "## Scale",
         "",
-        "`warehouse`, 30 s, `--known-starts`, the paper's 100 × 100 maps. PSS counts each",
-        "memory page the agents share (they fork from one process) once.",
+        "`warehouse` (20 × 20 m), and 100 UAVs on `depot` (25 × 25 m), 30 s, `--known-starts`,",
+        "the paper's 100 × 100 maps. PSS counts each memory page the agents share (they fork",
+        "from one process) once.",
         "",
         *scale_table(results),
         "",
@@ -506,6 +525,20 @@ def _per_step_cell(results: dict[str, Any]) -> str:
     )
 
 
+def _largest_row(results: dict[str, Any]) -> list[list[str]]:
+    """The README's row of the largest swarm (none when it was not flown)."""
+    n, world = LARGEST
+    r = dig(results, "scale", f"{world}_{n}_30s")
+    if not isinstance(r, dict):
+        return []
+    return [[
+        f"{n} UAVs, `{world}`, 30 s",
+        f"real-time factor {fmt(r.get('realtime_factor'), '{:.2f}×')}; contacts "
+        f"{fmt(r.get('wall_contacts'), '{:.0f}')} / {fmt(r.get('uav_contacts'), '{:.0f}')}; "
+        f"agent RSS {fmt(r.get('agent_rss_mb_max'), '{:.0f} MB')}",
+    ]]  # fmt: skip
+
+
 def readme_table(results: dict[str, Any]) -> str:
     """The README's one results table and the line naming the machine."""
     paper, drift, thick = (runs_of(results, k) for k in MISSIONS)
@@ -523,6 +556,7 @@ def readme_table(results: dict[str, Any]) -> str:
         *explore_readme_rows(results),
         ["30 % radio loss", fault_rows(results)[0][1]],
         [f"{counts} UAVs, `warehouse`, 30 s", f"real-time factor {factors}"],
+        *_largest_row(results),
         ["per step", _per_step_cell(results)],
         ["onboards, the paper's world", _compare(results, "readme_cell")], *readme_rows(results),
     ]  # fmt: skip

@@ -1,6 +1,7 @@
 """Scale: real-time factor and agent memory against the number of UAVs (``make bench``).
 
-Missions on the ``warehouse`` world through the CLI (start-up included), with the paper's
+Missions on the ``warehouse`` world, and 100 UAVs on ``depot``, through the CLI (start-up
+included), with the paper's
 100 × 100 agent maps so that the cost per agent stays the paper's; agents' resident memory
 is sampled from /proc while they fly.
 """
@@ -88,14 +89,23 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
         "wall_phases": s.get("wall_phases"),
         "coverage": s.get("coverage", {}).get("final", float("nan")),
         "wall_contacts": s.get("safety", {}).get("wall_contacts", -1),
+        "uav_contacts": s.get("safety", {}).get("uav_contacts", -1),
         # how well the swarm places its members: aliases in warehouse's aisles show here
         "icp_pairs": len(s.get("icp", {}).get("pairs", [])),
         "icp_trans_err_m_median": s.get("icp", {}).get("trans_err_m_median"),
     }
 
 
+#: the largest swarm, on a plan with room for it (25 × 25 m, 120 starts)
+LARGEST = (100, "depot")
+
+
 def run() -> dict[str, object]:
-    return {"warehouse_30s": [mission(n) for n in COUNTS]}
+    n, world = LARGEST
+    return {
+        "warehouse_30s": [mission(n) for n in COUNTS],
+        f"{world}_{n}_30s": mission(n, world),
+    }
 
 
 if __name__ == "__main__":

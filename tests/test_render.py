@@ -61,7 +61,14 @@ def _results() -> dict[str, Any]:
             "warehouse_30s": [
                 {"agents": 3, "realtime_factor": 9.71, "agent_rss_mb_max": 47.2},
                 {"agents": 64, "realtime_factor": 0.696, "agent_rss_mb_max": float("nan")},
-            ]
+            ],
+            "depot_100_30s": {
+                "agents": 100,
+                "realtime_factor": 0.9,
+                "agent_rss_mb_max": 51.7,
+                "wall_contacts": 0,
+                "uav_contacts": 2,
+            },
         },
     }
 
@@ -99,7 +106,9 @@ def test_that_the_benchmark_tables_hold_the_figures_of_results_json(
     assert "| `office`, 4 UAVs, 240 s | 0 (1 failed) | — |" in docs
     assert "| SLAM tick, four beams: median | 0.25 ms |" in docs
     assert "| tinySLAM on `exp2.dat` | 286 scans/s |" in docs
-    assert "| real-time factor | 9.71× | 0.70× |" in docs
+    assert "| UAVs | 3 | 64 | 100 on `depot` |" in docs
+    assert "| real-time factor | 9.71× | 0.70× | 0.90× |" in docs
+    assert "| UAV contacts | — | — | 2 |" in docs
     assert "coverage 98.9 % (99.0 % without)" in docs
 
 
@@ -127,6 +136,10 @@ def test_that_the_readme_tables_are_replaced_between_their_markers(
     assert "SLAM ATE 1.7–2.1 cm, worst agent 2.5 cm" in readme
     assert "coverage `office` —, `4debe413` 83.8 %; contacts 0 / 0" in readme
     assert "real-time factor 9.71× / 0.70×" in readme
+    assert (
+        "| 100 UAVs, `depot`, 30 s | real-time factor 0.90×; contacts 0 / 2; agent RSS 52 MB |"
+        in readme
+    )
     assert "On Test CPU 9000 (x86_64), 2 cores" in readme
 
 

@@ -200,6 +200,18 @@ def test_that_every_builtin_world_is_closed_and_has_eight_free_starts(name: str)
     assert w.free.contains(w.starts[:, :2]).all()
 
 
+@pytest.mark.parametrize(("name", "n"), [("warehouse", 64), ("depot", 100)])
+def test_that_the_large_plans_hold_their_swarm_apart_and_off_the_walls(name: str, n: int) -> None:
+    from world.geometry import distance_to_walls
+
+    w = load_world(name)
+    xy = w.starts[:n, :2]
+    assert len(w.starts) >= n and w.free.contains(xy).all()
+    gaps = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1)) + 9.0 * np.eye(n)
+    assert gaps.min() >= 0.55
+    assert distance_to_walls(w.walls, xy).min() >= 0.5
+
+
 def test_that_a_world_with_a_gap_in_its_walls_is_not_enclosed() -> None:
     from world.worldfile import WorldError
 
