@@ -4,9 +4,8 @@ An agent spends a fifth of a second of CPU importing numpy, Zenoh and its own co
 it can answer its first frame, and each would hold its own copy of the modules; the launcher
 starts this process once instead, as ``python -m deploy.forkserver --run R agent.process``
 (the arguments only mark its command line, which its agents share). It imports
-`agent.process` and the default onboard (opening no Zenoh session and starting no
-thread), prints
-``READY forkserver``, then reads one JSON request per line on stdin,
+`agent.process` and the default onboard (opening no Zenoh session and starting no thread),
+prints ``READY forkserver``, then reads one JSON request per line on stdin,
 ``{"argv": [...], "log": PATH}``, and answers each with ``PID <pid>``: an agent process
 running ``agent.process.main(argv)`` with its stderr in ``PATH``.
 
