@@ -19,6 +19,7 @@ without the interface, a constructor that raises.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 import inspect
@@ -61,8 +62,11 @@ def where(path: str | None, line: int | None = None) -> str:
     return f"{shown}:{line}" if line else shown
 
 
+@functools.lru_cache(maxsize=256)
 def source_of(obj: Any) -> tuple[str | None, int | None]:
-    """The file and first line of a class or function (None where unknown)."""
+    """The file and first line of a class or function (None where unknown); remembered, so
+    that the agents forked from a process that found their onboard do not read its source
+    again (5 ms an agent)."""
     try:
         path = inspect.getsourcefile(obj)
     except TypeError:
