@@ -98,9 +98,8 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
 def _ints(lo: int, hi: int, max_len: int, exact: int | None = None) -> Validator:
     """A list of at most ``max_len`` integers in ``[lo, hi]`` (exactly ``exact`` of them
     when given), as a tuple. A tuple of plain ints (as `decode` has msgpack give arrays) is
-    checked in a few C-level passes (a frame's RSSI bytes from 63 neighbours in 3 us, 14
-    item by item); anything else goes through the item-by-item validator, which names the
-    problem."""
+    checked in a few C-level passes; anything else goes through the item-by-item validator,
+    which names the problem."""
     slow = _list(_int(lo, hi), max_len, exact)
 
     def check(v: Any) -> tuple[int, ...]:
