@@ -1,5 +1,6 @@
 """report.png and report.svg: the paper's figures 3 and 4 for one run, drawn with matplotlib
-(Agg), as a picture and as a vector drawing.
+(Agg), as a picture and as a vector drawing (its labels as SVG text, in DejaVu Sans, or the
+viewer's sans-serif font where that is missing).
 
 Layout (``ncols = 1 + min(N, 4)`` columns, the first `LEFT_SHARE` panels wide; two rows per
 group of four agents; a strip at the bottom explains the markers):
@@ -159,6 +160,7 @@ class ReportData:
 def write_report(path: Path, data: ReportData) -> None:
     """Draw the run's figures 3 and 4 into ``path`` (PNG) and beside it as SVG (vector, for
     a paper: the same name with ``.svg``)."""
+    from matplotlib import rc_context
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -194,7 +196,9 @@ def write_report(path: Path, data: ReportData) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     # zlib level 1: a fifth of the default's encoding time
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": 1})
-    fig.savefig(path.with_suffix(".svg"), format="svg")
+    # the text as text, which an editor can change (and a third faster than glyph outlines)
+    with rc_context({"svg.fonttype": "none"}):
+        fig.savefig(path.with_suffix(".svg"), format="svg")
 
 
 def _draw_world(ax: Any, data: ReportData) -> None:
