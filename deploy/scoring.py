@@ -28,7 +28,7 @@ from deploy.summary import (
     SafetySummary,
     Summary,
 )
-from deploy.tick_rows import TickRows
+from deploy.tick_rows import TickRows, TickTable
 from protocol.geometry import transform_error_m_rad
 from protocol.messages import TICK_S, RadioCounters, Telemetry, Truth
 from world.faults import FaultSchedule
@@ -38,6 +38,7 @@ from world.worldfile import World
 #: it, a tick off at times), not the world's: its last pose may come a couple of ticks short
 CRTP_TICK_SLACK = 2
 COVERAGE_EVERY_TICKS = 10
+
 
 
 @dataclass(frozen=True)
@@ -253,6 +254,7 @@ class Scorer:
 
     def _per_agent(self) -> list[AgentSummary]:
         samples = None  # the world's wall samples, the same for every map scored
+        truth = _Truth(self.truth_poses.table(), self.truth_est.table())
         out = []
         for i, a in enumerate(self.agents):
             precision = wall_cov = None
@@ -263,17 +265,20 @@ class Scorer:
                 precision, wall_cov = map_scores(
                     self.world, a.slam_map, a.last.cell_m, origin, samples
                 )
-            out.append(self._agent(i, precision, wall_cov))
+            out.append(self._agent(i, precision, wall_cov, truth))
         return out
 
-    def _agent(self, i: int, precision: float | None, wall_cov: float | None) -> AgentSummary:
+    def _agent(
+        self, i: int, precision: float | None, wall_cov: float | None, truth: _Truth
+    ) -> AgentSummary:
         a, lt = self.agents[i], self.last_truth
         last = a.last
-        ate, ate_odo = self._ate(i)
+        own = a.poses.table()
+        ate, ate_odo = self._ate(i, own, truth)
         return AgentSummary(
             id=i,
             alive_at_end=bool(lt.alive[i]) if lt is not None else False,
-            distance_m=round(self._distance(i), 3),
+            distance_m=round(_distance(truth.poses, i), 3),
             ate_rmse_m=ate,
             odometry_ate_rmse_m=ate_odo,
             map_precision=precision,
@@ -289,7 +294,7 @@ class Scorer:
             missed_setpoints=int(lt.missed_setpoints[i])
             if lt is not None and len(lt.missed_setpoints) == self.n
             else 0,
-            pose_samples=sum(1 for t in a.poses if t in self.truth_poses),
+            pose_samples=int(truth.poses.holds(own.ticks).sum()),
             error=a.error,
             late_setpoints=_of(lt.late_setpoints if lt is not None else (), i, self.n),
             discarded_setpoints=_of(lt.discarded_setpoints if lt is not None else (), i, self.n),
@@ -341,20 +346,15 @@ class Scorer:
             uav_min_distance_m=round(self.min_dist, 4) if math.isfinite(self.min_dist) else None,
         )
 
-    def _distance(self, i: int) -> float:
-        ticks = sorted(self.truth_poses)
-        if len(ticks) < 2:
-            return 0.0
-        xy = np.array([self.truth_poses[t][i, :2] for t in ticks])
-        return float(np.hypot(*np.diff(xy, axis=0).T).sum())
-
-    def _ate(self, i: int) -> tuple[float | None, float | None]:
-        """RMSE [m] of the agent's SLAM and flow-deck positions in its map frame(s)."""
-        a = self.agents[i]
-        ticks = sorted(t for t in a.poses if t in self.truth_poses)
-        if not ticks:
+    def _ate(self, i: int, own: TickTable, truth: _Truth) -> tuple[float | None, float | None]:
+        """RMSE [m] of the agent's SLAM and flow-deck positions (``own``: its estimates) in its
+        map frame(s)."""
+        held = truth.poses.holds(own.ticks)
+        at = own.ticks[held]
+        if not len(at):
             return None, None
-        world = np.array([self.truth_poses[t][i, :2] for t in ticks])
+        ticks = at.tolist()
+        world = truth.poses.rows[truth.poses.index(at), i, :2]
         origins = [self.faults.origin_at(i, t) for t in ticks]
         true = np.empty_like(world)
         k = 0
@@ -364,9 +364,9 @@ class Scorer:
                 j += 1
             true[k:j] = to_frame(origins[k], world[k:j])
             k = j
-        est_slam = np.array([a.poses[t] for t in ticks])
+        est_slam = own.rows[held]
         # the flow deck's pose is in the start frame: into the map frame, by the map offset
-        est_odo = np.array([self.truth_est[t][i] for t in ticks])[:, :2]
+        est_odo = truth.est.rows[truth.est.index(at), i, :2]
         est_odo = est_odo + np.array([self.faults.offset_at(i, t)[:2] for t in ticks])
         r1 = rmse(est_slam[:, :2] - true[:, :2])
         r2 = rmse(est_odo[:, :2] - true[:, :2])
@@ -385,3 +385,19 @@ def _of(counts: tuple[int, ...], i: int, n: int) -> int:
 
 def _median(values: list[float]) -> float | None:
     return float(np.median(values)) if values else None
+
+
+@dataclass(frozen=True)
+class _Truth:
+    """The true poses and flow-deck estimates of every tick, as tables (`TickRows.table`)."""
+
+    poses: TickTable
+    est: TickTable
+
+
+def _distance(truth: TickTable, i: int) -> float:
+    """The length [m] of UAV ``i``'s true path."""
+    if len(truth.ticks) < 2:
+        return 0.0
+    xy = truth.rows[:, i, :2]
+    return float(np.hypot(*np.diff(xy, axis=0).T).sum())

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import bisect
 from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,28 @@ from numpy.typing import NDArray
 
 #: rows per block (a block of three UAVs' poses is 288 kB)
 BLOCK_ROWS = 4096
+
+
+@dataclass(frozen=True)
+class TickTable:
+    """Every row of a `TickRows` at once, in increasing tick order: ``rows[k]`` is the row
+    of ``ticks[k]``."""
+
+    ticks: NDArray[np.int64]
+    rows: NDArray[np.float64]
+
+    def holds(self, ticks: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """Which of ``ticks`` have a row."""
+        k = np.minimum(np.searchsorted(self.ticks, ticks), max(len(self.ticks) - 1, 0))
+        out: NDArray[np.bool_] = (
+            self.ticks[k] == ticks if len(self.ticks) else np.zeros(len(ticks), dtype=bool)
+        )
+        return out
+
+    def index(self, ticks: NDArray[np.int64]) -> NDArray[np.intp]:
+        """The positions of ``ticks``, every one of which has a row."""
+        out: NDArray[np.intp] = np.searchsorted(self.ticks, ticks)
+        return out
 
 
 class TickRows(Mapping[int, NDArray[np.float64]]):
@@ -74,6 +97,17 @@ class TickRows(Mapping[int, NDArray[np.float64]]):
         self._ticks[-1][j] = tick
         self._rows[-1][j] = value
         self._n += 1
+
+    def table(self) -> TickTable:
+        """Every row at once, in increasing tick order (a copy)."""
+        used = [self._used(b) for b in range(len(self._ticks))]
+        parts = [t[:u] for t, u in zip(self._ticks, used, strict=True)]
+        ticks = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+        rows = [r[:u] for r, u in zip(self._rows, used, strict=True)]
+        shape = self._shape or (0,)
+        table = np.concatenate(rows) if rows else np.zeros((0, *shape))
+        order = np.argsort(ticks, kind="stable")
+        return TickTable(ticks[order].astype(np.int64), table[order])
 
     def last_tick(self) -> int:
         """The tick set last (raises `KeyError` when none is)."""

@@ -29,6 +29,21 @@ def test_that_it_reads_like_a_dict_in_the_order_the_ticks_were_set() -> None:
         rows[1] = np.zeros(2)
 
 
+def test_that_its_table_holds_every_row_in_tick_order() -> None:
+    rng = np.random.default_rng(4)
+    rows, ref = TickRows(), {}
+    for t in [*range(0, 9000, 3), 5, 4001, 1]:  # more than two blocks, a few out of order
+        rows[t] = ref[t] = rng.normal(size=(2, 3))
+    table = rows.table()
+    assert table.ticks.tolist() == sorted(ref)
+    assert np.array_equal(table.rows, np.stack([ref[t] for t in sorted(ref)]))
+    asked = np.array([5, 7, 4001, 8997, 9000, -3])
+    assert table.holds(asked).tolist() == [True, False, True, True, False, False]
+    assert table.index(asked[[0, 2, 3]]).tolist() == [sorted(ref).index(t) for t in (5, 4001, 8997)]
+    empty = TickRows().table()
+    assert len(empty.ticks) == 0 and not empty.holds(np.array([1, 2])).any()
+
+
 def test_that_an_hour_of_ticks_takes_under_half_of_a_dict_of_arrays() -> None:
     def grown(store: object) -> int:
         tracemalloc.start()
