@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml $(KERNELS)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	@$(BIN)/python -m pip install -q --disable-pip-version-check --upgrade pip 2>&1 | grep -v '^WARNING' || true
 	@$(BIN)/python -m pip install -q --disable-pip-version-check -e '.[bridge,dev]' 2>&1 | grep -v '^WARNING' || true
-	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest, agent._grid, agent._slam, agent._sight, agent._align"
+	@$(BIN)/python -c "import zenoh, numpy, scipy, msgpack, rerun, cflib, pytest, agent._grid, agent._slam, agent._sight, agent._align, agent._rssi"
 	@touch $(STAMP)
 
 # Compiled modules for every process of a run: where PYTHONDONTWRITEBYTECODE is set, each
