@@ -95,62 +95,53 @@ def _list(item: Validator, max_len: int, exact: int | None = None) -> Validator:
     return check
 
 
-def _ints(lo: int, hi: int, max_len: int, exact: int | None = None) -> Validator:
-    """A list of at most ``max_len`` integers in ``[lo, hi]`` (exactly ``exact`` of them
-    when given), as a tuple. A tuple of plain ints (as `decode` has msgpack give arrays) is
-    checked in a few C-level passes; anything else goes through the item-by-item validator,
-    which names the problem."""
-    slow = _list(_int(lo, hi), max_len, exact)
+def _fast(
+    slow: Validator, max_len: int, exact: int | None, plain: Callable[[tuple[Any, ...]], bool]
+) -> Validator:
+    """``slow``, with a fast path for the common case: a tuple (as `decode` has msgpack give
+    arrays) of at most ``max_len`` items (exactly ``exact`` when given) that ``plain``
+    accepts in a few C-level passes is already its own answer. Anything else goes through
+    ``slow``, the item-by-item validator, which names the problem."""
 
-    def check(v: Any) -> tuple[int, ...]:
+    def check(v: Any) -> Any:
         n = len(v) if type(v) is tuple else -1
-        sized = 0 <= n <= max_len and (exact is None or n == exact)
-        if sized and (not v or (set(map(type, v)) == {int} and lo <= min(v) and max(v) <= hi)):
-            out_v: tuple[int, ...] = v
-            return out_v
-        out: tuple[int, ...] = slow(v)
-        return out
+        if 0 <= n <= max_len and (exact is None or n == exact) and (not v or plain(v)):
+            return v
+        return slow(v)
 
     return check
+
+
+def _ints(lo: int, hi: int, max_len: int, exact: int | None = None) -> Validator:
+    """A list of at most ``max_len`` integers in ``[lo, hi]`` (exactly ``exact`` of them
+    when given), as a tuple."""
+    return _fast(
+        _list(_int(lo, hi), max_len, exact), max_len, exact,
+        lambda v: set(map(type, v)) == {int} and lo <= min(v) and max(v) <= hi,
+    )  # fmt: skip
 
 
 def _bytes_items(max_item: int, max_len: int) -> Validator:
     """A list of at most ``max_len`` byte strings of at most ``max_item`` bytes each, as a
-    tuple; the common case in C-level passes, as `_ints`."""
-    slow = _list(_bytes(max_item), max_len)
-
-    def check(v: Any) -> tuple[bytes, ...]:
-        sized = type(v) is tuple and len(v) <= max_len
-        if sized and (not v or (set(map(type, v)) == {bytes} and max(map(len, v)) <= max_item)):
-            out_v: tuple[bytes, ...] = v
-            return out_v
-        out: tuple[bytes, ...] = slow(v)
-        return out
-
-    return check
+    tuple."""
+    return _fast(
+        _list(_bytes(max_item), max_len), max_len, None,
+        lambda v: set(map(type, v)) == {bytes} and max(map(len, v)) <= max_item,
+    )  # fmt: skip
 
 
 def _rows(width: int, max_len: int) -> Validator:
-    """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats.
+    """A list of at most ``max_len`` rows of ``width`` finite numbers, as tuples of floats."""
 
-    The common case (a tuple of tuples of floats, as `decode` has msgpack give them) is
-    checked with a few C-level passes; anything else goes through the item-by-item
-    validator, which names the problem."""
-    slow = _list(_list(_float, width, exact=width), max_len)
+    def plain(v: tuple[Any, ...]) -> bool:
+        if not set(map(type, v)) <= {tuple} or not set(map(len, v)) <= {width}:
+            return False
+        flat = [x for row in v for x in row]
+        # a NaN or an infinity makes the sum non-finite (so does an overflow of finite
+        # values: those take the slow path and pass)
+        return set(map(type, flat)) <= {float} and math.isfinite(sum(flat))
 
-    def check(v: Any) -> tuple[tuple[float, ...], ...]:
-        rows_ok = type(v) is tuple and len(v) <= max_len and set(map(type, v)) <= {tuple}
-        if rows_ok and set(map(len, v)) <= {width}:
-            flat = [x for row in v for x in row]
-            # a NaN or an infinity makes the sum non-finite (so does an overflow of finite
-            # values: those take the slow path and pass)
-            if set(map(type, flat)) <= {float} and math.isfinite(sum(flat)):
-                out_v: tuple[tuple[float, ...], ...] = v
-                return out_v
-        out: tuple[tuple[float, ...], ...] = slow(v)
-        return out
-
-    return check
+    return _fast(_list(_list(_float, width, exact=width), max_len), max_len, None, plain)
 
 
 def _counters(cls: type[RadioCounters]) -> Validator:
