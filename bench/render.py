@@ -26,7 +26,7 @@ from typing import Any
 
 from bench.render_explore import explore_readme_rows, explore_section
 from bench.render_kernels import kernels_section, readme_rows
-from bench.scale import LARGEST
+from bench.scale import LARGEST, LARGEST_KEY
 
 ROOT = Path(__file__).resolve().parents[1]
 DASH = "—"
@@ -303,11 +303,16 @@ def _scale_runs(results: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
         for r in dig(results, "scale", "warehouse_30s") or []
         if isinstance(r, dict)
     ]
-    n, world = LARGEST
-    big = dig(results, "scale", f"{world}_{n}_30s")
-    if isinstance(big, dict):
-        out.append((f"{n} on `{world}`", big))
+    big = _largest(results)
+    if big is not None:
+        out.append((f"{LARGEST[0]} on `{LARGEST[1]}`", big))
     return out
+
+
+def _largest(results: dict[str, Any]) -> dict[str, Any] | None:
+    """``bench.scale``'s run of the largest swarm, if it was flown."""
+    r = dig(results, "scale", LARGEST_KEY)
+    return r if isinstance(r, dict) else None
 
 
 def scale_table(results: dict[str, Any]) -> list[str]:
@@ -527,12 +532,11 @@ def _per_step_cell(results: dict[str, Any]) -> str:
 
 def _largest_row(results: dict[str, Any]) -> list[list[str]]:
     """The README's row of the largest swarm (none when it was not flown)."""
-    n, world = LARGEST
-    r = dig(results, "scale", f"{world}_{n}_30s")
-    if not isinstance(r, dict):
+    r = _largest(results)
+    if r is None:
         return []
     return [[
-        f"{n} UAVs, `{world}`, 30 s",
+        f"{LARGEST[0]} UAVs, `{LARGEST[1]}`, 30 s",
         f"real-time factor {fmt(r.get('realtime_factor'), '{:.2f}×')}; contacts "
         f"{fmt(r.get('wall_contacts'), '{:.0f}')} / {fmt(r.get('uav_contacts'), '{:.0f}')}; "
         f"agent RSS {fmt(r.get('agent_rss_mb_max'), '{:.0f} MB')}",

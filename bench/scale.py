@@ -1,9 +1,8 @@
 """Scale: real-time factor and agent memory against the number of UAVs (``make bench``).
 
 Missions on the ``warehouse`` world, and 100 UAVs on ``depot``, through the CLI (start-up
-included), with the paper's
-100 × 100 agent maps so that the cost per agent stays the paper's; agents' resident memory
-is sampled from /proc while they fly.
+included), with the paper's 100 × 100 agent maps so that the cost per agent stays the
+paper's; agents' resident memory is sampled from /proc while they fly.
 """
 
 from __future__ import annotations
@@ -96,16 +95,13 @@ def mission(n: int, world: str = "warehouse", duration: float = DURATION_S) -> d
     }
 
 
-#: the largest swarm, on a plan with room for it (25 × 25 m, 120 starts)
+#: the largest swarm, on a plan with room for it (25 × 25 m, 120 starts), and its result's key
 LARGEST = (100, "depot")
+LARGEST_KEY = f"{LARGEST[1]}_{LARGEST[0]}_30s"
 
 
 def run() -> dict[str, object]:
-    n, world = LARGEST
-    return {
-        "warehouse_30s": [mission(n) for n in COUNTS],
-        f"{world}_{n}_30s": mission(n, world),
-    }
+    return {"warehouse_30s": [mission(n) for n in COUNTS], LARGEST_KEY: mission(*LARGEST)}
 
 
 if __name__ == "__main__":
