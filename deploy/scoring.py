@@ -40,7 +40,6 @@ CRTP_TICK_SLACK = 2
 COVERAGE_EVERY_TICKS = 10
 
 
-
 @dataclass(frozen=True)
 class Mission:
     """What is scored: the world, the swarm's size, the seed, the faults, the link, the

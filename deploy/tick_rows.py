@@ -32,10 +32,10 @@ class TickTable:
 
     def holds(self, ticks: NDArray[np.int64]) -> NDArray[np.bool_]:
         """Which of ``ticks`` have a row."""
-        k = np.minimum(np.searchsorted(self.ticks, ticks), max(len(self.ticks) - 1, 0))
-        out: NDArray[np.bool_] = (
-            self.ticks[k] == ticks if len(self.ticks) else np.zeros(len(ticks), dtype=bool)
-        )
+        k = np.searchsorted(self.ticks, ticks)
+        inside = k < len(self.ticks)
+        out: NDArray[np.bool_] = np.zeros(len(ticks), dtype=bool)
+        out[inside] = self.ticks[k[inside]] == ticks[inside]
         return out
 
     def index(self, ticks: NDArray[np.int64]) -> NDArray[np.intp]:
@@ -107,7 +107,7 @@ class TickRows(Mapping[int, NDArray[np.float64]]):
         shape = self._shape or (0,)
         table = np.concatenate(rows) if rows else np.zeros((0, *shape))
         order = np.argsort(ticks, kind="stable")
-        return TickTable(ticks[order].astype(np.int64), table[order])
+        return TickTable(ticks[order], table[order])
 
     def last_tick(self) -> int:
         """The tick set last (raises `KeyError` when none is)."""
