@@ -35,7 +35,6 @@ from deploy.recording_scene import (
     Scene,
     build_blueprint,
     camera_footprints,
-    coverage_lut,
     log_map_offset,
     log_static,
     rgba,
@@ -48,7 +47,8 @@ FloatArray = NDArray[np.float64]
 _DEAD_RGBA = (90, 90, 90, 255)
 _ARROW_M = 0.25
 _KEY_RE = re.compile(r"[^A-Za-z0-9_/]")
-_ColorModel = Literal["L", "RGBA"]
+#: how a buffered map is sent: a greyscale Image, or a SegmentationImage of class ids
+_ImageKind = Literal["L", "classes"]
 #: maps buffered beyond this many bytes are sent before the next flush (64 UAVs with
 #: 400-cell maps report 50 MB of images a second)
 IMAGE_BUFFER_BYTES = 16 * 2**20
@@ -137,9 +137,6 @@ class Recorder:
         self.series_every = max(1, cfg.series_every) if viewer_url is None else 1
         self._flushes = 0
         self._flushed_at = 0  # the true poses logged by the last flush
-        self._lut = coverage_lut()
-        # the same table as one 32-bit word per value: a map's colours in one gather
-        self._lut_words = np.ascontiguousarray(self._lut).view(np.uint32).reshape(-1)
         self._closed = False
 
         self._truth_ticks: list[int] = []
@@ -152,7 +149,7 @@ class Recorder:
         self._agents: dict[int, _PoseBuffer] = {}
         self._scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
         self._images: dict[
-            str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ColorModel]
+            str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ImageKind]
         ] = {}
         self._image_bytes = 0
         #: trails and paths, by entity: ticks, times, one strip a row, its UAV, a trail's
@@ -227,24 +224,24 @@ class Recorder:
         coverage_map: NDArray[np.uint8] | None,
     ) -> None:
         """Buffer agent ``agent_id``'s SLAM map and coverage map (uint8 grids, either may be
-        None); they go out with the next flush, as image columns."""
+        None); they go out with the next flush, as image columns. The coverage map goes as
+        it is, its values class ids that the static annotation context colours."""
         if slam_map is not None:
             self._buffer_image(f"agent/{agent_id}/map", tick, t_s, slam_map, "L")
         if coverage_map is not None:
-            cov = np.asarray(coverage_map, dtype=np.uint8)
-            rgba = self._lut_words[cov].view(np.uint8).reshape(*cov.shape, 4)
-            self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, rgba, "RGBA")
+            self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, coverage_map, "classes")
 
     def _buffer_image(
-        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], model: _ColorModel
+        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], kind: _ImageKind
     ) -> None:
-        buf = self._images.setdefault(entity, ([], [], [], model))
+        buf = self._images.setdefault(entity, ([], [], [], kind))
         if buf[2] and buf[2][0].shape != image.shape:
             self._flush_images(entity)  # one column holds one image size
-            buf = self._images.setdefault(entity, ([], [], [], model))
+            buf = self._images.setdefault(entity, ([], [], [], kind))
         buf[0].append(int(tick))
         buf[1].append(float(t_s))
-        buf[2].append(np.array(image, dtype=np.uint8))
+        # kept until the flush: a copy, unless no one can change it (a message's bytes)
+        buf[2].append(np.array(image, dtype=np.uint8, copy=bool(image.flags.writeable) or None))
         self._image_bytes += image.nbytes
         if self._image_bytes > IMAGE_BUFFER_BYTES:
             for e in list(self._images):
@@ -338,19 +335,23 @@ class Recorder:
         self._strips = {}
 
     def _flush_images(self, entity: str) -> None:
-        ticks, t_s, images, model = self._images.pop(entity)
+        ticks, t_s, images, kind = self._images.pop(entity)
         self._image_bytes -= sum(m.nbytes for m in images)
         if not images:
             return
         h, w = images[0].shape[:2]
-        fmt = rr.components.ImageFormat(width=w, height=h, color_model=model, channel_datatype="U8")
-        self.rec.send_columns(
-            entity,
-            indexes=_times(ticks, t_s),
-            columns=rr.Image.columns(
-                buffer=np.stack(images).reshape(len(images), -1), format=[fmt] * len(images)
-            ),
-        )
+        buffer = np.stack(images).reshape(len(images), -1)
+        if kind == "classes":
+            fmt = rr.components.ImageFormat(width=w, height=h, channel_datatype="U8")
+            columns = rr.SegmentationImage.columns(
+                buffer=buffer, format=[fmt] * len(images), opacity=[1.0] * len(images)
+            )
+        else:
+            fmt = rr.components.ImageFormat(
+                width=w, height=h, color_model=kind, channel_datatype="U8"
+            )
+            columns = rr.Image.columns(buffer=buffer, format=[fmt] * len(images))
+        self.rec.send_columns(entity, indexes=_times(ticks, t_s), columns=columns)
 
     def _flush_truth(self) -> None:
         if not self._truth_ticks:

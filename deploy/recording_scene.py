@@ -12,9 +12,11 @@ Entity paths (all positions in metres):
 ``world/uav/{i}``                       Points2D, UAV i's true position (grey once dead)
 ``world/uav/{i}/footprint``             LineStrips2D, its camera footprint (closed rectangle)
 ``world/uav/{i}/trail``                 LineStrips2D, its true trajectory so far
+``agent``                               static AnnotationContext: the coverage maps' colours
 ``agent/{i}``                           static y-flip; agent i's map frame (its start shifted)
 ``agent/{i}/map``                       Image (L), its SLAM map: 0 occupied … 255 free
-``agent/{i}/coverage``                  Image (RGBA), its coverage map: 0 blank, 1…255 viridis
+``agent/{i}/coverage``                  SegmentationImage, its coverage map as class ids: 0
+                                        clear, 1…255 viridis (`coverage_annotations`)
 ``agent/{i}/pose``                      Arrows2D, its own pose estimate (arrow = heading)
 ``agent/{i}/path``                      LineStrips2D, its estimated trajectory so far
 ``agent/{i}/others``                    Arrows2D, where it believes the others are (labelled)
@@ -139,6 +141,16 @@ def coverage_lut() -> NDArray[np.uint8]:
     lut[1:, :3] = np.round(rgb).astype(np.uint8)
     lut[1:, 3] = 255
     return lut
+
+
+def coverage_annotations() -> rr.AnnotationContext:
+    """The coverage map's values as classes: `coverage_lut`'s colour each, and a label that
+    says when the cell was last seen (the coverage time step k)."""
+    lut = coverage_lut()
+    labels = ["never seen", *(f"last seen at step {k}" for k in range(1, 256))]
+    return rr.AnnotationContext(
+        [rr.AnnotationInfo(id=k, label=labels[k], color=tuple(lut[k])) for k in range(256)]
+    )
 
 
 def camera_footprints(poses: FloatArray, r_c: float, w: float, l_across: float) -> FloatArray:
@@ -302,6 +314,7 @@ def log_static(rec: rr.RecordingStream, scene: Scene, map_size: int, cell_m: flo
         ),
         static=True,
     )
+    rec.log("agent", coverage_annotations(), static=True)
     half = map_size * cell_m / 2.0
     image_tf = rr.Transform3D(translation=[-half, -half, 0.0], scale=[cell_m, cell_m, 1.0])
     for i in range(scene.n_agents):

@@ -251,7 +251,11 @@ def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> Non
     np.testing.assert_array_equal(got[30], bigger)
 
 
-def test_that_logged_coverage_maps_are_the_colour_table_pixel_for_pixel(tmp_path: Path) -> None:
+def test_that_logged_coverage_maps_are_drawn_in_the_colour_table_pixel_for_pixel(
+    tmp_path: Path,
+) -> None:
+    from rerun.chunk import RrdReader
+
     from deploy.recording import Recorder
     from deploy.recording_scene import Scene, coverage_lut
 
@@ -260,10 +264,23 @@ def test_that_logged_coverage_maps_are_the_colour_table_pixel_for_pixel(tmp_path
     with Recorder(path, Scene("box", WALLS, STARTS, 1)) as rec:
         rec.log_agent_maps(0, 0.0, 0, None, cov)
     (batch,) = _chunks(path)["agent/0/coverage"]
-    buf = batch.column("Image:buffer").to_pylist()[0][0]
-    fmt = batch.column("Image:format").to_pylist()[0][0]
-    got = np.asarray(buf, dtype=np.uint8).reshape(fmt["height"], fmt["width"], 4)
-    np.testing.assert_array_equal(got, coverage_lut()[cov])
+    buf = batch.column("SegmentationImage:buffer").to_pylist()[0][0]
+    fmt = batch.column("SegmentationImage:format").to_pylist()[0][0]
+    ids = np.asarray(buf, dtype=np.uint8).reshape(fmt["height"], fmt["width"])
+    (context,) = [
+        c.to_record_batch().column("AnnotationContext:context").to_pylist()[0][0]
+        for c in RrdReader(path).stream().to_chunks()
+        if c.is_static and c.entity_path.lstrip("/") == "agent"
+    ]
+    # each class's colour, 0xRRGGBBAA, back to (R, G, B, A)
+    colours = np.zeros((256, 4), dtype=np.uint8)
+    for entry in context:
+        word = entry["class_description"]["info"]["color"]
+        colours[entry["class_id"]] = [(word >> s) & 0xFF for s in (24, 16, 8, 0)]
+
+    np.testing.assert_array_equal(ids, cov)
+    np.testing.assert_array_equal(colours[ids], coverage_lut()[cov])
+    assert len(context) == 256
 
 
 def test_that_buffered_maps_are_sent_before_they_outgrow_the_buffer(
