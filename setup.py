@@ -10,7 +10,7 @@ from pathlib import Path
 from setuptools import Extension, setup
 
 CSRC = Path("agent") / "csrc"
-FLAGS = ["-std=c99", "-O2", "-Wall", "-Wextra", "-Werror=vla", "-Werror=implicit"]
+FLAGS = ["-std=c99", "-O3", "-Wall", "-Wextra", "-Werror=vla", "-Werror=implicit"]
 
 
 def _extensions() -> list[Extension]:

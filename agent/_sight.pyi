@@ -78,6 +78,16 @@ def box_count(
     table: NDArray[Any],
     out: NDArray[Any],
 ) -> None: ...
+def plan_snapshot(
+    grid: NDArray[Any],
+    bumps: NDArray[Any],
+    n: int,
+    walls: NDArray[Any] | None,
+    memory_threshold: int,
+    release: int,
+    occupied: int,
+    plan: NDArray[Any],
+) -> None: ...
 def wall_ends(
     occ: NDArray[Any],
     rows: int,

@@ -19,6 +19,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+import agent._sight as _sight
 from agent import coverage as cov
 from agent import path as pa
 from agent import target as tg
@@ -39,6 +40,34 @@ HELD_S = 5.0  # no progress this long [s] beside a neighbour with the right of w
 HELD_MOVE_M = 0.1  # progress: moved this far [m]
 GIVE_WAY_S = 10.0  # then targets beyond that neighbour are left alone this long [s]
 GIVE_WAY_HALF_ANGLE = math.radians(60.0)  # "beyond": within this angle of its direction
+
+
+def plan_snapshot(
+    grid: NDArray[np.uint8],
+    bumps: NDArray[np.bool_],
+    walls: NDArray[np.uint8] | None,
+    p: ExplorationParams,
+) -> NDArray[np.uint8]:
+    """The map the planners plan on: ``grid`` (the SLAM map) with the ``bumps`` cells (where
+    the UAV got stuck) as obstacles. With ``walls`` (0 where the map once held a wall, else
+    255; updated here with the cells ``grid`` now holds at or below
+    ``p.wall_memory_threshold``), a remembered wall the map holds below ``p.wall_release`` is
+    at most ``p.occupied_threshold``: beams grazing a thin jamb's line grey its last cells
+    out of the map, and the planners still go around it. A C kernel (``ns_plan_snapshot``,
+    ``agent/csrc/sight.c``); its numpy reference is in ``tests/reference_sight.py``."""
+    grid = np.ascontiguousarray(grid, dtype=np.uint8)
+    plan = np.empty(grid.shape, dtype=np.uint8)
+    _sight.plan_snapshot(
+        grid,
+        np.ascontiguousarray(bumps, dtype=bool).view(np.uint8),
+        grid.size,
+        walls if walls is not None and (p.wall_guard_m > 0.0 or p.wall_release > 0) else None,
+        p.wall_memory_threshold,
+        p.wall_release,
+        p.occupied_threshold,
+        plan,
+    )
+    return plan
 
 
 class Explorer:
@@ -167,18 +196,9 @@ class Explorer:
         places where the UAV got stuck as obstacles and the walls it remembers held."""
         p = self.p
         self._memo.clear()  # the last snapshot's masks make room for this one's
-        self._plan_grid = np.where(self._bumps, np.uint8(0), grid).astype(np.uint8)
-        if p.wall_guard_m > 0.0 or p.wall_release > 0:
-            if self._walls_grid is None:
-                self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
-            self._walls_grid[grid <= p.wall_memory_threshold] = 0
-            if p.wall_release > 0:
-                # a remembered wall the map has not since believed clearly free is planned
-                # around: beams grazing a thin jamb's line grey its last cells out of it
-                held = (self._walls_grid == 0) & (grid < p.wall_release)
-                self._plan_grid[held] = np.minimum(
-                    self._plan_grid[held], np.uint8(p.occupied_threshold)
-                )
+        if self._walls_grid is None and (p.wall_guard_m > 0.0 or p.wall_release > 0):
+            self._walls_grid = np.full((self.size, self.size), 255, dtype=np.uint8)
+        self._plan_grid = plan_snapshot(grid, self._bumps, self._walls_grid, p)
 
     def _check_target(
         self,

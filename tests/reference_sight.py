@@ -13,6 +13,7 @@ check each kernel against it, bit for bit.
 - `nearest_occupied`: the nearest believed-occupied cell of a window, one expression.
 - `wall_ends`, `extend_wall_ends`: the ends of mapped walls (each occupied cell's disk of
   neighbours gathered at once) and their continuation, all ends a step at a time.
+- `plan_snapshot`: the map the planners plan on, in whole-map masks.
 """
 
 from __future__ import annotations
@@ -288,3 +289,17 @@ def extend_wall_ends(
             break
         out[r[going], c[going]] = True
     return out
+
+
+def plan_snapshot(
+    grid: U8Grid, bumps: BoolGrid, walls: U8Grid | None, p: ExplorationParams
+) -> U8Grid:
+    """The map with the bumps as obstacles; the walls remembered (``walls`` updated) and those
+    the map holds below ``p.wall_release`` at most ``p.occupied_threshold``."""
+    plan: U8Grid = np.where(bumps, np.uint8(0), grid).astype(np.uint8)
+    if walls is not None and (p.wall_guard_m > 0.0 or p.wall_release > 0):
+        walls[grid <= p.wall_memory_threshold] = 0
+        if p.wall_release > 0:
+            held = (walls == 0) & (grid < p.wall_release)
+            plan[held] = np.minimum(plan[held], np.uint8(p.occupied_threshold))
+    return plan

@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 import agent.avoidance
 import agent.coverage
+import agent.explorer
 import agent.path
 import agent.target
 import agent.traversable
@@ -218,6 +219,44 @@ def test_that_box_counts_are_the_references_on_random_masks() -> None:
         assert np.array_equal(got, ref.box_count(mask, radius)), (mask.shape, radius)
 
 
+# --------------------------------------------------------------------------- plan snapshot
+
+
+def _both_snapshots(
+    grid: np.ndarray, bumps: np.ndarray, walls: np.ndarray | None, p: ExplorationParams
+) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The kernel's snapshot, the reference's, and whether both left the same walls (each
+    on its own copy of ``walls``)."""
+    got_walls = None if walls is None else walls.copy()
+    want_walls = None if walls is None else walls.copy()
+    got = agent.explorer.plan_snapshot(grid, bumps, got_walls, p)
+    want = ref.plan_snapshot(grid, bumps, want_walls, p)
+    if got_walls is None or want_walls is None:
+        return got, want, got_walls is want_walls
+    return got, want, np.array_equal(got_walls, want_walls)
+
+
+def test_that_plan_snapshots_are_the_references_on_random_maps() -> None:
+    rng = np.random.default_rng(12)
+    variants = [
+        P,
+        dataclasses.replace(P, wall_release=0),  # walls remembered, never held
+        dataclasses.replace(P, wall_guard_m=0.0, wall_release=0),  # no wall memory
+        dataclasses.replace(P, wall_memory_threshold=200, wall_release=255),
+    ]
+    for _ in range(300):
+        size = int(rng.integers(1, 50))
+        grid = _random_grid(rng, size, int(rng.integers(0, 12)))
+        grid[rng.random((size, size)) < 0.2] = rng.integers(0, 256)  # any value
+        bumps = rng.random((size, size)) < rng.choice([0.0, 0.05, 0.5])
+        walls = None
+        if rng.random() < 0.8:
+            walls = np.where(rng.random((size, size)) < 0.2, 0, 255).astype(np.uint8)
+        p = variants[int(rng.integers(len(variants)))]
+        got, want, same_walls = _both_snapshots(grid, bumps, walls, p)
+        assert got.dtype == np.uint8 and np.array_equal(got, want) and same_walls
+
+
 # --------------------------------------------------------------------------- wall ends
 
 
@@ -339,7 +378,15 @@ def mission_calls() -> Iterator[dict[str, list[tuple[Any, ...]]]]:
     200 of each), copied before the call."""
     calls: dict[str, list[tuple[Any, ...]]] = {
         k: []
-        for k in ("stamp_poses", "visible_from", "within", "map_obstacle", "wall_ends", "extend")
+        for k in (
+            "stamp_poses",
+            "visible_from",
+            "within",
+            "map_obstacle",
+            "wall_ends",
+            "extend",
+            "plan_snapshot",
+        )
     }
 
     def record(name: str, fn: Any) -> Any:
@@ -363,6 +410,9 @@ def mission_calls() -> Iterator[dict[str, list[tuple[Any, ...]]]]:
         mp.setattr(agent.traversable, "wall_ends_and_directions", ends)
         mp.setattr(
             agent.traversable, "extend_wall_ends", record("extend", traversable.extend_wall_ends)
+        )
+        mp.setattr(
+            agent.explorer, "plan_snapshot", record("plan_snapshot", agent.explorer.plan_snapshot)
         )
         fly_local(load_world("two_rooms"), 3, 0, 40.0)
     yield calls
@@ -426,6 +476,19 @@ def test_that_a_missions_wall_ends_are_the_references(
         assert np.array_equal(traversable.extend_wall_ends(*args), ref.extend_wall_ends(*args))
 
 
+def test_that_a_missions_plan_snapshots_are_the_references(
+    mission_calls: dict[str, list[tuple[Any, ...]]],
+) -> None:
+    calls = mission_calls["plan_snapshot"]
+    assert len(calls) >= 100
+    held = 0
+    for grid, bumps, walls, p in calls:
+        got, want, same_walls = _both_snapshots(grid, bumps, walls, p)
+        assert np.array_equal(got, want) and same_walls
+        held += int(np.count_nonzero((got < grid) & ~bumps))
+    assert held > 0  # some remembered walls were held in the snapshot
+
+
 # --------------------------------------------------------------------------- the binding
 
 
@@ -456,5 +519,8 @@ def test_that_a_buffer_of_the_wrong_size_is_refused_not_overrun() -> None:
         one = np.zeros((10, 10), dtype=bool)
         one[5, 5] = True
         coverage.visible_cells(np.zeros((10, 10), np.uint8), 0.1, (1e12, 0.0), one, 127)
+    with pytest.raises(ValueError, match="walls"):
+        g = np.zeros(100, np.uint8)
+        _sight.plan_snapshot(g, g, 100, np.zeros(99, np.uint8), 90, 200, 127, np.empty_like(g))
     with pytest.raises(ValueError, match="window"):
         _sight.nearest_occupied(np.zeros((10, 10), np.uint8), 10, 0.1, 0.0, 0.0, (0, 11, 0, 5), 127)

@@ -2,7 +2,7 @@
  * The exploration's per-tick geometry on the 8-bit maps, in plain C99 over caller-owned
  * buffers: camera footprints, their occlusion rays and the stamping of the coverage map;
  * lines of sight through a mask; the dilation of a mask by a disk; the ends of mapped walls;
- * the nearest occupied cell.
+ * the nearest occupied cell; the map snapshot the planners plan on.
  *
  * Written as the Crazyflie's firmware would run them: no allocation, no globals that
  * change, no library beyond <math.h>, <stddef.h>, <stdint.h> and <string.h>; every buffer
@@ -158,5 +158,24 @@ void ns_extend_wall_ends(const uint8_t *grid, int32_t rows, int32_t cols, const 
  */
 int32_t ns_nearest_occupied(const uint8_t *grid, const ns_frame *f, double x, double y,
                             const int32_t window[4], int32_t occupied_threshold, double out[3]);
+
+/* The walls an explorer remembers: `walls` (a map's cells, 0 where the SLAM map once held a
+ * cell at or below `memory_threshold`, else 255; NULL: none remembered), and `release`: a
+ * remembered wall is planned around while the map holds it below this (0: never). */
+typedef struct {
+    uint8_t *walls;
+    int32_t memory_threshold;
+    int32_t release;
+} ns_wall_memory;
+
+/*
+ * The map snapshot the planners plan on, for each of the `n` cells of `grid` (the SLAM map):
+ * 0 where `bumps` (bytes 0 or 1) marks the cell, else the map's value; with `mem->walls`
+ * the cell is first remembered as a wall when the map holds it at or below
+ * `mem->memory_threshold`, and a remembered wall the map holds below `mem->release` is at
+ * most `occupied` in the snapshot. Writes `plan` (n bytes) and updates `mem->walls`.
+ */
+void ns_plan_snapshot(const uint8_t *grid, const uint8_t *bumps, int32_t n,
+                      const ns_wall_memory *mem, uint8_t occupied, uint8_t *plan);
 
 #endif

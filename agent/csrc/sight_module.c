@@ -232,6 +232,37 @@ static PyObject *box_count(PyObject *self, PyObject *args)
     Py_RETURN_NONE;
 }
 
+static PyObject *plan_snapshot(PyObject *self, PyObject *args)
+{
+    (void)self;
+    Py_buffer b[3], walls = {0}; /* grid, bumps, plan; walls (None: no wall memory) */
+    PyObject *walls_obj;
+    int n, remember, release_below, occupied;
+    if (!PyArg_ParseTuple(args, "y*y*iOiiiw*", &b[0], &b[1], &n, &walls_obj, &remember,
+                          &release_below, &occupied, &b[2]))
+        return NULL;
+    const int has_walls = walls_obj != Py_None;
+    if (has_walls && PyObject_GetBuffer(walls_obj, &walls, PyBUF_WRITABLE) < 0) {
+        release(b, 3);
+        return NULL;
+    }
+    int ok = n >= 0 && occupied >= 0 && occupied <= 255 && check_size(&b[0], n, "grid") &&
+             check_size(&b[1], n, "bumps") && check_size(&b[2], n, "plan") &&
+             (!has_walls || check_size(&walls, n, "walls"));
+    if (ok) {
+        const ns_wall_memory mem = {has_walls ? walls.buf : NULL, remember, release_below};
+        ns_plan_snapshot(b[0].buf, b[1].buf, n, &mem, (uint8_t)occupied, b[2].buf);
+    } else if (!PyErr_Occurred()) {
+        PyErr_SetString(PyExc_ValueError, "plan_snapshot: bad size or threshold");
+    }
+    release(b, 3);
+    if (has_walls)
+        PyBuffer_Release(&walls);
+    if (!ok)
+        return NULL;
+    Py_RETURN_NONE;
+}
+
 static PyObject *wall_ends(PyObject *self, PyObject *args)
 {
     (void)self;
@@ -317,6 +348,7 @@ static PyMethodDef methods[] = {
     {"visible_from", visible_from, METH_VARARGS, "ns_visible_from"},
     {"within", within, METH_VARARGS, "ns_within"},
     {"box_count", box_count, METH_VARARGS, "ns_box_count"},
+    {"plan_snapshot", plan_snapshot, METH_VARARGS, "ns_plan_snapshot"},
     {"wall_ends", wall_ends, METH_VARARGS, "ns_wall_ends"},
     {"extend_wall_ends", extend_wall_ends, METH_VARARGS, "ns_extend_wall_ends"},
     {"nearest_occupied", nearest_occupied, METH_VARARGS, "ns_nearest_occupied"},
