@@ -30,7 +30,7 @@ import zenoh
 from agent.host import OnboardError, OnboardHost
 from agent.interface import OnboardConfig
 from agent.loader import LoadError, OnboardChoice, resolve
-from protocol import keys
+from protocol import keys, map_window
 from protocol.access import agent_name
 from protocol.layout import parse_layout
 from protocol.lifecycle import (
@@ -189,6 +189,7 @@ class AgentLoop:
         self._publish_telemetry(Telemetry(frame.tick, self.role.uav, frame.est, error=line))
 
     def _publish_telemetry(self, tel: Telemetry) -> None:
+        tel = map_window.crop(tel)  # the maps' untouched rows and columns stay home
         try:
             data = tel.encode()
         except MessageError:  # maps too large for a message: send the pose alone

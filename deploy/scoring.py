@@ -29,6 +29,7 @@ from deploy.summary import (
     Summary,
 )
 from deploy.tick_rows import TickRows, TickTable
+from protocol import map_window
 from protocol.geometry import transform_error_m_rad
 from protocol.messages import TICK_S, RadioCounters, Telemetry, Truth
 from world.faults import FaultSchedule
@@ -157,11 +158,12 @@ class Scorer:
         self.faults.check_alignment(msg)
         if self.mission.faults is not None:
             self.faults.check_others(msg, self.truth_poses.get(msg.tick))
-        size = msg.map_size
-        if msg.slam_map is not None and size > 0 and len(msg.slam_map) == size * size:
-            a.slam_map = np.frombuffer(msg.slam_map, dtype=np.uint8).reshape(size, size)
-        if msg.coverage_map is not None and size > 0 and len(msg.coverage_map) == size * size:
-            a.coverage_map = np.frombuffer(msg.coverage_map, dtype=np.uint8).reshape(size, size)
+        if msg.slam_map is not None or msg.coverage_map is not None:
+            slam_map, coverage_map = map_window.full_maps(msg)
+            if slam_map is not None:
+                a.slam_map = slam_map
+            if coverage_map is not None:
+                a.coverage_map = coverage_map
 
     def _truth_pose(self, i: int, tick: int) -> np.ndarray:
         """Agent ``i``'s true pose at ``tick`` (or the latest before it, else its start)."""

@@ -21,7 +21,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import msgpack
 
-VERSION = 4
+VERSION = 5
 #: one tick of the whole system [s]: the Multi-ranger's 10 Hz; every process counts in ticks
 TICK_S = 0.1
 _INF = math.inf
@@ -250,7 +250,10 @@ class Telemetry(Message):
     one line that stopped the agent's onboard (`agent.host.OnboardError`), in its last
     telemetry, whose pose is then no estimate; None otherwise. ``rssi_holds``: the times the
     agent began to hold for a neighbour near by its RSSI that it had not placed;
-    ``rssi_hold_ticks``: the ticks it held so.
+    ``rssi_hold_ticks``: the ticks it held so. ``map_window``: None when the maps are whole;
+    else (first row, first column, rows, columns) of the part of them the map bytes hold,
+    every cell outside it unknown (SLAM) and never seen (coverage) (`protocol.map_window`,
+    which agents use to send their maps).
     """
 
     KIND: ClassVar[int] = 3
@@ -273,6 +276,7 @@ class Telemetry(Message):
     error: str | None = None
     rssi_holds: int = 0
     rssi_hold_ticks: int = 0
+    map_window: tuple[int, ...] | None = None
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _uav,
@@ -293,6 +297,7 @@ class Telemetry(Message):
         _optional(_str(MAX_ERROR_CHARS)),
         _int(0, 2**40),
         _int(0, 2**40),
+        _optional(_ints(0, MAX_MAP_SIDE, 4, exact=4)),
     )
 
 
