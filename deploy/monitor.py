@@ -28,7 +28,7 @@ import zenoh
 
 from deploy.outputs import Outputs
 from deploy.recording_budget import DEFAULT_BUDGET_MB, BudgetConfig
-from deploy.scoring import Mission, Scorer, onboard_label
+from deploy.scoring import Mission, Scorer
 from deploy.summary import OptionsSummary, Summary, write_summary
 from protocol import keys
 from protocol.access import MONITOR
@@ -125,13 +125,7 @@ class Monitor:
         m = self.config.mission
         try:
             self.outputs = Outputs(
-                m.world,
-                m.n_agents,
-                self.config.out,
-                self.config.viewer_url,
-                onboard_label(m),
-                m.options.duration_s,
-                BudgetConfig(self.config.budget_mb),
+                m, self.config.out, self.config.viewer_url, BudgetConfig(self.config.budget_mb)
             )
         except Exception as exc:  # a recording failure must not cost the summary
             print(f"monitor: no recording ({type(exc).__name__}: {exc})", file=sys.stderr)

@@ -11,10 +11,9 @@ import numpy as np
 from agent.params import ExplorationParams
 from deploy.metrics import CoverageTruth
 from deploy.recording_budget import BudgetConfig, RecordingBudget
-from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Scorer
+from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Mission, Scorer, onboard_label
 from deploy.summary import Summary
 from protocol.messages import Telemetry, Truth
-from world.worldfile import World
 
 TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording (5 Hz is plenty to watch)
 
@@ -24,29 +23,29 @@ class Outputs:
 
     def __init__(
         self,
-        world: World,
-        n_agents: int,
+        mission: Mission,
         out: Path,
         viewer_url: str | None,
-        onboard: str = "paper",
-        duration_s: float | None = None,
         budget: BudgetConfig | None = None,
     ) -> None:
-        from deploy.recording import Recorder  # rerun is slow to import: only here
+        from deploy.recording import Recorder, RecorderConfig  # rerun is slow to import
         from deploy.recording_scene import Scene
 
         # matplotlib is slow to import too: import it while the mission runs, not after it
         self._warm = threading.Thread(target=_import_report, name="import-report", daemon=True)
         self._warm.start()
 
+        world, n_agents, duration_s = mission.world, mission.n_agents, mission.options.duration_s
         self.world = world
         self.out = out
         self.offsets: dict[int, tuple[float, ...]] = {}  # the map offsets logged, per agent
         scene = Scene(world.name, world.walls, world.starts[:n_agents], n_agents, duration_s)
-        self.rec = Recorder(out / "recording.rrd", scene, viewer_url=viewer_url)
+        # the map side the agents fly, when the launcher told it (else each map's own)
+        config = RecorderConfig(map_size=mission.options.map_size or RecorderConfig.map_size)
+        self.rec = Recorder(out / "recording.rrd", scene, config, viewer_url=viewer_url)
         self.budget = RecordingBudget(out / "recording.rrd", budget, duration_s)
         self._counts: dict[tuple[str, int], int] = {}  # data of each kind and agent so far
-        self._name_onboard(world.name, onboard)
+        self._name_onboard(world.name, onboard_label(mission))
 
     def _name_onboard(self, world: str, onboard: str) -> None:
         """The recording's name says the world and the onboard flown; so does ``onboard``."""

@@ -36,6 +36,7 @@ from deploy.recording_scene import (
     build_blueprint,
     camera_footprints,
     log_map_offset,
+    log_map_size,
     log_static,
     rgba,
 )
@@ -152,6 +153,7 @@ class Recorder:
             str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ImageKind]
         ] = {}
         self._image_bytes = 0
+        self._map_sides: dict[int, int] = {}  # agents whose maps are not cfg.map_size a side
         #: trails and paths, by entity: ticks, times, one strip a row, its UAV, a trail's
         self._strips: dict[str, tuple[list[int], list[float], list[FloatArray], int, bool]] = {}
         self._last_flush = time.monotonic()
@@ -225,7 +227,12 @@ class Recorder:
     ) -> None:
         """Buffer agent ``agent_id``'s SLAM map and coverage map (uint8 grids, either may be
         None); they go out with the next flush, as image columns. The coverage map goes as
-        it is, its values class ids that the static annotation context colours."""
+        it is, its values class ids that the static annotation context colours. Maps of
+        another side than the configuration's have their images placed for their own."""
+        side = next((m.shape[0] for m in (slam_map, coverage_map) if m is not None), None)
+        if side is not None and side != self._map_sides.get(agent_id, self.config.map_size):
+            self._map_sides[agent_id] = side
+            log_map_size(self.rec, agent_id, side, self.config.cell_m)
         if slam_map is not None:
             self._buffer_image(f"agent/{agent_id}/map", tick, t_s, slam_map, "L")
         if coverage_map is not None:

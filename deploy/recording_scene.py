@@ -315,13 +315,10 @@ def log_static(rec: rr.RecordingStream, scene: Scene, map_size: int, cell_m: flo
         static=True,
     )
     rec.log("agent", coverage_annotations(), static=True)
-    half = map_size * cell_m / 2.0
-    image_tf = rr.Transform3D(translation=[-half, -half, 0.0], scale=[cell_m, cell_m, 1.0])
     for i in range(scene.n_agents):
         rec.log(f"world/uav/{i}", rr.Points2D.from_fields(radii=0.07, labels=[f"{i}"]), static=True)
         rec.log(f"agent/{i}", FLIP, static=True)
-        rec.log(f"agent/{i}/map", image_tf, static=True)
-        rec.log(f"agent/{i}/coverage", image_tf, static=True)
+        log_map_size(rec, i, map_size, cell_m)
         log_map_offset(rec, scene, i, (0.0, 0.0))
     for key, (name, colour) in SERIES.items():
         rec.log(f"series/{key}", rr.SeriesLines(names=name, colors=colour, widths=2.0), static=True)
@@ -332,6 +329,15 @@ def log_static(rec: rr.RecordingStream, scene: Scene, map_size: int, cell_m: flo
             static=True,
         )
     rec.log("legend", rr.TextDocument(LEGEND, media_type=rr.MediaType.MARKDOWN), static=True)
+
+
+def log_map_size(rec: rr.RecordingStream, i: int, map_size: int, cell_m: float) -> None:
+    """Agent ``i``'s map images are ``map_size`` cells of ``cell_m`` a side, centred on its
+    map frame's origin: their static scale and translation."""
+    half = map_size * cell_m / 2.0
+    image_tf = rr.Transform3D(translation=[-half, -half, 0.0], scale=[cell_m, cell_m, 1.0])
+    rec.log(f"agent/{i}/map", image_tf, static=True)
+    rec.log(f"agent/{i}/coverage", image_tf, static=True)
 
 
 def log_map_offset(

@@ -352,3 +352,52 @@ def test_that_an_agents_belief_of_the_others_is_logged_with_their_ids_and_colour
     assert colours == [packed, packed]
     assert labels == [["12", "1"], ["12", "1"]]
     assert origins == [[[1.0, 2.0], [3.0, 4.0]]] * 2
+
+
+def _image_translations(path: Path) -> dict[str, list[float]]:
+    """The last static translation of each agent's map and coverage images."""
+    from rerun.chunk import RrdReader
+
+    out = {}
+    for c in RrdReader(path).stream().to_chunks():
+        entity = c.entity_path.lstrip("/")
+        if c.is_static and entity.endswith(("/map", "/coverage")):
+            column = c.to_record_batch().column("Transform3D:translation").to_pylist()
+            out[entity] = column[-1][0]
+    return out
+
+
+def test_that_map_images_sit_centred_on_the_map_frame_at_any_map_size(tmp_path: Path) -> None:
+    from deploy.recording import Recorder, RecorderConfig
+    from deploy.recording_scene import Scene
+
+    told, untold = tmp_path / "told.rrd", tmp_path / "untold.rrd"
+    big = np.full((400, 400), 127, dtype=np.uint8)
+    with Recorder(told, Scene("box", WALLS, STARTS, 3), RecorderConfig(map_size=400)) as rec:
+        rec.log_agent_maps(0, 0.0, 0, big, big)
+    with Recorder(untold, Scene("box", WALLS, STARTS, 3)) as rec:  # a monitor told no size
+        rec.log_agent_maps(0, 0.0, 1, big, None)
+
+    # 400 cells of 0.1 m: the image spans -20 ... 20 m of its map frame
+    assert _image_translations(told)["agent/0/map"] == pytest.approx([-20.0, -20.0, 0.0])
+    assert _image_translations(told)["agent/2/coverage"] == pytest.approx([-20.0, -20.0, 0.0])
+    placed = _image_translations(untold)
+    assert placed["agent/1/map"] == pytest.approx([-20.0, -20.0, 0.0])
+    assert placed["agent/1/coverage"] == pytest.approx([-20.0, -20.0, 0.0])
+    assert placed["agent/0/map"] == pytest.approx([-5.0, -5.0, 0.0])  # the default 100 cells
+
+
+def test_that_the_monitors_recording_places_maps_for_the_map_size_it_was_told(
+    tmp_path: Path,
+) -> None:
+    from deploy.outputs import Outputs
+    from deploy.scoring import Mission
+    from deploy.summary import OptionsSummary
+    from world.worldfile import load_world
+
+    mission = Mission(load_world("warehouse"), 2, 0, options=OptionsSummary(map_size=400))
+    outputs = Outputs(mission, tmp_path, None)
+    outputs.rec.close()
+
+    placed = _image_translations(tmp_path / "recording.rrd")
+    assert placed["agent/1/coverage"] == pytest.approx([-20.0, -20.0, 0.0])
