@@ -37,7 +37,7 @@ def _mission(n_agents: int, ticks: int, out: Path) -> dict[str, float]:
             c = time.perf_counter()
             if k % 10 == 0:
                 for i in range(n_agents):
-                    rec.log_agent_maps(k, t, i, slam, cov)
+                    rec.log_agent_maps(k, t, i, (slam, cov))
                     n_maps += 1
                 rec.log_scalars(k, t, {"coverage": k / ticks, "radio/packets_sent": 3.0 * k})
             t_truth += b - a

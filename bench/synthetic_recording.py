@@ -99,7 +99,7 @@ def write(path: Path, mission: SyntheticMission = SyntheticMission()) -> Path:
                 slam[i][fresh & (slam[i] != 0)] = 255
             if k % mission.maps_every == 0 or k == mission.ticks - 1:
                 for i in range(n):
-                    rec.log_agent_maps(k, t, i, slam[i], coverage[i])
+                    rec.log_agent_maps(k, t, i, (slam[i], coverage[i]))
                 share = k / max(mission.ticks - 1, 1)
                 values: dict[str, float | None] = {
                     "coverage/truth": 50.0 * share,

@@ -13,6 +13,7 @@ from deploy.metrics import CoverageTruth
 from deploy.recording_budget import BudgetConfig, RecordingBudget
 from deploy.scoring import COVERAGE_EVERY_TICKS, AgentTrack, Mission, Scorer, onboard_label
 from deploy.summary import Summary
+from protocol import map_window
 from protocol.messages import Telemetry, Truth
 
 TRUTH_LOG_EVERY = 2  # ticks between true poses in the recording (5 Hz is plenty to watch)
@@ -89,7 +90,14 @@ class Outputs:
         if (msg.slam_map is not None or msg.coverage_map is not None) and self._keeps(
             "maps", msg.uav
         ):
-            self.rec.log_agent_maps(msg.tick, t_s, msg.uav, track.slam_map, track.coverage_map)
+            if msg.map_window is None:
+                self.rec.log_agent_maps(
+                    msg.tick, t_s, msg.uav, (track.slam_map, track.coverage_map)
+                )
+            else:  # buffered as the parts that came, sent whole
+                r0, c0 = msg.map_window[:2]
+                at = (msg.map_size, r0, c0)
+                self.rec.log_agent_maps(msg.tick, t_s, msg.uav, map_window.parts(msg), at)
             if track.coverage_map is not None:
                 # the share of the free area it knows as seen (cells beyond the walls, a
                 # map's errors, would count: at most 100 %)

@@ -41,6 +41,7 @@ from deploy.recording_scene import (
     rgba,
 )
 from deploy.report import AGENT_COLOURS
+from protocol.map_window import COVERAGE_FILL, SLAM_FILL
 from world.camera import L_M, R_C_M, W_M
 
 FloatArray = NDArray[np.float64]
@@ -96,6 +97,40 @@ def _times(ticks: list[int], t_s: list[float]) -> list[rr.TimeColumn]:
 _RGBA = np.array([rgba(i) for i in range(len(AGENT_COLOURS))], dtype=np.uint8)
 
 
+@dataclass(frozen=True)
+class _Part:
+    """A buffered map: ``cells`` (h, w) at (``r0``, ``c0``) of a map of ``shape`` whose other
+    cells are ``fill`` (a whole map: ``cells`` of that shape at (0, 0))."""
+
+    cells: NDArray[np.uint8]
+    shape: tuple[int, int]
+    r0: int
+    c0: int
+    fill: int
+
+    @classmethod
+    def of(cls, image: NDArray[np.uint8], at: tuple[int, int, int] | None, fill: int) -> _Part:
+        """``image`` kept until the flush (a copy, unless no one can change it: a message's
+        bytes): a whole map, or with ``at`` (side, row, column) a part of a square map."""
+        cells = np.array(image, dtype=np.uint8, copy=bool(image.flags.writeable) or None)
+        h, w = cells.shape
+        if at is None:
+            return cls(cells, (h, w), 0, 0, fill)
+        side, r0, c0 = at
+        if r0 < 0 or c0 < 0 or r0 + h > side or c0 + w > side:
+            raise ValueError(f"a {h} x {w} part at {r0, c0} does not fit a map of {side} cells")
+        return cls(cells, (side, side), r0, c0, fill)
+
+    def into(self, image: NDArray[np.uint8]) -> None:
+        """Write the whole map into ``image`` (of ``shape``)."""
+        h, w = self.cells.shape
+        if (h, w) == self.shape:
+            image[...] = self.cells
+            return
+        image.fill(self.fill)
+        image[self.r0 : self.r0 + h, self.c0 : self.c0 + w] = self.cells
+
+
 class _PoseBuffer:
     """Columns of one agent's pose reports awaiting `send_columns`."""
 
@@ -149,9 +184,8 @@ class Recorder:
         self._trail_at = 0  # the true poses logged when the trails were last
         self._agents: dict[int, _PoseBuffer] = {}
         self._scalars: dict[str, tuple[list[int], list[float], list[float]]] = {}
-        self._images: dict[
-            str, tuple[list[int], list[float], list[NDArray[np.uint8]], _ImageKind]
-        ] = {}
+        #: maps awaiting a flush, by entity: ticks, times, each map's part (`_Part`), its kind
+        self._images: dict[str, tuple[list[int], list[float], list[_Part], _ImageKind]] = {}
         self._image_bytes = 0
         self._map_sides: dict[int, int] = {}  # agents whose maps are not cfg.map_size a side
         #: trails and paths, by entity: ticks, times, one strip a row, its UAV, a trail's
@@ -222,34 +256,39 @@ class Recorder:
         tick: int,
         t_s: float,
         agent_id: int,
-        slam_map: NDArray[np.uint8] | None,
-        coverage_map: NDArray[np.uint8] | None,
+        maps: tuple[NDArray[np.uint8] | None, NDArray[np.uint8] | None],
+        at: tuple[int, int, int] | None = None,
     ) -> None:
-        """Buffer agent ``agent_id``'s SLAM map and coverage map (uint8 grids, either may be
-        None); they go out with the next flush, as image columns. The coverage map goes as
-        it is, its values class ids that the static annotation context colours. Maps of
-        another side than the configuration's have their images placed for their own."""
-        side = next((m.shape[0] for m in (slam_map, coverage_map) if m is not None), None)
+        """Buffer agent ``agent_id``'s SLAM map and coverage map ``maps`` (uint8 grids,
+        either may be None); they go out with the next flush, as image columns. With ``at``
+        (map side, first row, first column) they are the parts of maps of that side that
+        start there, every other cell unknown (SLAM) or never seen (coverage)
+        (`protocol.map_window`): they are buffered as parts and sent whole. The coverage map
+        goes as it is, its values class ids that the static annotation context colours. Maps
+        of another side than the configuration's have their images placed for their own."""
+        slam_map, coverage_map = maps
+        side = at[0] if at is not None else next((m.shape[0] for m in maps if m is not None), None)
         if side is not None and side != self._map_sides.get(agent_id, self.config.map_size):
             self._map_sides[agent_id] = side
             log_map_size(self.rec, agent_id, side, self.config.cell_m)
         if slam_map is not None:
-            self._buffer_image(f"agent/{agent_id}/map", tick, t_s, slam_map, "L")
+            part = _Part.of(slam_map, at, SLAM_FILL)
+            self._buffer_image(f"agent/{agent_id}/map", tick, t_s, part, "L")
         if coverage_map is not None:
-            self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, coverage_map, "classes")
+            part = _Part.of(coverage_map, at, COVERAGE_FILL)
+            self._buffer_image(f"agent/{agent_id}/coverage", tick, t_s, part, "classes")
 
     def _buffer_image(
-        self, entity: str, tick: int, t_s: float, image: NDArray[np.uint8], kind: _ImageKind
+        self, entity: str, tick: int, t_s: float, part: _Part, kind: _ImageKind
     ) -> None:
         buf = self._images.setdefault(entity, ([], [], [], kind))
-        if buf[2] and buf[2][0].shape != image.shape:
+        if buf[2] and buf[2][0].shape != part.shape:
             self._flush_images(entity)  # one column holds one image size
             buf = self._images.setdefault(entity, ([], [], [], kind))
         buf[0].append(int(tick))
         buf[1].append(float(t_s))
-        # kept until the flush: a copy, unless no one can change it (a message's bytes)
-        buf[2].append(np.array(image, dtype=np.uint8, copy=bool(image.flags.writeable) or None))
-        self._image_bytes += image.nbytes
+        buf[2].append(part)
+        self._image_bytes += part.cells.nbytes
         if self._image_bytes > IMAGE_BUFFER_BYTES:
             for e in list(self._images):
                 self._flush_images(e)
@@ -342,22 +381,25 @@ class Recorder:
         self._strips = {}
 
     def _flush_images(self, entity: str) -> None:
-        ticks, t_s, images, kind = self._images.pop(entity)
-        self._image_bytes -= sum(m.nbytes for m in images)
-        if not images:
+        ticks, t_s, parts, kind = self._images.pop(entity)
+        self._image_bytes -= sum(m.cells.nbytes for m in parts)
+        if not parts:
             return
-        h, w = images[0].shape[:2]
-        buffer = np.stack(images).reshape(len(images), -1)
+        h, w = parts[0].shape
+        whole = np.empty((len(parts), h, w), dtype=np.uint8)
+        for image, part in zip(whole, parts, strict=True):
+            part.into(image)
+        buffer = whole.reshape(len(parts), -1)
         if kind == "classes":
             fmt = rr.components.ImageFormat(width=w, height=h, channel_datatype="U8")
             columns = rr.SegmentationImage.columns(
-                buffer=buffer, format=[fmt] * len(images), opacity=[1.0] * len(images)
+                buffer=buffer, format=[fmt] * len(parts), opacity=[1.0] * len(parts)
             )
         else:
             fmt = rr.components.ImageFormat(
                 width=w, height=h, color_model=kind, channel_datatype="U8"
             )
-            columns = rr.Image.columns(buffer=buffer, format=[fmt] * len(images))
+            columns = rr.Image.columns(buffer=buffer, format=[fmt] * len(parts))
         self.rec.send_columns(entity, indexes=_times(ticks, t_s), columns=columns)
 
     def _flush_truth(self) -> None:

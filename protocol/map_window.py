@@ -76,6 +76,24 @@ def full_maps(tel: Telemetry) -> tuple[U8Grid | None, U8Grid | None]:
     return out[0], out[1]
 
 
+def parts(tel: Telemetry) -> tuple[U8Grid | None, U8Grid | None]:
+    """The SLAM and coverage maps of ``tel`` as its bytes hold them: (rows, columns) of its
+    ``map_window``, or whole without one (each None when absent or when its bytes do not fill
+    the window). Where they lie: the window's first row and column."""
+    if tel.map_window is None:
+        return _whole(tel.slam_map, tel.map_size), _whole(tel.coverage_map, tel.map_size)
+    r0, c0, h, w = tel.map_window
+    if r0 + h > tel.map_size or c0 + w > tel.map_size:
+        return None, None
+    return _part(tel.slam_map, h, w), _part(tel.coverage_map, h, w)
+
+
+def _part(m: bytes | None, h: int, w: int) -> U8Grid | None:
+    if m is None or len(m) != h * w:
+        return None
+    return np.frombuffer(m, dtype=np.uint8).reshape(h, w)
+
+
 def _whole(m: bytes | None, n: int) -> U8Grid | None:
     if m is None or len(m) != n * n:
         return None

@@ -54,7 +54,7 @@ def rrd(tmp_path: Path) -> Path:
                 for i in range(N_AGENTS):
                     slam = rng.integers(0, 256, (100, 100), dtype=np.uint8)
                     cov = None if i == 2 else rng.integers(0, 256, (100, 100), dtype=np.uint8)
-                    rec.log_agent_maps(k, t, i, slam, cov)
+                    rec.log_agent_maps(k, t, i, (slam, cov))
                 rec.log_scalars(k, t, {"coverage": k / TICKS, "radio/packets_sent": 3.0 * k})
     return path
 
@@ -231,8 +231,8 @@ def test_that_logged_maps_hold_the_agents_pixels_and_size(tmp_path: Path) -> Non
     path = tmp_path / "maps.rrd"
     with Recorder(path, Scene("box", WALLS, STARTS, 1)) as rec:
         for k, m in maps.items():
-            rec.log_agent_maps(k, k * TICK_S, 0, m, None)
-        rec.log_agent_maps(30, 30 * TICK_S, 0, bigger, None)
+            rec.log_agent_maps(k, k * TICK_S, 0, (m, None))
+        rec.log_agent_maps(30, 30 * TICK_S, 0, (bigger, None))
 
     got: dict[int, np.ndarray] = {}
     for b in _chunks(path)["agent/0/map"]:
@@ -262,7 +262,7 @@ def test_that_logged_coverage_maps_are_drawn_in_the_colour_table_pixel_for_pixel
     cov = np.random.default_rng(4).integers(0, 256, (70, 90), dtype=np.uint8)
     path = tmp_path / "coverage.rrd"
     with Recorder(path, Scene("box", WALLS, STARTS, 1)) as rec:
-        rec.log_agent_maps(0, 0.0, 0, None, cov)
+        rec.log_agent_maps(0, 0.0, 0, (None, cov))
     (batch,) = _chunks(path)["agent/0/coverage"]
     buf = batch.column("SegmentationImage:buffer").to_pylist()[0][0]
     fmt = batch.column("SegmentationImage:format").to_pylist()[0][0]
@@ -294,7 +294,7 @@ def test_that_buffered_maps_are_sent_before_they_outgrow_the_buffer(
     rec = recording.Recorder(path, Scene("box", WALLS, STARTS, 1))
     m = np.zeros((100, 100), dtype=np.uint8)
     for k in range(7):
-        rec.log_agent_maps(k, k * TICK_S, 0, m, None)
+        rec.log_agent_maps(k, k * TICK_S, 0, (m, None))
         assert rec._image_bytes <= 25_000
     rec.close()
     assert _ticks(_chunks(path)["agent/0/map"]) == list(range(7))
@@ -374,9 +374,9 @@ def test_that_map_images_sit_centred_on_the_map_frame_at_any_map_size(tmp_path: 
     told, untold = tmp_path / "told.rrd", tmp_path / "untold.rrd"
     big = np.full((400, 400), 127, dtype=np.uint8)
     with Recorder(told, Scene("box", WALLS, STARTS, 3), RecorderConfig(map_size=400)) as rec:
-        rec.log_agent_maps(0, 0.0, 0, big, big)
+        rec.log_agent_maps(0, 0.0, 0, (big, big))
     with Recorder(untold, Scene("box", WALLS, STARTS, 3)) as rec:  # a monitor told no size
-        rec.log_agent_maps(0, 0.0, 1, big, None)
+        rec.log_agent_maps(0, 0.0, 1, (big, None))
 
     # 400 cells of 0.1 m: the image spans -20 ... 20 m of its map frame
     assert _image_translations(told)["agent/0/map"] == pytest.approx([-20.0, -20.0, 0.0])
@@ -401,3 +401,34 @@ def test_that_the_monitors_recording_places_maps_for_the_map_size_it_was_told(
 
     placed = _image_translations(tmp_path / "recording.rrd")
     assert placed["agent/1/coverage"] == pytest.approx([-20.0, -20.0, 0.0])
+
+
+def test_that_maps_logged_as_parts_are_recorded_whole(tmp_path: Path) -> None:
+    from deploy.recording import Recorder, RecorderConfig
+    from deploy.recording_scene import Scene
+    from protocol.map_window import crop, parts
+    from protocol.messages import Telemetry
+
+    n = 60
+    slam = np.full((n, n), 127, dtype=np.uint8)
+    slam[10:20, 30:45] = np.arange(150, dtype=np.uint8).reshape(10, 15)
+    cov = np.zeros((n, n), dtype=np.uint8)
+    cov[12:25, 33:40] = 7
+    tel = Telemetry(
+        0, 0, (0.0, 0.0, 0.0), slam_map=slam.tobytes(), coverage_map=cov.tobytes(), map_size=n
+    )
+    sent = crop(tel)
+    assert sent.map_window == (10, 30, 15, 15)  # rows 10-24, columns 30-44
+    r0, c0 = sent.map_window[:2]
+
+    path = tmp_path / "parts.rrd"
+    with Recorder(path, Scene("box", WALLS, STARTS, 1), RecorderConfig(map_size=n)) as rec:
+        rec.log_agent_maps(0, 0.0, 0, parts(sent), (n, r0, c0))
+    chunks = _chunks(path)
+    (m,) = chunks["agent/0/map"]
+    (c,) = chunks["agent/0/coverage"]
+
+    got_slam = np.asarray(m.column("Image:buffer").to_pylist()[0][0], dtype=np.uint8)
+    got_cov = np.asarray(c.column("SegmentationImage:buffer").to_pylist()[0][0], dtype=np.uint8)
+    np.testing.assert_array_equal(got_slam.reshape(n, n), slam)
+    np.testing.assert_array_equal(got_cov.reshape(n, n), cov)
