@@ -351,7 +351,7 @@ class Explorer:
         wx = (vx * math.cos(th) - vy * math.sin(th)) / speed
         wy = (vx * math.sin(th) + vy * math.cos(th)) / speed
         bx, by = float(pose[0]) + 0.08 * wx, float(pose[1]) + 0.08 * wy
-        self._bumps |= np.hypot(self._gx - bx, self._gy - by) <= 0.1
+        self._mark_within(self._bumps, (bx, by), 0.1)
         self.bumps += 1
         self._escape_until = t_s + ESCAPE_S
         self._escape_cmd = (-0.15 * vx / speed, -0.15 * vy / speed, 0.0)
@@ -395,11 +395,9 @@ class Explorer:
         p = self.p
         if self.target is not None and self._at_frontier:
             # looked at from there (or given up): not a frontier target again
-            d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
-            self._frontier_done |= d <= p.frontier_done_m
+            self._mark_within(self._frontier_done, self.target, p.frontier_done_m)
         if self.target is not None and elapsed > p.retarget_timeout_s:
-            d = np.hypot(self._gx - self.target[0], self._gy - self.target[1])
-            self._exclude |= d <= p.exclude_radius_m
+            self._mark_within(self._exclude, self.target, p.exclude_radius_m)
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         cam = win.to_window((x + p.r_c * math.cos(th), y + p.r_c * math.sin(th)))
         k = cov.time_step(t_s, p.dt_stamp_s)
@@ -431,6 +429,25 @@ class Explorer:
         self.target = new
         self._path = None
         self._planned_at = -math.inf
+
+    def _mark_within(
+        self, mask: NDArray[np.bool_], xy: tuple[float, float], radius_m: float
+    ) -> None:
+        """Set the cells of ``mask`` (the map's) whose centre lies within ``radius_m`` of
+        ``xy`` (map frame [m]): the distances of the cells of a box around the disc alone (a
+        cell beyond the box is farther along one axis), with one cell of margin."""
+        x, y = float(xy[0]), float(xy[1])
+        if not (math.isfinite(x) and math.isfinite(y) and radius_m >= 0.0):
+            return
+        half, cell = self.size / 2.0 - 0.5, self.cell_m
+        c0 = max(0, math.floor((x - radius_m) / cell + half) - 1)
+        c1 = min(self.size, math.ceil((x + radius_m) / cell + half) + 2)
+        r0 = max(0, math.floor((y - radius_m) / cell + half) - 1)
+        r1 = min(self.size, math.ceil((y + radius_m) / cell + half) + 2)
+        if r0 >= r1 or c0 >= c1:
+            return
+        d = np.hypot(self._gx[r0:r1, c0:c1] - x, self._gy[r0:r1, c0:c1] - y)
+        mask[r0:r1, c0:c1] |= d <= radius_m
 
     def _nearer_than_others(
         self, win: Window, uav_xy: tuple[float, float], cells: NDArray[np.bool_]

@@ -757,3 +757,24 @@ def test_that_an_explorer_leaves_the_unseen_end_nearer_a_neighbour_to_it() -> No
     alone.coverage[:] = ex.coverage
     alone.step(200.0, pose, np.full(4, 2.0), g, neighbour)
     assert alone.target is not None and _cell(*alone.target)[1] < 22
+
+
+def test_that_marking_a_disc_sets_exactly_the_cells_the_whole_map_would() -> None:
+    from agent.explorer import Explorer
+
+    rng = np.random.default_rng(21)
+    for size in (1, 7, 100, 131):
+        ex = Explorer(size, 0.1)
+        half = size * 0.05
+        for _ in range(150):
+            x, y = rng.uniform(-half - 1.0, half + 1.0, 2)
+            if rng.random() < 0.2:  # on a cell centre or edge
+                x, y = round(x, 1) + rng.choice([0.0, 0.05]), round(y, 1)
+            radius = float(rng.choice([0.0, 0.05, 0.1, 0.3, 0.45, 2.5, 30.0]))
+            got = rng.random((size, size)) < 0.1
+            want = got.copy()
+
+            ex._mark_within(got, (x, y), radius)
+            want |= np.hypot(ex._gx - x, ex._gy - y) <= radius
+
+            assert np.array_equal(got, want), (size, x, y, radius)
