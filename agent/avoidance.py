@@ -138,8 +138,11 @@ def guard_setpoint(
     o = np.asarray(others_xy, dtype=np.float64).reshape(-1, 2)
     if pose is None or not len(o):
         return vx, vy, w
+    x, y = float(pose[0]), float(pose[1])
+    if len(o) > 8:  # one `GUARD_UAV_M` or more away along an axis is no nearer in a line
+        o = o[(np.abs(o[:, 0] - x) < GUARD_UAV_M) & (np.abs(o[:, 1] - y) < GUARD_UAV_M)]
     for ox, oy in o.tolist():
-        d = math.hypot(ox - float(pose[0]), oy - float(pose[1]))
+        d = math.hypot(ox - x, oy - y)
         if 1e-9 < d < GUARD_UAV_M:
             ux, uy = world_to_body(((ox - pose[0]) / d, (oy - pose[1]) / d), float(pose[2]))
             toward = vx * ux + vy * uy

@@ -197,7 +197,7 @@ class Onboard:
             tick=tick,
             uav=self.uav,
             pose=own,
-            others=tuple((float(j), *p) for j, p in others.items()),
+            others=tuple([(float(j), *p) for j, p in others.items()]),
             slam_map=self.slam.grid.tobytes() if with_maps else None,
             coverage_map=self.explorer.coverage.tobytes() if with_maps else None,
             map_size=self.p.map_size,

@@ -191,6 +191,37 @@ def test_that_no_setpoint_closes_in_on_a_wall_within_what_a_held_setpoint_travel
     assert guard_setpoint((0.2, 0.0, 0.0), [0.25, 0.5, 1.0, 1.0]) == (0.2, 0.0, 0.0)
 
 
+def test_that_a_setpoint_is_kept_from_a_crowd_as_from_each_neighbour_in_turn() -> None:
+    import math
+
+    from agent.avoidance import GUARD_UAV_M, world_to_body
+
+    def one_by_one(cmd: tuple[float, float, float], pose: np.ndarray, o: np.ndarray) -> tuple:
+        vx, vy, w = cmd
+        for ox, oy in o.tolist():
+            d = math.hypot(ox - float(pose[0]), oy - float(pose[1]))
+            if 1e-9 < d < GUARD_UAV_M:
+                ux, uy = world_to_body(((ox - pose[0]) / d, (oy - pose[1]) / d), float(pose[2]))
+                toward = vx * ux + vy * uy
+                if toward > 0.0:
+                    vx, vy = vx - toward * ux, vy - toward * uy
+        return vx, vy, w
+
+    rng = np.random.default_rng(9)
+    far = [np.inf] * 4
+    closed = 0
+    for _ in range(300):
+        pose = np.array([*rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi)])
+        crowd = pose[:2] + rng.uniform(-0.5, 0.5, (int(rng.integers(0, 100)), 2))
+        if len(crowd) and rng.random() < 0.3:
+            crowd[0, 0] = pose[0] + GUARD_UAV_M  # on the filter's edge
+        cmd = (float(rng.uniform(-0.3, 0.3)), float(rng.uniform(-0.3, 0.3)), 0.2)
+        got = guard_setpoint(cmd, far, pose, crowd)
+        assert got == one_by_one(cmd, pose, crowd)
+        closed += got != cmd
+    assert closed > 50  # most crowds held some motion back
+
+
 def _fly_with_late_bursts(
     seed: int, duration_s: float, begin: float = 0.1, stay: float = 0.9
 ) -> dict[str, Any]:
