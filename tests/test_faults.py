@@ -193,9 +193,10 @@ def process_faults_mission(tmp_path_factory: pytest.TempPathFactory) -> dict[str
         },
     )
     out = tmp / "out"
-    # 120 s: after the freeze and the restart (wall-clock faults) the lockstep mission must
-    # still run long enough in wall time to re-admit them (40 s took about 1 s)
-    mission = ["--duration", "120", "--seed", "2", "--out", str(out)]
+    # 240 s: after the freeze and the restart (wall-clock faults) the lockstep mission must
+    # still run long enough in wall time to re-admit them (a reconnection takes about a
+    # second; 120 s of a 3-UAV mission can take under 4 s of wall time)
+    mission = ["--duration", "240", "--seed", "2", "--out", str(out)]
     proc = run_cli(["--faults", str(path), *mission])
     assert proc.returncode == 0, proc.stderr
     s: dict[str, Any] = json.loads((out / "summary.json").read_text())
@@ -213,7 +214,7 @@ def test_that_the_world_drops_a_dead_or_frozen_agent_within_about_a_second(
         assert proc[kind]["detection_latency_s"] < 1.6
     # the others kept flying while agent 2 was frozen: the sim clock went on past its freeze
     assert proc["freeze"]["resumed_at_s"] == pytest.approx(10.0, abs=0.3)
-    assert process_faults_mission["sim_seconds"] == pytest.approx(120.0)
+    assert process_faults_mission["sim_seconds"] == pytest.approx(240.0)
 
 
 def test_that_a_frozen_agent_that_resumes_is_readmitted(
