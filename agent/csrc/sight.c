@@ -422,15 +422,13 @@ void ns_plan_snapshot(const uint8_t *grid, const uint8_t *bumps, int32_t n,
     const int32_t remember = mem->memory_threshold, release = mem->release;
     const int32_t forget_below = remember < 0 ? 0 : remember >= 255 ? 256 : remember + 1;
     const int32_t hold_below = release <= 0 ? 0 : release > 256 ? 256 : release;
-    const uint8_t *restrict g_in = grid, *restrict b_in = bumps;
-    uint8_t *restrict w_io = walls, *restrict p_out = plan;
     for (int32_t i = 0; i < n; i++) {
-        const int32_t g = g_in[i];
-        const uint8_t p = (uint8_t)(g & -(int32_t)(b_in[i] == 0));
-        const uint8_t w = (uint8_t)(w_io[i] & -(int32_t)(g >= forget_below));
+        const int32_t g = grid[i];
+        const uint8_t p = (uint8_t)(g & -(int32_t)(bumps[i] == 0));
+        const uint8_t w = (uint8_t)(walls[i] & -(int32_t)(g >= forget_below));
         const int32_t hold = -(int32_t)((w == 0) & (g < hold_below));
         const uint8_t low = p < occupied ? p : occupied;
-        w_io[i] = w;
-        p_out[i] = (uint8_t)((low & hold) | (p & ~hold));
+        walls[i] = w;
+        plan[i] = (uint8_t)((low & hold) | (p & ~hold));
     }
 }
