@@ -39,17 +39,21 @@ FloatArray = NDArray[np.float64]
 
 class SearchBudget:
     """A bucket of full ICP searches: it holds ``search_burst`` and refills by one every
-    ``search_every`` ticks."""
+    ``search_every`` ticks, on the ticks where (tick + ``phase``) is a multiple of it (each
+    UAV its own phase: a swarm whose bursts ran out together would search on the same
+    ticks ever after)."""
 
-    def __init__(self, config: SwarmConfig) -> None:
+    def __init__(self, config: SwarmConfig, phase: int = 0) -> None:
         self.config = config
+        self.phase = phase
         self.tokens = float(config.search_burst)
         self._tick: int | None = None
 
     def refill(self, tick: int) -> None:
         """Refill the budget for the ticks since the last call."""
+        every, phase = self.config.search_every, self.phase
         if self._tick is not None:
-            gained = (tick - self._tick) / self.config.search_every
+            gained = (tick + phase) // every - (self._tick + phase) // every
             self.tokens = min(float(self.config.search_burst), self.tokens + gained)
         self._tick = tick
 
@@ -78,7 +82,7 @@ class Aligner:
         self.neighbours = neighbours
         self.assembler = assembler
         self.points = OwnPoints(placement.frame, config)
-        self.budget = SearchBudget(config)
+        self.budget = SearchBudget(config, phase=self.uav)
         self._refine_cfg = replace(config.align, search_xy_m=0.0, search_theta_rad=0.0)
         self._layout_cfg = replace(
             config.align,

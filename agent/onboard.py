@@ -180,7 +180,7 @@ class Onboard:
         if (tick + self.uav) % 10 == 0:
             self.swarm.update_own_points(self.slam.grid)
         self.swarm.align_one(tick)
-        if tick % TELEMETRY_EVERY and (tick + self.uav) % TELEMETRY_MAP_EVERY:
+        if (tick + self.uav) % TELEMETRY_EVERY and (tick + self.uav) % TELEMETRY_MAP_EVERY:
             return None
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         return self._telemetry(tick, own, self._others)

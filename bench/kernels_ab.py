@@ -9,7 +9,9 @@ with ``PYTHONPATH`` set to its tree:
   `bench.parallel` times the agents in one process), in the lockstep loop of
   `deploy.local`, for the paper mission (two_rooms, 3 agents, 180 s) and for 64 UAVs as
   `bench.scale` flies them (warehouse, 30 s, 100 × 100 maps, known starts): median and
-  95th percentile [ms];
+  95th percentile [ms], and of every tick's agents together, the mean and the 95th
+  percentile over the ticks [ms] (at ``--speed 1`` the world waits for a tick's agents no
+  longer than the tick: its peaks count, not only its mean);
 - scan matching: candidate poses scored per CPU second of matching over the ``exp2.dat``
   log (`deploy.slam_log`);
 - the CLI: real-time factors of the paper mission and of 64 UAVs on warehouse in lockstep
@@ -66,13 +68,16 @@ def tick_times(
     params = AgentParams(map_size=map_size or 100, layout=layout if known else None)
     agents = [Onboard(i, 0, params) for i in range(n)]
     spent: list[float] = []
+    swarm: list[float] = []  # every tick's agents together
 
     def answer(frames: list[Any]) -> list[Any]:
         out = []
+        first = len(spent)
         for agent, frame in zip(agents, frames, strict=True):
             t = time.process_time()
             out.append(agent.tick(frame))
             spent.append(time.process_time() - t)
+        swarm.append(sum(spent[first:]))
         return out
 
     if "mission" in inspect.signature(local.fly_lockstep).parameters:
@@ -82,8 +87,13 @@ def tick_times(
         local.fly_lockstep(mission, duration_s, answer)
     else:  # the baseline's signature
         local.fly_lockstep(world, n, 0, duration_s, answer)  # type: ignore[call-arg]
-    ms = np.asarray(spent) * 1e3
-    return {"median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95))}
+    ms, per_tick = np.asarray(spent) * 1e3, np.asarray(swarm) * 1e3
+    return {
+        "median_ms": float(np.median(ms)),
+        "p95_ms": float(np.percentile(ms, 95)),
+        "swarm_mean_ms": float(np.mean(per_tick)),
+        "swarm_p95_ms": float(np.percentile(per_tick, 95)),
+    }
 
 
 def match_rate() -> dict[str, float]:

@@ -64,6 +64,8 @@ AB_ROWS = (
     ("agent tick, paper mission: 95th percentile", "tick_paper.p95_ms", "{:.2f} ms"),
     ("agent tick, 64 UAVs: median", "tick_64.median_ms", "{:.2f} ms"),
     ("agent tick, 64 UAVs: 95th percentile", "tick_64.p95_ms", "{:.2f} ms"),
+    ("64 UAVs, a tick's agents together: mean", "tick_64.swarm_mean_ms", "{:.1f} ms"),
+    ("64 UAVs, a tick's agents together: 95th percentile", "tick_64.swarm_p95_ms", "{:.1f} ms"),
     ("scan matching on `exp2.dat`", "match_exp2.poses_per_s", "{:,.0f} poses/s"),
     ("paper mission, CLI lockstep: real-time factor", "cli_paper.realtime_factor", "{:.1f}×"),
     ("paper mission: agent RSS, largest", "cli_paper.agent_rss_mb_max", "{:.0f} MB"),
