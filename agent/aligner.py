@@ -19,6 +19,7 @@ Beyond the paper's one predetermined neighbour:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -90,6 +91,8 @@ class Aligner:
             search_theta_rad=config.layout_search_rad,
         )
         self._due_min = min(config.align_every, config.realign_every)
+        self._heard: Sequence[int] = ()
+        self._senders: list[int] = []  # the senders heard but this agent
         self._rr = 0
         self.searches = 0  # full ICP searches run
         self.budget_waits = 0  # turns that found the search budget empty
@@ -106,16 +109,22 @@ class Aligner:
 
     def align_one(self, tick: int) -> None:
         """At most one ICP per tick: the neighbour whose turn it is, if it is due."""
-        senders = [s for s in self.assembler.senders() if s != self.uav]
+        heard = self.assembler.senders()
+        if heard is not self._heard:  # (the assembler keeps one tuple until a sender is new)
+            self._heard = heard
+            self._senders = [s for s in heard if s != self.uav]
+        senders = self._senders
         if not senders or not self.points.has_targets():
             return
         self.budget.refill(tick)
-        n = len(senders)
+        n, due_min, neighbours = len(senders), self._due_min, self.neighbours
         for k in range(n):
             j = senders[(self._rr + k) % n]
-            nb = self.neighbours.get(j)
+            nb = neighbours.get(j)
             if nb is None:
-                nb = self.neighbours[j] = Neighbour()
+                nb = neighbours[j] = Neighbour()
+            elif tick - nb.tried_at < due_min:  # `_due`'s first test, without the call
+                continue
             due = self._due(j, nb, tick)
             if due is None:
                 continue

@@ -99,6 +99,10 @@ class TransformChain:
             del self._edges[key]
             self.version += 1
 
+    def __len__(self) -> int:
+        """How many edges are held."""
+        return len(self._edges)
+
     def edges(self) -> list[Edge]:
         """All held edges (e.g. to broadcast), sorted by (to, frm)."""
         return [self._edges[k] for k in sorted(self._edges)]

@@ -14,7 +14,9 @@ The tick reads as the paper's pipeline:
 from __future__ import annotations
 
 import math
+from collections.abc import Collection
 from dataclasses import dataclass, field, replace
+from itertools import chain
 
 import numpy as np
 from numpy.typing import NDArray
@@ -130,7 +132,9 @@ class Onboard:
         self._others = others
         # 4. cover: own footprint and the others' through the chain (stamped in `finish`:
         # the target chosen below sees the coverage of the ticks before this one)
-        poses = np.array([self.pose, *others.values()], dtype=np.float64).reshape(-1, 3)
+        poses = np.empty((len(others) + 1, 3), dtype=np.float64)
+        poses[0] = self.pose
+        poses[1:] = _rows(others.values())
         self._poses = poses
         # 5. choose a target and steer — after the initial SLAM and ICP phase (the paper's
         # "after the initial SLAM and ICP phases, the UAVs start to explore"): turning in
@@ -150,8 +154,8 @@ class Onboard:
             # way (`Explorer._held_by`); and, slowly, where the near ones not placed may be
             # by their RSSI along this UAV's track (`agent.rssi_fix`)
             air = self.swarm.in_the_air(tick)
-            near = np.array(list(air.values()), dtype=np.float64).reshape(-1, 3)[:, :2]
-            lower = np.array([j < self.uav for j in air], dtype=bool)
+            near = _rows(air.values())[:, :2]
+            lower = np.fromiter(air, dtype=np.int64, count=len(air)) < self.uav
             step = self.explorer.step(t_s, self.pose, beams, grid, near, near[lower])
             # no setpoint closes in on a wall a held setpoint would reach (`guard_setpoint`),
             # nor on where a neighbour not placed may be
@@ -197,15 +201,14 @@ class Onboard:
             tick=tick,
             uav=self.uav,
             pose=own,
-            others=tuple([(float(j), *p) for j, p in others.items()]),
+            others=tuple([(float(j), x, y, th) for j, (x, y, th) in others.items()]),
             slam_map=self.slam.grid.tobytes() if with_maps else None,
             coverage_map=self.explorer.coverage.tobytes() if with_maps else None,
             map_size=self.p.map_size,
             cell_m=self.p.cell_m,
             state_bytes=self.state_bytes(),
             transforms=tuple(
-                (float(j), float(T[0]), float(T[1]), float(T[2]))
-                for j, T in self.swarm.transforms(tick).items()
+                [(float(j), *T.tolist()) for j, T in self.swarm.transforms(tick).items()]
             ),
             radio_packets_sent=self.radio_sent,
             radio_bytes_sent=self.radio_bytes,
@@ -242,3 +245,9 @@ class Onboard:
     def state_bytes(self) -> int:
         """Bytes of algorithm state that would live in the Crazyflie's RAM."""
         return int(self.slam.state_bytes() + self.explorer.state_bytes() + self.swarm.state_bytes())
+
+
+def _rows(poses: Collection[tuple[float, float, float]]) -> NDArray[np.float64]:
+    """``(K, 3)``: the K poses, one a row (read in one pass, without a tuple a row)."""
+    flat = np.fromiter(chain.from_iterable(poses), dtype=np.float64, count=3 * len(poses))
+    return flat.reshape(-1, 3)

@@ -228,11 +228,10 @@ class Swarm:
 
     def state_bytes(self) -> int:
         """Bytes on the UAV: point sets (2 B a cell), neighbours' poses, the chain's edges."""
-        assembler = self.listener.assembler
-        held = sum(assembler.n_cells(s) for s in assembler.senders())
+        held = self.listener.assembler.total_cells()
         return int(
             self.fix.state_bytes()
             + 2 * (len(self.aligner.points.sent) + held)
             + 16 * len(self.neighbours)
-            + 24 * len(self.chain.edges())
+            + 24 * len(self.chain)
         )

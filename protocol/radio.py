@@ -339,6 +339,10 @@ class PointSetAssembler:
         """How many cells :meth:`cells` would return, without building the list."""
         return self._n_cells.get(sender, 0)
 
+    def total_cells(self) -> int:
+        """The cells held of every sender (the sum of :meth:`n_cells`)."""
+        return sum(self._n_cells.values())
+
     def set_id(self, sender: int) -> int | None:
         """The sender's current set id, if any."""
         held = self._sets.get(sender)
