@@ -48,10 +48,12 @@ def test_that_a_swarms_agents_report_on_ticks_of_their_own() -> None:
     # every agent reports (so the bounds below are not met by reporting nothing) ...
     assert sum(work["telemetry"].values()) >= N * n_ticks / 2
     assert sum(work["maps"].values()) >= N * n_ticks / 10
-    # ... spread over the ticks: a pose every 2nd tick and the maps every 10th, each agent
-    # on its own phase (on one phase all N would fall on the same tick)
-    assert max(work["telemetry"].values()) <= math.ceil(N / 2)
-    assert max(work["maps"].values()) <= math.ceil(N / 10)
+    # ... every one at the first tick, then spread over the ticks: a pose every 2nd tick and
+    # the maps every 10th, each agent on its own phase (on one phase all N would fall on the
+    # same tick)
+    assert work["telemetry"][0] == N
+    assert max(work["telemetry"][t] for t in range(1, n_ticks + 1)) <= math.ceil(N / 2)
+    assert max(work["maps"][t] for t in range(1, n_ticks + 1)) <= math.ceil(N / 10)
 
 
 def test_that_search_budgets_of_different_phases_refill_on_different_ticks() -> None:
