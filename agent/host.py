@@ -39,7 +39,8 @@ from protocol.messages import (
 )
 from protocol.radio import MTU
 
-#: the platform's telemetry for an onboard without its own: every this many ticks
+#: the platform's telemetry for an onboard without its own: every this many ticks, on ticks
+#: staggered by the UAV's id (as the built-in onboard's poses, which the monitor waits for)
 FILLER_EVERY = 2
 
 
@@ -107,7 +108,7 @@ class OnboardHost:
         else:
             tel, self._pending = self._pending, None
         if tel is None:
-            if self._told or frame.tick % FILLER_EVERY:
+            if self._told or (frame.tick + self.uav) % FILLER_EVERY:
                 return None
             return Telemetry(
                 frame.tick,

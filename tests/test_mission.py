@@ -157,6 +157,8 @@ def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
         due = [sum(t == 0 or (t + i) % TELEMETRY_EVERY == 0 for t in range(201)) for i in range(3)]
         assert TELEMETRY_MAP_EVERY % TELEMETRY_EVERY == 0
         assert got == [(0, d) for d in due], _log_tails(out)
+        # and the monitor had every agent's last pose when the world ended (none waited for)
+        assert "gave up waiting" not in (out / "logs" / "monitor.log").read_text()
         for key in ("wall_seconds", "realtime_factor", "wall_phases"):
             s.pop(key)
         summaries.append(s)
