@@ -39,8 +39,7 @@ from protocol.messages import (
 )
 from protocol.radio import MTU
 
-#: the platform's telemetry for an onboard without its own: every this many ticks, on ticks
-#: staggered by the UAV's id (as the built-in onboard's poses, which the monitor waits for)
+#: the platform's telemetry for an onboard without its own: every this many ticks
 FILLER_EVERY = 2
 
 
@@ -108,7 +107,7 @@ class OnboardHost:
         else:
             tel, self._pending = self._pending, None
         if tel is None:
-            if self._told or (frame.tick + self.uav) % FILLER_EVERY:
+            if self._told or frame.tick % FILLER_EVERY:
                 return None
             return Telemetry(
                 frame.tick,

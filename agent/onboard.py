@@ -174,8 +174,8 @@ class Onboard:
     def finish(self, frame: SensorFrame) -> Telemetry | None:
         """What can wait until the setpoint has gone: this tick's beams into the map, the
         coverage stamps (step 4), aligning with the neighbours (step 3, at most one ICP), and
-        the telemetry: at tick 0, then every ``TELEMETRY_EVERY`` ticks (5 Hz is enough to
-        score and watch), maps once a second, on ticks staggered by the UAV's id."""
+        the telemetry: every ``TELEMETRY_EVERY`` ticks (5 Hz is enough to score and watch),
+        maps once a second."""
         tick = frame.tick
         self.slam.integrate()
         if self._poses is not None:
@@ -184,8 +184,7 @@ class Onboard:
         if (tick + self.uav) % 10 == 0:
             self.swarm.update_own_points(self.slam.grid)
         self.swarm.align_one(tick)
-        phase = tick + self.uav  # each agent on its own ticks, every one at the first
-        if tick and phase % TELEMETRY_EVERY and phase % TELEMETRY_MAP_EVERY:
+        if tick % TELEMETRY_EVERY and (tick + self.uav) % TELEMETRY_MAP_EVERY:
             return None
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         return self._telemetry(tick, own, self._others)

@@ -184,9 +184,8 @@ class Scorer:
         for i, a in enumerate(self.agents):
             # the world's word on who is alive: an agent's liveliness token may vanish before
             # its last telemetry arrives (they travel separately)
-            # (pose telemetry comes every other tick, on the agent's own phase, even or odd by
-            # its id: the last such tick is the one to wait for)
-            due = self.last_truth.tick - (self.last_truth.tick + i) % 2
+            # (pose telemetry comes on even ticks: the last even tick is the one to wait for)
+            due = self.last_truth.tick - self.last_truth.tick % 2
             if self.mission.link == "crtp":
                 due -= CRTP_TICK_SLACK
             if self.last_truth.alive[i] and (a.last is None or a.last.tick < due):

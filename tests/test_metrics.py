@@ -156,26 +156,6 @@ def test_that_the_monitor_waits_for_the_final_pose_but_a_crtp_agent_may_end_two_
     }
 
 
-def test_that_the_monitor_waits_for_each_agents_last_pose_on_its_own_ticks() -> None:
-    """Agents report on ticks staggered by id (agent 1 on odd ones): at a last truth tick of
-    20, agent 1 is done with its pose of tick 19 and still behind with one of 17."""
-    from deploy.scoring import Mission, Scorer
-    from protocol.messages import Telemetry
-    from world.process import truth_message
-    from world.sim import Simulation
-
-    w = load_world("two_rooms")
-    behind = {}
-    for last in (17, 19):
-        sim = Simulation(w, 2, 5)
-        scorer = Scorer(Mission(w, 2, 5))
-        scorer.on_truth(truth_message(sim, 20, True, sim.sense().est))
-        scorer.on_telemetry(Telemetry(tick=20, uav=0, pose=(0.0, 0.0, 0.0)))
-        scorer.on_telemetry(Telemetry(tick=last, uav=1, pose=(0.0, 0.0, 0.0)))
-        behind[last] = scorer.telemetry_behind()
-    assert behind == {17: {1: 17}, 19: {}}
-
-
 def test_that_a_room_no_camera_saw_is_one_unseen_region_of_its_area() -> None:
     # two_rooms: two 3.6 m x 4 m rooms joined by a door at x = 3.6 m. Cameras looking all
     # round from every free cell west of the door see the west room, never the east one

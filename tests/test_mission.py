@@ -151,11 +151,13 @@ def test_that_the_same_seed_gives_the_same_summary(tmp_path: Path) -> None:
         assert proc.returncode == 0, proc.stderr
         s = json.loads((out / "summary.json").read_text())
         # lockstep: every answer arrived and every pose reached the monitor (ticks 0..200:
-        # the first, then a pose every other tick, staggered by id, the maps with every fifth
-        # of them), else the comparison below is of two different runs
+        # a pose every other tick, and one with the maps each second, staggered by id), else
+        # the comparison below is of two different runs
         got = [(a["missed_setpoints"], a["pose_samples"]) for a in s["per_agent"]]
-        due = [sum(t == 0 or (t + i) % TELEMETRY_EVERY == 0 for t in range(201)) for i in range(3)]
-        assert TELEMETRY_MAP_EVERY % TELEMETRY_EVERY == 0
+        due = [
+            sum(t % TELEMETRY_EVERY == 0 or (t + i) % TELEMETRY_MAP_EVERY == 0 for t in range(201))
+            for i in range(3)
+        ]
         assert got == [(0, d) for d in due], _log_tails(out)
         # and the monitor had every agent's last pose when the world ended (none waited for)
         assert "gave up waiting" not in (out / "logs" / "monitor.log").read_text()

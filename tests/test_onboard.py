@@ -299,8 +299,7 @@ def test_that_an_onboard_failing_in_flight_is_dead_and_the_others_go_on(
     for a in (s["per_agent"][0], s["per_agent"][2]):
         assert a["alive_at_end"] and a["error"] is None
         assert a["pose_samples"] == 41  # every even tick of the 8 s
-    # the first tick, and its own phase's ticks 1, 3, …, 29 (the maps on 9, 19, 29 among them)
-    assert dead["pose_samples"] == 16
+    assert dead["pose_samples"] == 18  # ticks 0, 2, …, 28 and its map ticks 9, 19, 29
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("agent 1 failed: onboard ")
 

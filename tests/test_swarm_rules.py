@@ -10,6 +10,7 @@ import pytest
 from numpy.typing import NDArray
 
 import agent.aligner as aligner_mod
+from agent.aligner import SearchBudget
 from agent.alignment import AlignConfig
 from agent.neighbours import Neighbour
 from agent.points import points_to_indices
@@ -151,6 +152,26 @@ def test_that_two_neighbours_are_searched_at_every_turn_while_the_budget_lasts(
         own.align_one(tick)
     assert own.aligner.budget_waits > 0
     assert own.aligner.searches - before <= 300 // CFG.search_every + 5  # what is left + refill
+
+
+def test_that_search_budgets_of_different_phases_refill_on_different_ticks() -> None:
+    # each UAV its own phase: 64 UAVs whose bursts ran out together searched on the same ticks
+    config = SwarmConfig()
+    every = config.search_every
+    refilled: dict[int, list[int]] = {}
+    for phase in (0, 3):
+        budget = SearchBudget(config, phase=phase)
+        budget.tokens = 0.0
+        budget.refill(0)
+        ticks = []
+        for tick in range(1, 5 * every + 1):
+            budget.refill(tick)
+            if budget.spend():
+                ticks.append(tick)
+        refilled[phase] = ticks
+    # one search a period, on the ticks where (tick + phase) is a multiple of the period
+    assert refilled[0] == [every, 2 * every, 3 * every, 4 * every, 5 * every]
+    assert refilled[3] == [t - 3 for t in refilled[0]]
 
 
 def _hear_pose(own: Swarm, j: int, pose: tuple[float, float, float], tick: int) -> None:
