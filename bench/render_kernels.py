@@ -90,7 +90,9 @@ def ab_section(results: dict[str, Any]) -> list[str]:
     lines += [
         f"This tree and commit `{commit}` (the agent in numpy alone), measured in turn in the",
         "same run (`python -m bench.kernels_ab`); medians of the runs, agent ticks on their",
-        "own CPU; speed-up above 1 is faster (or less memory) with the kernels.",
+        "own CPU (\"a tick's agents together\": the 64 agents' CPU of one tick, summed, over",
+        "the ticks: at `--speed 1` a tick's agents must all answer within the tick); speed-up",
+        "above 1 is faster (or less memory) with the kernels.",
         "",
     ]
     if "baseline_note" in ab:
