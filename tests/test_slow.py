@@ -194,21 +194,17 @@ def test_that_no_setpoint_closes_in_on_a_wall_within_what_a_held_setpoint_travel
 def test_that_a_setpoint_is_kept_from_a_crowd_as_from_each_neighbour_in_turn() -> None:
     import math
 
-    from agent.avoidance import GUARD_UAV_M, world_to_body
+    from agent.avoidance import GUARD_UAV_M
+
+    far = [np.inf] * 4
 
     def one_by_one(cmd: tuple[float, float, float], pose: np.ndarray, o: np.ndarray) -> tuple:
-        vx, vy, w = cmd
-        for ox, oy in o.tolist():
-            d = math.hypot(ox - float(pose[0]), oy - float(pose[1]))
-            if 1e-9 < d < GUARD_UAV_M:
-                ux, uy = world_to_body(((ox - pose[0]) / d, (oy - pose[1]) / d), float(pose[2]))
-                toward = vx * ux + vy * uy
-                if toward > 0.0:
-                    vx, vy = vx - toward * ux, vy - toward * uy
-        return vx, vy, w
+        # each neighbour alone: the guard's loop over them, without the crowd's prefilter
+        for neighbour in o:
+            cmd = guard_setpoint(cmd, far, pose, neighbour[None, :])
+        return cmd
 
     rng = np.random.default_rng(9)
-    far = [np.inf] * 4
     closed = 0
     for _ in range(300):
         pose = np.array([*rng.uniform(-2, 2, 2), rng.uniform(-math.pi, math.pi)])
