@@ -25,12 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 import agent._slam as _kernels
+from protocol.map_window import SLAM_FILL
 
 FloatArray = NDArray[np.float64]
 MapArray = NDArray[np.uint8]
 
 FREE = 255
-UNKNOWN = 127
+UNKNOWN = SLAM_FILL  # a new map's cells (the wire's fill: `protocol.map_window`)
 
 
 class Rays(NamedTuple):

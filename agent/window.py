@@ -21,8 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.geometry import MapFrame
+from protocol.map_window import SLAM_FILL as UNKNOWN
 
-UNKNOWN = 127
 #: cells around the known part of the map kept in the planning window
 WINDOW_MARGIN = 4
 G = TypeVar("G", bound=np.generic)
