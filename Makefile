@@ -58,4 +58,4 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) runs bench/results.json bench/runs build .pytest_cache .mypy_cache .ruff_cache agent/*.so
+	rm -rf $(VENV) runs bench/runs build .pytest_cache .mypy_cache .ruff_cache agent/*.so
