@@ -1,9 +1,11 @@
 """``make bench``'s exploration sweeps: buildings nobody tuned for, flown in process.
 
-Two sets, each with the flown parameters (`bench.sweep`, one mission per core):
+Three sets, each with the flown parameters (`bench.sweep`, one mission per core):
 
 - ``offices``: the 30 generated offices of ``bench.sweep``'s ``offices`` preset (plan seeds
   0-29, areas evenly from 60 to 120 m², `world.generate`), 4 UAVs, 240 s, seed 0;
+- ``offices_largest_480s``: the ten largest of those offices (101-120 m²) flown twice as long,
+  480 s: whether exploration finishes there, given the time;
 - ``houses``: the ten HouseExpo plans of ``tests/data/worlds/houseexpo``, 4 UAVs, 600 s,
   seeds 0-2.
 
@@ -21,8 +23,18 @@ from typing import Any
 
 from bench.sweep import OFFICE_SEEDS, house_plans, office_plans, summarise, sweep
 
+#: how many of the largest offices fly the long set
+LARGEST_OFFICES = 10
+
+
+def largest_office_plans() -> list[str]:
+    """The ``LARGEST_OFFICES`` largest plans of `bench.sweep.office_plans`."""
+    return office_plans()[-LARGEST_OFFICES:]
+
+
 SETS = {
     "offices": (office_plans, 4, 240.0, [0]),
+    "offices_largest_480s": (largest_office_plans, 4, 480.0, [0]),
     "houses": (house_plans, 4, 600.0, [0, 1, 2]),
 }
 

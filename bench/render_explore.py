@@ -10,6 +10,10 @@ DASH = "—"
 #: (the table's label, the set's key in results.json)
 SETS = (
     ("30 generated offices of 60-120 m², 4 UAVs, 240 s, seed 0", "offices"),
+    (
+        "the ten largest of those offices (101-120 m²), 4 UAVs, 480 s, seed 0",
+        "offices_largest_480s",
+    ),
     ("the ten HouseExpo plans, 4 UAVs, 600 s, seeds 0-2", "houses"),
 )
 
