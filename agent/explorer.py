@@ -15,6 +15,7 @@ every second; steer.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -87,6 +88,12 @@ class Explorer:
         self._exclude = np.zeros((size, size), dtype=bool)
         self._frontier_done = np.zeros((size, size), dtype=bool)
         self._at_frontier = False  # the current target was chosen among frontier cells
+        # the current target lies beyond a door too narrow at p.inflate_m (`_squeezed_pick`):
+        # it is checked and flown to at p.squeeze_inflate_m
+        self._squeezing = False
+        self._explored_at = 0.0  # when a target was last chosen with something to explore
+        self._p_squeeze = replace(self.p, inflate_m=self.p.squeeze_inflate_m)
+        self.squeeze_targets = 0
         self._others_xy: NDArray[np.float64] | None = None
         self.frontier_targets = 0
         self._walls_grid: NDArray[np.uint8] | None = None  # 0 where the map once held a wall
@@ -209,7 +216,7 @@ class Explorer:
     ) -> None:
         """Choose a new camera point when `agent.target.needs_retarget` says so; a target
         hidden in the footprint counts as timed out (`_retarget` then excludes it)."""
-        p = self.p
+        p = self._flown
         cand = tg.candidate_mask(self._win_grid, self.cell_m, pose_w[:2], p)
         target_w = None if self.target is None else win.to_window(self.target)
         elapsed = t_s - self._chosen_at
@@ -225,7 +232,7 @@ class Explorer:
         """The point (map frame) the law steers at: re-plan the path to the target every
         ``PLAN_EVERY_S``, then `agent.path.steer_point` along it (on the window)."""
         assert self.target is not None
-        p, wgrid = self.p, self._win_grid
+        p, wgrid = self._flown, self._win_grid
         target_w = win.to_window(self.target)
         if t_s - self._planned_at >= PLAN_EVERY_S:
             path_w = pa.plan_path(wgrid, self.cell_m, pose_w[:2], target_w, p)
@@ -362,8 +369,17 @@ class Explorer:
         self._win = None
         return self._escape_cmd
 
+    @property
+    def _flown(self) -> ExplorationParams:
+        """The parameters the current target was chosen with (`_squeezed_pick`)."""
+        return self._p_squeeze if self._squeezing else self.p
+
     def _exploring(
-        self, win: Window, uav_xy: tuple[float, float], exclude: NDArray[np.bool_]
+        self,
+        win: Window,
+        uav_xy: tuple[float, float],
+        exclude: NDArray[np.bool_],
+        p: ExplorationParams,
     ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]] | None:
         """The cells (window grid) the explorer chooses among while it explores, and which of
         them lie on the frontier; ``None``: every candidate, by the paper's score alone.
@@ -377,7 +393,6 @@ class Explorer:
         candidate. With ``p.share_by_distance`` the cells nearer this UAV than any placed
         neighbour go first (a Voronoi share of the map), so neighbours spread out.
         """
-        p = self.p
         cand = tg.candidate_mask(self._win_grid, self.cell_m, win.to_window(uav_xy), p)
         cand &= ~exclude
         unseen = cand & (win.crop(self.coverage) == 0)
@@ -390,6 +405,30 @@ class Explorer:
         if mine is not None and (pick & mine).any():
             pick &= mine
         return (pick, front & pick) if pick.any() else None
+
+    def _squeezed_pick(
+        self, win: Window, uav_xy: tuple[float, float], exclude: NDArray[np.bool_]
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]] | None:
+        """With nothing left to explore at ``p.inflate_m`` for ``p.squeeze_after_s`` (a stall,
+        not a moment between two rooms' frontiers): the frontier cells reachable only
+        at ``p.squeeze_inflate_m`` (beyond a door narrower than the planner's clearance
+        allows: a 0.65 m gap beside a jamb's end, which the end's extra margin closes), as
+        `_exploring` gives them; ``None``: none, or the squeeze is off.
+
+        Without it a UAV whose start room opens through such a door re-covers that room for
+        the rest of the mission while its neighbours, whose maps' cells fall a little
+        differently on the jamb, have passed. Only frontier cells count, and only those
+        the flown clearance does not reach: the narrower clearance must not send the UAV
+        into every corner of the rooms it has explored."""
+        if self.p.squeeze_inflate_m >= self.p.inflate_m:
+            return None
+        sq = self._p_squeeze
+        found = self._exploring(win, uav_xy, exclude, sq)
+        if found is None:
+            return None
+        reach = tg.candidate_mask(self._win_grid, self.cell_m, win.to_window(uav_xy), self.p)
+        front = found[1] & ~reach
+        return (front, front) if front.any() else None
 
     def _retarget(self, t_s: float, pose: NDArray[np.float64], win: Window, elapsed: float) -> None:
         p = self.p
@@ -407,20 +446,27 @@ class Explorer:
         exclude = win.crop(gone)
         coverage = win.crop(self.coverage)
         front = None
-        exploring = self._exploring(win, (x, y), exclude)
+        exploring = self._exploring(win, (x, y), exclude, p)
+        self._squeezing = False
+        if exploring is not None:
+            self._explored_at = t_s
+        elif t_s - self._explored_at >= p.squeeze_after_s:
+            exploring = self._squeezed_pick(win, (x, y), exclude)
+            self._squeezing = exploring is not None
         if exploring is not None:
             pick, front = exploring
             exclude = exclude | ~pick
             coverage = np.where(front, np.uint8(0), coverage)  # frontiers count as never seen
         prev = None if self.target is None else win.to_window(self.target)
         at = tg.Vantage(k, win.to_window((x, y)), cam, prev)
-        found = tg.choose_target(coverage, self._win_grid, self.cell_m, at, p, exclude)
+        found = tg.choose_target(coverage, self._win_grid, self.cell_m, at, self._flown, exclude)
         new = None if found is None else win.cell_to_map(found)  # a cell centre, exactly
         self._at_frontier = False
         if found is not None and front is not None:
             r, c = MapFrame(win.side, self.cell_m).cell_of(float(found[0]), float(found[1]))
             self._at_frontier = bool(front[r, c])
             self.frontier_targets += int(self._at_frontier)
+            self.squeeze_targets += int(self._squeezing)
         if new is not None and new != self.target:
             self._chosen_at = t_s
             self.targets_chosen += 1

@@ -80,6 +80,16 @@ class ExplorationParams:
     )
     inflate_m: float = _p(0.25, "—", "m", "obstacle inflation (UAV radius + margin) for planning")
     snap_m: float = _p(0.5, "—", "m", "max distance to snap a start/goal onto traversable space")
+    squeeze_inflate_m: float = _p(
+        0.2,
+        "—",
+        "m",
+        "nothing left to explore: the inflation through which a frontier beyond a narrow "
+        "door is sought and flown to (≥ inflate_m: off)",
+    )
+    squeeze_after_s: float = _p(
+        20.0, "—", "s", "a UAV squeezes once it has found nothing to explore this long"
+    )
     grey_clear_m: float = _p(
         0.2, "—", "m", "paths and sight lines keep this far from thin grey cells where they can"
     )

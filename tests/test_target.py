@@ -631,6 +631,54 @@ def test_that_a_fully_seen_room_sends_the_explorer_to_its_door() -> None:
     assert ex2.frontier_targets == 0
 
 
+def _room_with_a_narrow_door() -> np.ndarray:
+    """The box room with a 0.6 m door (rows 46-51) in its east wall, and beyond it a patch of
+    free map (columns 71-75) bordering unknown map: a frontier only the door leads to."""
+    g = _box_room()
+    g[46:52, 70] = FREE
+    g[40:58, 71:76] = FREE
+    return g
+
+
+def test_that_a_uav_with_nothing_left_to_explore_squeezes_through_a_narrow_door() -> None:
+    from agent.explorer import Explorer
+
+    g = _room_with_a_narrow_door()
+    pose = np.array([*_xy(50, 40), math.pi])
+    # at the flown clearance the door is closed (its jambs' ends keep 0.3 m): no candidate
+    # at the frontier
+    room = candidate_mask(g, CELL, pose[:2], P)
+    assert not room[:, 74:].any() and not frontier_mask(g, room, CELL, P).any()
+    for squeeze, beyond in ((P.squeeze_inflate_m, True), (P.inflate_m, False)):
+        ex = Explorer(SIZE, CELL, _with(squeeze_inflate_m=squeeze))
+        ex.coverage[:] = 5  # the room seen: nothing in it left to explore
+        ex.step(5.0, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+        # not yet a stall (P.squeeze_after_s): a point in the room, by the paper's score
+        assert ex.target is not None and _cell(*ex.target)[1] < 70
+        assert ex.squeeze_targets == 0
+        t = 5.0 + P.retarget_timeout_s + 1.0  # that point given up: the stall is long enough
+        for k in range(1, round((t - 5.0) / TICK_S)):
+            ex.step(5.0 + TICK_S * k, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+        assert ex.target is not None
+        assert (_cell(*ex.target)[1] > 70) is beyond, (squeeze, ex.target)
+        assert ex.squeeze_targets == int(beyond) and ex.frontier_targets == int(beyond)
+        if beyond:  # planned through the door
+            assert ex._path is not None
+            cells = np.array([_cell(float(x), float(y)) for x, y in _path_samples(ex._path)])
+            in_wall = cells[cells[:, 1] == 70, 0]
+            assert len(in_wall) and np.all((in_wall >= 46) & (in_wall <= 51))
+
+
+def test_that_a_door_wide_enough_gives_no_squeezed_target() -> None:
+    from agent.explorer import Explorer
+
+    ex = Explorer(SIZE, CELL)
+    ex.coverage[:] = 5
+    ex.step(60.0, np.array([*_xy(50, 40), math.pi]), np.full(4, 2.0), _room_with_open_door(),
+            np.zeros((0, 2)))  # fmt: skip
+    assert ex.frontier_targets == 1 and ex.squeeze_targets == 0
+
+
 def _held_in_place(right_of_way: bool) -> tuple[Any, tuple[float, float], float, float]:
     """An explorer bound east along a 0.8 m wide corridor, flying in closed loop (the pose
     follows its setpoints), meets a neighbour hovering in the corridor 1 m ahead, given as
