@@ -92,6 +92,7 @@ class Explorer:
         # it is checked and flown to at p.squeeze_inflate_m
         self._squeezing = False
         self._explored_at = 0.0  # when a target was last chosen with something to explore
+        self._squeeze_looked_at = -math.inf  # when `_squeezed_pick` last found nothing
         self._p_squeeze = replace(self.p, inflate_m=self.p.squeeze_inflate_m)
         self.squeeze_targets = 0
         self._others_xy: NDArray[np.float64] | None = None
@@ -419,7 +420,9 @@ class Explorer:
         the rest of the mission while its neighbours, whose maps' cells fall a little
         differently on the jamb, have passed. Only frontier cells count, and only those
         the flown clearance does not reach: the narrower clearance must not send the UAV
-        into every corner of the rooms it has explored."""
+        into every corner of the rooms it has explored. A look that finds nothing is made
+        again after ``p.squeeze_retry_s`` (the persistent coverage of a building explored to
+        the last room retargets every half second)."""
         if self.p.squeeze_inflate_m >= self.p.inflate_m:
             return None
         sq = self._p_squeeze
@@ -450,9 +453,14 @@ class Explorer:
         self._squeezing = False
         if exploring is not None:
             self._explored_at = t_s
-        elif t_s - self._explored_at >= p.squeeze_after_s:
+        elif (
+            t_s - self._explored_at >= p.squeeze_after_s
+            and t_s - self._squeeze_looked_at >= p.squeeze_retry_s
+        ):
             exploring = self._squeezed_pick(win, (x, y), exclude)
             self._squeezing = exploring is not None
+            if exploring is None:
+                self._squeeze_looked_at = t_s
         if exploring is not None:
             pick, front = exploring
             exclude = exclude | ~pick

@@ -90,6 +90,9 @@ class ExplorationParams:
     squeeze_after_s: float = _p(
         20.0, "—", "s", "a UAV squeezes once it has found nothing to explore this long"
     )
+    squeeze_retry_s: float = _p(
+        5.0, "—", "s", "a look for a narrow door that found none is not made again this soon"
+    )
     grey_clear_m: float = _p(
         0.2, "—", "m", "paths and sight lines keep this far from thin grey cells where they can"
     )
