@@ -103,8 +103,34 @@ class RssiNear:
     #: 1.3 dB, so 5 dB is 3.8 σ, and a distance 1.8 times the one heard)
     contradicts_within_m: float = 0.6
     contradicts_db: float = 5.0
+    #: a neighbour whose mean RSSI puts it within ``slow_within_m`` [m] slows this UAV
+    #: (`agent.rssi_fix.RssiFixConfig.near_speed_m_s`) when it is not placed, or when that
+    #: mean is ``slow_db`` or more above the law's at the distance it is placed at: two UAVs
+    #: closing at 0.6 m/s on a placement half a metre off come within contact in the second
+    #: the mean takes to contradict it (``slow_within_m`` 0 or less: off)
+    slow_within_m: float = 0.8
+    slow_db: float = 2.0
+    #: a placed neighbour heard nearer than it is placed, within this [m], is kept clear of
+    #: as if it were where the RSSI says, along its placed bearing (`heard_no_farther`): an
+    #: alignment a quarter of a metre off puts a neighbour 0.15 m away outside the 0.25 m
+    #: guard (0 or less: off)
+    pull_within_m: float = 0.6
     #: the law RSSI is read by, for distances
     law: PathLoss = field(default_factory=PathLoss)
+
+
+def heard_no_farther(
+    own_xy: tuple[float, float], pose: tuple[float, float, float], heard_m: float, within_m: float
+) -> tuple[float, float, float]:
+    """A neighbour's placed ``pose`` [m, m, rad], brought along its bearing from ``own_xy`` to
+    the ``heard_m`` [m] its RSSI says, when that is nearer than it is placed and within
+    ``within_m`` [m]; otherwise ``pose`` as it is."""
+    dx, dy = pose[0] - own_xy[0], pose[1] - own_xy[1]
+    placed_m = math.hypot(dx, dy)
+    if heard_m >= within_m or heard_m >= placed_m:
+        return pose
+    k = heard_m / placed_m
+    return (own_xy[0] + dx * k, own_xy[1] + dy * k, pose[2])
 
 
 class RssiTracker:

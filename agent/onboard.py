@@ -152,7 +152,8 @@ class Onboard:
             # kept clear of: the others, and a silent one where it was last heard until it
             # must be down (`Swarm.in_the_air`); the agents of lower id have the right of
             # way (`Explorer._held_by`); and, slowly, where the near ones not placed may be
-            # by their RSSI along this UAV's track (`agent.rssi_fix`)
+            # by their RSSI along this UAV's track (`agent.rssi_fix`); a placed one heard
+            # nearer than it is placed, at the heard distance, and slowly when close
             air = self.swarm.in_the_air(tick)
             near = _rows(air.values())[:, :2]
             lower = np.fromiter(air, dtype=np.int64, count=len(air)) < self.uav
@@ -162,7 +163,7 @@ class Onboard:
             sensed = self.swarm.sensed(tick, trusted)
             guarded = np.vstack([near, sensed.plausible])
             vx, vy, yaw_rate = guard_setpoint(step, beams, self.pose, guarded)
-            if sensed.near:
+            if sensed.near or sensed.close:
                 vx, vy = slowed(vx, vy, self.swarm.fix.config.near_speed_m_s)
         # 6. transmit
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))

@@ -125,10 +125,12 @@ class RssiFix:
 class Sensed:
     """What an agent keeps clear of among its near neighbours not placed (`Swarm.sensed`):
     the ``plausible`` points of all of them within ``guard_reach_m`` ``(M, 2)`` [m, this
-    map], and whether there is any such neighbour (``near``)."""
+    map], whether there is any such neighbour (``near``), and whether a neighbour is heard
+    close and nearer than it is placed (``close``, `agent.neighbours.RssiNear.slow_within_m`)."""
 
     plausible: FloatArray
     near: bool
+    close: bool = False
 
 
 def locate(

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from agent.aligner import Aligner
 from agent.avoidance import rssi_hold
 from agent.chain import TransformChain
-from agent.neighbours import Airborne, Listener, Neighbour, Pose, RssiTracker
+from agent.neighbours import Airborne, Listener, Neighbour, Pose, RssiTracker, heard_no_farther
 from agent.placement import Placement
 from agent.rssi_fix import RssiFix, Sensed
 from agent.swarm_config import SwarmConfig
@@ -135,13 +135,17 @@ class Swarm:
 
     def sensed(self, tick: int, placed: dict[int, Pose]) -> Sensed:
         """Where the near neighbours not among the ``placed`` may be by their RSSI along this
-        UAV's track (`agent.rssi_fix`). What was heard of a neighbour placed is dropped: it
-        may move from then on."""
+        UAV's track (`agent.rssi_fix`), and whether any neighbour is heard close. What was
+        heard of a neighbour placed is dropped: it may move from then on."""
         for j in self.fix.heard():
             if j in placed:
                 self.fix.forget(j)
         own = self.placement.own_pose
-        unplaced = [j for j in self.rssi.near(tick) if j not in placed]
+        near = self.rssi.near(tick)
+        unplaced = [j for j in near if j not in placed]
+        close = own is not None and any(
+            self._heard_nearer((own[0], own[1]), mean, placed.get(j)) for j, mean in near.items()
+        )
         plausible: list[FloatArray] = []
         reach = self.fix.config.guard_reach_m
         for j in unplaced:
@@ -151,7 +155,21 @@ class Swarm:
             if where is not None:
                 d = np.hypot(where[:, 0] - own[0], where[:, 1] - own[1])
                 plausible.append(where[d < reach])
-        return Sensed(np.vstack(plausible) if plausible else np.zeros((0, 2)), bool(unplaced))
+        points = np.vstack(plausible) if plausible else np.zeros((0, 2))
+        return Sensed(points, bool(unplaced), close)
+
+    def _heard_nearer(
+        self, own_xy: tuple[float, float], mean_dbm: float, pose: Pose | None
+    ) -> bool:
+        """Whether a neighbour heard at ``mean_dbm`` and placed at ``pose`` (``None``: not
+        placed) slows this UAV (`agent.neighbours.RssiNear.slow_within_m`)."""
+        c = self.rssi.config
+        if c.slow_within_m <= 0.0 or c.law.distance_m(mean_dbm) >= c.slow_within_m:
+            return False
+        if pose is None:
+            return True
+        placed_m = math.hypot(pose[0] - own_xy[0], pose[1] - own_xy[1])
+        return mean_dbm - c.law.mean_dbm(placed_m) >= c.slow_db
 
     @property
     def rejected(self) -> int:
@@ -196,9 +214,21 @@ class Swarm:
     def in_the_air(self, tick: int) -> dict[int, Pose]:
         """The others to keep clear of: the fresh ones, and those silent for less than
         `agent.neighbours.Airborne` says a UAV without setpoints takes to come down, where
-        they were last heard."""
+        they were last heard; a placed one heard nearer than it is placed, where its RSSI
+        says (`agent.neighbours.heard_no_farther`)."""
         fresh = max(self.config.pose_fresh_ticks, self.airborne.ticks)
-        return self.placement.others(self.neighbours, tick, fresh)
+        air = self.placement.others(self.neighbours, tick, fresh)
+        c, own = self.rssi.config, self.placement.own_pose
+        if c.pull_within_m <= 0.0 or own is None:
+            return air
+        near = [j for j in self.rssi.near(tick) if j in air]
+        if not near:
+            return air
+        air = dict(air)
+        for j in near:
+            heard_m = c.law.distance_m(self.rssi.near(tick)[j])
+            air[j] = heard_no_farther((own[0], own[1]), air[j], heard_m, c.pull_within_m)
+        return air
 
     def transforms(self, tick: int) -> dict[int, FloatArray]:
         """Every transform T_self<-j this agent can compose, direct or chained."""

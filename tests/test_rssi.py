@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from agent.neighbours import heard_no_farther
 from agent.onboard import AgentParams
 from agent.rssi_fix import FloatArray, RssiFix
 from agent.swarm import Swarm
@@ -163,3 +165,65 @@ def test_that_a_neighbour_heard_much_nearer_than_it_is_placed_counts_as_not_plac
     # placed 1.4 m away, heard about 0.3 m away: a wrong alignment, kept clear of by RSSI
     assert swarm.trusted(9, wrong) == {}
     assert swarm.hold_for_rssi(9, swarm.trusted(9, wrong)) and not swarm.hold_for_rssi(9, right)
+
+
+def _heard_at(d_m: float, seed: int) -> Swarm:
+    """Agent 0 at the origin after a second of UAV 1's pose packets from ``d_m`` [m]."""
+    swarm = Swarm(0, MapFrame(100, 0.1))
+    swarm.outgoing(0, (0.0, 0.0, 0.0))
+    model = RssiModel(np.random.default_rng(seed))
+    for k in range(10):
+        dbm = int(model.draw_dbm(np.array([d_m]))[0])
+        swarm.receive(
+            (encode_pose(PosePacket.from_si(1, k, (d_m, 0.0, 0.0))),), k, (rssi_byte(dbm),)
+        )
+    return swarm
+
+
+def test_that_a_neighbour_heard_close_and_nearer_than_placed_slows_this_uav() -> None:
+    placed_far = {1: (0.75, 0.0, 0.0)}  # placed 0.75 m off: too little to contradict 0.5 m
+    placed_right = {1: (0.5, 0.0, 0.0)}
+    for seed in range(5):
+        close, far = _heard_at(0.5, seed), _heard_at(1.2, seed)
+        assert close.trusted(9, placed_far) == placed_far
+        assert close.sensed(9, placed_far).close and close.sensed(9, {}).close
+        # placed where it is heard (a second's mean: 1.3 dB of shadowing against 2 dB)
+        assert not close.sensed(9, placed_right).close
+        assert not far.sensed(9, placed_far).close and not far.sensed(9, {}).close
+    off = _heard_at(0.5, 0)
+    off.rssi.config = replace(off.rssi.config, slow_within_m=0.0)
+    assert not off.sensed(9, placed_far).close
+
+
+def test_that_a_placed_neighbour_heard_nearer_is_kept_clear_of_at_the_heard_distance() -> None:
+    # placed 0.45 m away along +x, heard about 0.2 m away: 3.5 dB apart, not a contradiction
+    # at 5 dB, but the guard of 0.25 m must act on the 0.2 m
+    swarm = _heard_at(0.2, 3)
+    swarm.placement.own_pose = (0.0, 0.0, 0.0)
+    heard_m = swarm.rssi.config.law.distance_m(swarm.rssi.near(9)[1])
+    assert 0.12 < heard_m < 0.3
+    pulled = heard_no_farther((0.0, 0.0), (0.45, 0.0, 1.0), heard_m, 0.6)
+    assert pulled == pytest.approx((heard_m, 0.0, 1.0))
+    # never pushed away, and left alone beyond the reach or when placed nearer than heard
+    assert heard_no_farther((0.0, 0.0), (0.1, 0.0, 0.0), heard_m, 0.6) == (0.1, 0.0, 0.0)
+    assert heard_no_farther((1.0, 1.0), (1.0, 3.0, 0.0), 0.7, 0.6) == (1.0, 3.0, 0.0)
+    diag = heard_no_farther((1.0, 1.0), (1.3, 1.4, 0.0), 0.25, 0.6)
+    assert math.hypot(diag[0] - 1.0, diag[1] - 1.0) == pytest.approx(0.25)
+    assert math.atan2(diag[1] - 1.0, diag[0] - 1.0) == pytest.approx(math.atan2(0.4, 0.3))
+
+
+def test_that_the_others_kept_clear_of_are_placed_no_farther_than_they_are_heard() -> None:
+    # UAV 1 put down 0.45 m from UAV 0 by the start layout, but truly 0.2 m away
+    layout = [(0.0, 0.0, 0.0), (0.45, 0.0, 0.0)]
+    swarm = Swarm(0, MapFrame(100, 0.1), layout=layout)
+    swarm.outgoing(0, (0.0, 0.0, 0.0))
+    model = RssiModel(np.random.default_rng(3))
+    for k in range(10):
+        dbm = int(model.draw_dbm(np.array([0.2]))[0])
+        pkt = encode_pose(PosePacket.from_si(1, k, (0.0, 0.0, 0.0)))
+        swarm.receive((pkt,), k, (rssi_byte(dbm),))
+    assert swarm.others(9)[1][:2] == pytest.approx((0.45, 0.0), abs=0.02)
+    x, y, _ = swarm.in_the_air(9)[1]
+    assert 0.12 < x < 0.3 and y == pytest.approx(0.0, abs=0.01)
+    swarm.rssi.config = replace(swarm.rssi.config, pull_within_m=0.0)
+    assert swarm.in_the_air(9)[1][:2] == pytest.approx((0.45, 0.0), abs=0.02)
