@@ -99,6 +99,7 @@ class Onboard:
         self.radio_sent = 0
         self.radio_bytes = 0
         self.radio_received = 0
+        self.rssi_slow_ticks = 0  # ticks flown slowed for a neighbour near by its RSSI
         self.synced = False
         self._others: dict[int, tuple[float, float, float]] = {}
         self._poses: NDArray[np.float64] | None = None
@@ -165,6 +166,7 @@ class Onboard:
             vx, vy, yaw_rate = guard_setpoint(step, beams, self.pose, guarded)
             if sensed.near or sensed.close:
                 vx, vy = slowed(vx, vy, self.swarm.fix.config.near_speed_m_s)
+                self.rssi_slow_ticks += 1
         # 6. transmit
         own = (float(self.pose[0]), float(self.pose[1]), float(self.pose[2]))
         radio = tuple(self.swarm.outgoing(tick, own))
@@ -219,6 +221,7 @@ class Onboard:
             map_offset=self.slam.offset,
             rssi_holds=self.swarm.rssi_holds,
             rssi_hold_ticks=self.swarm.rssi_hold_ticks,
+            rssi_slow_ticks=self.rssi_slow_ticks,
         )
 
     def _syncing(self, t_s: float, tick: int) -> bool:

@@ -302,6 +302,7 @@ class Scorer:
             down_at_s=_seconds(self.down_tick[i]),
             rssi_holds=last.rssi_holds if last else 0,
             rssi_hold_s=round(last.rssi_hold_ticks * TICK_S, 3) if last else 0.0,
+            rssi_slow_s=round(last.rssi_slow_ticks * TICK_S, 3) if last else 0.0,
         )
 
     def _icp(self) -> IcpSummary:

@@ -136,6 +136,7 @@ class AgentSummary:
     down_at_s: float | None = None
     rssi_holds: int = 0
     rssi_hold_s: float = 0.0
+    rssi_slow_s: float = 0.0
 
 
 @dataclass

@@ -21,7 +21,7 @@ from typing import Any, ClassVar, NamedTuple, TypeVar
 
 import msgpack
 
-VERSION = 5
+VERSION = 6
 #: one tick of the whole system [s]: the Multi-ranger's 10 Hz; every process counts in ticks
 TICK_S = 0.1
 _INF = math.inf
@@ -253,7 +253,8 @@ class Telemetry(Message):
     ``rssi_hold_ticks``: the ticks it held so. ``map_window``: None when the maps are whole;
     else (first row, first column, rows, columns) of the part of them the map bytes hold,
     every cell outside it unknown (SLAM) and never seen (coverage) (`protocol.map_window`,
-    which agents use to send their maps).
+    which agents use to send their maps). ``rssi_slow_ticks``: the ticks it flew slowed for
+    a neighbour its RSSI said was near and not placed, or close and nearer than placed.
     """
 
     KIND: ClassVar[int] = 3
@@ -277,6 +278,7 @@ class Telemetry(Message):
     rssi_holds: int = 0
     rssi_hold_ticks: int = 0
     map_window: tuple[int, ...] | None = None
+    rssi_slow_ticks: int = 0
     SCHEMA: ClassVar[tuple[Validator, ...]] = (
         _tick,
         _uav,
@@ -298,6 +300,7 @@ class Telemetry(Message):
         _int(0, 2**40),
         _int(0, 2**40),
         _optional(_ints(0, MAX_MAP_SIDE, 4, exact=4)),
+        _int(0, 2**40),
     )
 
 

@@ -149,6 +149,9 @@ def test_that_the_lowest_id_flying_on_keeps_clear_of_the_unplaced_uavs_in_its_st
     safety = run.summary["safety"]
     assert safety["uav_contacts"] == 0
     assert safety["uav_min_distance_m"] >= 0.2
+    # it flew on slowly beside them, and the summary says for how long
+    first = run.summary["per_agent"][0]
+    assert first["rssi_holds"] >= 1 and 1.0 < first["rssi_slow_s"] < 45.0
 
 
 def test_that_a_neighbour_heard_much_nearer_than_it_is_placed_counts_as_not_placed() -> None:
