@@ -128,8 +128,7 @@ class Swarm:
             pose = placed.get(j)
             if pose is None or c.law.distance_m(mean) >= c.contradicts_within_m:
                 continue
-            placed_m = math.hypot(pose[0] - own[0], pose[1] - own[1])
-            if mean - c.law.mean_dbm(placed_m) >= c.contradicts_db:
+            if self._above_placement_db(own, mean, pose) >= c.contradicts_db:
                 del out[j]
         return out
 
@@ -144,7 +143,7 @@ class Swarm:
         near = self.rssi.near(tick)
         unplaced = [j for j in near if j not in placed]
         close = own is not None and any(
-            self._heard_nearer((own[0], own[1]), mean, placed.get(j)) for j, mean in near.items()
+            self._heard_nearer(own, mean, placed.get(j)) for j, mean in near.items()
         )
         plausible: list[FloatArray] = []
         reach = self.fix.config.guard_reach_m
@@ -158,18 +157,19 @@ class Swarm:
         points = np.vstack(plausible) if plausible else np.zeros((0, 2))
         return Sensed(points, bool(unplaced), close)
 
-    def _heard_nearer(
-        self, own_xy: tuple[float, float], mean_dbm: float, pose: Pose | None
-    ) -> bool:
+    def _heard_nearer(self, own: Pose, mean_dbm: float, pose: Pose | None) -> bool:
         """Whether a neighbour heard at ``mean_dbm`` and placed at ``pose`` (``None``: not
         placed) slows this UAV (`agent.neighbours.RssiNear.slow_within_m`)."""
         c = self.rssi.config
         if c.slow_within_m <= 0.0 or c.law.distance_m(mean_dbm) >= c.slow_within_m:
             return False
-        if pose is None:
-            return True
-        placed_m = math.hypot(pose[0] - own_xy[0], pose[1] - own_xy[1])
-        return mean_dbm - c.law.mean_dbm(placed_m) >= c.slow_db
+        return pose is None or self._above_placement_db(own, mean_dbm, pose) >= c.slow_db
+
+    def _above_placement_db(self, own: Pose, mean_dbm: float, pose: Pose) -> float:
+        """How far [dB] a mean RSSI is above the law's at the distance from ``own`` that a
+        neighbour is placed at, ``pose``."""
+        placed_m = math.hypot(pose[0] - own[0], pose[1] - own[1])
+        return mean_dbm - self.rssi.config.law.mean_dbm(placed_m)
 
     @property
     def rejected(self) -> int:
@@ -221,12 +221,12 @@ class Swarm:
         c, own = self.rssi.config, self.placement.own_pose
         if c.pull_within_m <= 0.0 or own is None:
             return air
-        near = [j for j in self.rssi.near(tick) if j in air]
+        near = {j: mean for j, mean in self.rssi.near(tick).items() if j in air}
         if not near:
             return air
         air = dict(air)
-        for j in near:
-            heard_m = c.law.distance_m(self.rssi.near(tick)[j])
+        for j, mean in near.items():
+            heard_m = c.law.distance_m(mean)
             air[j] = heard_no_farther((own[0], own[1]), air[j], heard_m, c.pull_within_m)
         return air
 
