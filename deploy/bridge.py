@@ -62,7 +62,7 @@ from deploy.bridge_link import (
 from deploy.bridge_options import BridgeOptions, build_parser, options
 from protocol import keys
 from protocol.access import BRIDGE
-from protocol.lifecycle import die_with_parent, stop_on_signals
+from protocol.lifecycle import die_with_parent, set_from_handler, stop_on_signals
 from protocol.messages import MAX_RADIO_ITEMS, TICK_S
 from protocol.zconfig import open_client, tls_option
 from world.medium import Medium, MediumParams
@@ -320,8 +320,8 @@ def main(argv: list[str] | None = None) -> int:
     kill = threading.Event()
 
     def on_quit(signum: int, frame: FrameType | None) -> None:
-        kill.set()
-        stop.set()
+        set_from_handler(kill)
+        set_from_handler(stop)
 
     signal.signal(signal.SIGQUIT, on_quit)
     # old firmware makes cflib warn on every legacy setpoint: once is enough

@@ -65,6 +65,7 @@ from deploy.specs import (
 from deploy.summary import write_json
 from deploy.supervisor import Roles, Supervisor
 from protocol.layout import format_layout
+from protocol.lifecycle import set_from_handler
 from protocol.messages import MAX_MAP_SIDE
 from protocol.zconfig import endpoint, free_port
 from world.faults import load_faults
@@ -147,7 +148,7 @@ class Mission:
         def on_signal(signum: int, frame: FrameType | None) -> None:
             if self.stopped_at is None:
                 self.stopped_at = time.monotonic()
-            self.interrupted.set()
+            set_from_handler(self.interrupted)
 
         previous = signal.signal(signal.SIGINT, on_signal)
         prev_term = signal.signal(signal.SIGTERM, on_signal)

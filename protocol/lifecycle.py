@@ -86,12 +86,23 @@ def batch_scheduling() -> bool:
     return True
 
 
+def set_from_handler(event: threading.Event) -> None:
+    """Set ``event`` from a signal handler. A handler runs in the main thread between two of
+    its bytecodes, possibly while that thread holds the event's own lock inside
+    ``event.wait``; ``event.set()`` there would wait for that lock forever. A short thread sets
+    it instead: the handler returns once it is set (the usual case) or after at most 0.1 s, and
+    then the thread sets it as soon as the main thread lets go of the lock."""
+    setter = threading.Thread(target=event.set, name="set-from-signal", daemon=True)
+    setter.start()
+    setter.join(0.1)
+
+
 def stop_on_signals(*sigs: int) -> threading.Event:
     """An event set by SIGTERM/SIGINT (or ``sigs``) instead of raising in the main loop."""
     stop = threading.Event()
 
     def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+        set_from_handler(stop)
 
     for s in sigs or (signal.SIGTERM, signal.SIGINT):
         signal.signal(s, handler)

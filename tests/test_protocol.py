@@ -168,6 +168,32 @@ def test_that_batch_scheduling_marks_the_process_cpu_bound() -> None:
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the parent is untouched
 
 
+def test_that_a_stop_signal_arriving_while_the_main_loop_waits_on_the_stop_event_stops_it() -> None:
+    # the signal lands while the main thread holds the event's lock, as it does for an
+    # instant inside every `stop.wait(dt)` of a role's loop
+    import subprocess
+    import sys
+
+    code = (
+        "import os, signal, sys\n"
+        "from protocol.lifecycle import stop_on_signals\n"
+        "stop = stop_on_signals()\n"
+        "with stop._cond:\n"
+        "    os.kill(os.getpid(), signal.SIGINT)\n"
+        "    handled = sum(range(1000))\n"
+        "print('stopped' if stop.wait(10.0) else 'running')\n"
+    )
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=20
+        )
+    except subprocess.TimeoutExpired:
+        pytest.fail("the process hung in its signal handler")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "stopped"
+
+
 def test_that_a_start_layout_survives_its_text_form_exactly_and_bad_text_is_named() -> None:
     from protocol.layout import format_layout, parse_layout
 
