@@ -93,6 +93,8 @@ class Explorer:
         self._squeezing = False
         self._explored_at = 0.0  # when a target was last chosen with something to explore
         self._squeeze_looked_at = -math.inf  # when `_squeezed_pick` last found nothing
+        self._forgot_at = -math.inf  # when `_forget` last cleared the given-up marks
+        self.forgets = 0
         self._p_squeeze = replace(self.p, inflate_m=self.p.squeeze_inflate_m)
         self.squeeze_targets = 0
         self._others_xy: NDArray[np.float64] | None = None
@@ -443,13 +445,13 @@ class Explorer:
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         cam = win.to_window((x + p.r_c * math.cos(th), y + p.r_c * math.sin(th)))
         k = cov.time_step(t_s, p.dt_stamp_s)
-        gone = self._exclude
-        if t_s < self._give_way_until:
-            gone = gone | self._give_way_mask
-        exclude = win.crop(gone)
+        exclude = self._excluded(t_s, win)
         coverage = win.crop(self.coverage)
         front = None
         exploring = self._exploring(win, (x, y), exclude, p)
+        if exploring is None and self._forget(t_s):
+            exclude = self._excluded(t_s, win)
+            exploring = self._exploring(win, (x, y), exclude, p)
         self._squeezing = False
         if exploring is not None:
             self._explored_at = t_s
@@ -483,6 +485,34 @@ class Explorer:
         self.target = new
         self._path = None
         self._planned_at = -math.inf
+
+    def _excluded(self, t_s: float, win: Window) -> NDArray[np.bool_]:
+        """The cells (window grid) not chosen now: the targets given up on, and while this
+        UAV gives way, the cells it leaves its neighbour (`_give_way`)."""
+        gone = self._exclude
+        if t_s < self._give_way_until:
+            gone = gone | self._give_way_mask
+        return win.crop(gone)
+
+    def _forget(self, t_s: float) -> bool:
+        """With nothing left to explore for ``p.squeeze_after_s``, and not within
+        ``p.forget_retry_s`` of the last time: clear the targets given up on and the frontiers
+        looked at; whether it did. A target is given up on when it is not reached in time (a
+        neighbour in the door, a detour), and a frontier looked at from one spot may still
+        hide a room that the beams, four of them, did not see into. Kept for good, they
+        leave a UAV re-covering its start room while a door out of it stays marked."""
+        p = self.p
+        if p.forget_retry_s <= 0.0 or t_s - self._explored_at < p.squeeze_after_s:
+            return False
+        if t_s - self._forgot_at < p.forget_retry_s:
+            return False
+        self._forgot_at = t_s
+        if not (self._exclude.any() or self._frontier_done.any()):
+            return False
+        self._exclude[:] = False
+        self._frontier_done[:] = False
+        self.forgets += 1
+        return True
 
     def _mark_within(
         self, mask: NDArray[np.bool_], xy: tuple[float, float], radius_m: float

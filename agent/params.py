@@ -93,6 +93,13 @@ class ExplorationParams:
     squeeze_retry_s: float = _p(
         5.0, "—", "s", "a look for a narrow door that found none is not made again this soon"
     )
+    forget_retry_s: float = _p(
+        60.0,
+        "—",
+        "s",
+        "nothing left to explore: a UAV forgets the targets it gave up on and the frontiers it "
+        "looked at, at most this often (0: never)",
+    )
     grey_clear_m: float = _p(
         0.2, "—", "m", "paths and sight lines keep this far from thin grey cells where they can"
     )

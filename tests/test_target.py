@@ -679,6 +679,35 @@ def test_that_a_door_wide_enough_gives_no_squeezed_target() -> None:
     assert ex.frontier_targets == 1 and ex.squeeze_targets == 0
 
 
+def test_that_a_uav_with_nothing_left_to_explore_tries_again_the_door_it_gave_up_on() -> None:
+    # a UAV that does not move (held in place) gives up the frontier at its room's door after
+    # retarget_timeout_s, then re-covers the room; stalled for squeeze_after_s, it forgets
+    # the door it gave up on and is bound for it again, unless forgetting is off
+    from agent.explorer import Explorer
+
+    g = _room_with_open_door()
+    pose = np.array([*_xy(50, 40), math.pi])
+    for retry in (P.forget_retry_s, 0.0):
+        ex = Explorer(SIZE, CELL, _with(forget_retry_s=retry))
+        ex.coverage[:] = 5  # the room seen: only the door is left to explore
+        bound: list[tuple[float, bool]] = []  # (when, whether for the door) at each change
+        for k in range(round(110.0 / TICK_S)):
+            t = 5.0 + TICK_S * k
+            ex.step(t, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+            door = ex.target is not None and _cell(*ex.target)[1] >= 68
+            if not bound or bound[-1][1] != door:
+                bound.append((t, door))
+        assert bound[0] == (5.0, True) and not bound[1][1]  # the door, then given up
+        given_up = bound[1][0]
+        assert given_up >= 5.0 + P.retarget_timeout_s
+        if retry:
+            assert len(bound) >= 3 and bound[2][1]  # the door again, once stalled long enough
+            assert bound[2][0] >= given_up + P.squeeze_after_s - TICK_S
+            assert ex.forgets >= 1
+        else:
+            assert len(bound) == 2 and ex.forgets == 0
+
+
 def _held_in_place(right_of_way: bool) -> tuple[Any, tuple[float, float], float, float]:
     """An explorer bound east along a 0.8 m wide corridor, flying in closed loop (the pose
     follows its setpoints), meets a neighbour hovering in the corridor 1 m ahead, given as
