@@ -101,6 +101,10 @@ class Explorer:
         self.frontier_targets = 0
         self._walls_grid: NDArray[np.uint8] | None = None  # 0 where the map once held a wall
         self._tick = 0
+        #: the tick offset of the snapshot cycle: agents of one swarm given different phases
+        #: (their ids) take their snapshots on different ticks, so that the work of a tick's
+        #: agents together is even when they share cores
+        self.phase = 0
         self._stamps = 0
         self._plan_grid: NDArray[np.uint8] | None = None
         self._memo = Memo()
@@ -177,7 +181,7 @@ class Explorer:
         if blocker is not None:
             self._give_way(t_s, pose, blocker)
         # 2. the map snapshot planned on, and its known window
-        refresh = self._plan_grid is None or self._tick % CANDIDATE_EVERY == 0
+        refresh = self._plan_grid is None or (self._tick + self.phase) % CANDIDATE_EVERY == 0
         if refresh:
             self._snapshot(grid)
         plan = self._plan_grid

@@ -95,6 +95,8 @@ class Onboard:
         self._first_frame = True
         make: ExplorerFactory = self.p.explorer or Explorer
         self.explorer: ExplorationStep = make(size, cell, self.p.exploration)
+        if isinstance(self.explorer, Explorer):
+            self.explorer.phase = uav
         self.pose = np.zeros(3)
         self.radio_sent = 0
         self.radio_bytes = 0

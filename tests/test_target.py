@@ -755,6 +755,31 @@ def test_that_a_uav_with_the_right_of_way_keeps_its_target_when_held() -> None:
     assert end > east - 0.05  # still in the corridor, waiting
 
 
+def test_that_a_swarms_explorers_take_their_map_snapshots_on_different_ticks() -> None:
+    # agents sharing cores: the snapshot and target check (a large part of a tick's work)
+    # of agents 0-4 fall on five different ticks of every five, and each on every fifth tick
+    from agent.explorer import CANDIDATE_EVERY
+    from agent.onboard import AgentParams, Onboard
+
+    g = _room_with_open_door()
+    pose = np.array([*_xy(50, 40), math.pi])
+    taken: dict[int, list[int]] = {}
+    for uav in range(CANDIDATE_EVERY):
+        ex = Onboard(uav, 0, AgentParams(map_size=SIZE, cell_m=CELL)).explorer
+        ex.coverage[:] = 5
+        seen: list[int] = []
+        last = None
+        for k in range(4 * CANDIDATE_EVERY):
+            ex.step(5.0 + TICK_S * k, pose, np.full(4, 2.0), g, np.zeros((0, 2)))
+            if ex._plan_grid is not last:
+                seen.append(k)
+                last = ex._plan_grid
+        taken[uav] = seen[1:]  # the first step always takes one
+    for uav, ticks in taken.items():
+        assert len(ticks) >= 3 and np.all(np.diff(ticks) == CANDIDATE_EVERY), (uav, ticks)
+    assert len({ticks[0] % CANDIDATE_EVERY for ticks in taken.values()}) == CANDIDATE_EVERY
+
+
 def test_that_only_a_new_target_starts_a_scan_turn_at_most_once_per_interval() -> None:
     # an explorer flying east along a 6 m corridor in closed loop for 45 s turns in place at
     # the scan rate at its first target, then only at a later one, scan_interval_s after
