@@ -42,7 +42,7 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 BASELINE = "d090f90"  # the last commit whose agent is pure numpy
-PAIRS = 1  # one A B pair of each: the module's run stays near 15 min on this machine
+PAIRS = 3  # A B pairs of each: one pair's ratios vary by up to 1.6x here; about 12 min
 RUN_TIMEOUT_S = 1800.0
 PAPER = ("two_rooms", 3, 180.0, None, False)
 SCALE = ("warehouse", 64, 30.0, 100, True)
