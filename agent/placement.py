@@ -139,7 +139,8 @@ class Placement:
         """Where the others are, in this agent's map frame: fresh poses (no older than
         ``fresh_ticks``, default ``pose_fresh_ticks``) with a known transform, or, while ICP
         has not placed an agent of the start layout, through `layout_prior` (the C loop
-        ``place_others`` over the neighbours, ``ns_place_pose`` for each)."""
+        ``place_others`` over the neighbours, ``ns_place_pose`` for each); a new dict each
+        call."""
         resolved, layout = self.resolve_all(tick), self.in_layout()
         if self._placing_from is None or (
             self._placing_from[0] is not resolved or self._placing_from[1] is not layout

@@ -221,13 +221,10 @@ class Swarm:
         c, own = self.rssi.config, self.placement.own_pose
         if c.pull_within_m <= 0.0 or own is None:
             return air
-        near = {j: mean for j, mean in self.rssi.near(tick).items() if j in air}
-        if not near:
-            return air
-        air = dict(air)
-        for j, mean in near.items():
-            heard_m = c.law.distance_m(mean)
-            air[j] = heard_no_farther((own[0], own[1]), air[j], heard_m, c.pull_within_m)
+        for j, mean in self.rssi.near(tick).items():
+            if j in air:  # (a new dict each call: changed in place)
+                heard_m = c.law.distance_m(mean)
+                air[j] = heard_no_farther((own[0], own[1]), air[j], heard_m, c.pull_within_m)
         return air
 
     def transforms(self, tick: int) -> dict[int, FloatArray]:
