@@ -48,6 +48,17 @@ def become_subreaper() -> bool:
     return _prctl(PR_SET_CHILD_SUBREAPER, 1)
 
 
+def agent_signals() -> None:
+    """The signal dispositions of a process started as ``python -m agent.process``: SIGTERM
+    and SIGCHLD default, SIGINT raising KeyboardInterrupt, and SIGPIPE ignored, so that a write
+    to a connection the router has closed (after a freeze, say) fails with EPIPE instead of
+    killing the agent without a word."""
+    for sig in (signal.SIGTERM, signal.SIGCHLD):
+        signal.signal(sig, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGPIPE, signal.SIG_IGN)
+
+
 def _run_agent(argv: list[str], log_path: str) -> int:
     """In the forked agent: its name, its own stdio, default signals, then the agent's main."""
     _prctl(PR_SET_NAME, AGENT_NAME.encode())
@@ -58,9 +69,7 @@ def _run_agent(argv: list[str], log_path: str) -> int:
     os.dup2(log, 2)
     os.close(devnull)
     os.close(log)
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGCHLD, signal.SIGPIPE):
-        signal.signal(sig, signal.SIG_DFL)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    agent_signals()
     from agent.process import main as agent_main
 
     return agent_main(argv)

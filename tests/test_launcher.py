@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import os
 import subprocess
 import sys
 import threading
@@ -13,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from deploy.children import Child, wait_line
+from deploy.forkserver import agent_signals
 from deploy.specs import RunLink, RunOptions
 from deploy.supervisor import Roles, Supervisor
 from protocol.zconfig import endpoint, free_port
@@ -106,3 +108,24 @@ def test_that_the_run_is_timed_and_reported_before_a_viewer_is_kept_open(
 
     assert status == 1
     assert order == ["timed", "reported", "viewer"]
+
+
+def test_that_an_agent_forked_by_the_fork_server_survives_a_write_to_a_closed_connection() -> None:
+    # a frozen agent's router connection is closed while it is stopped; its first write after
+    # SIGCONT must fail with EPIPE (which Zenoh handles), as in a process started with
+    # ``python -m``, and not kill it with SIGPIPE
+    r, w = os.pipe()
+    os.close(r)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child
+        code = 1
+        try:
+            agent_signals()
+            os.write(w, b"x")
+        except BrokenPipeError:
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0
