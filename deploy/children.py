@@ -23,6 +23,17 @@ TERM_GRACE_S = 5.0
 MONITOR_FINISH_TIMEOUT_S = 60.0
 
 
+def killed_by(status: int | None) -> str:
+    """``, killed by SIGNAME`` for the exit status of a process a signal ended (a negative
+    status, as `subprocess` reports it); '' otherwise."""
+    if status is None or status >= 0:
+        return ""
+    try:
+        return f", killed by {signal.Signals(-status).name}"
+    except ValueError:
+        return f", killed by signal {-status}"
+
+
 class LaunchError(RuntimeError):
     """A child failed to start."""
 
@@ -240,7 +251,7 @@ def wait_line(child: Child, expected: str, timeout: float) -> None:
     said = child.last_words() or " (see its log)"
     how = "did not become ready"
     if status is not None:
-        how = f"exited with status {status} at start-up"
+        how = f"exited with status {status}{killed_by(status)} at start-up"
     raise LaunchError(f"{child.name} {how}{said}")
 
 

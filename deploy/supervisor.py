@@ -22,7 +22,7 @@ from typing import IO, Any, TextIO, cast
 
 import zenoh
 
-from deploy.children import MONITOR_FINISH_TIMEOUT_S, Child
+from deploy.children import MONITOR_FINISH_TIMEOUT_S, Child, killed_by
 from deploy.monitor import progress_key
 from deploy.process_faults import ProcessFaults
 from deploy.specs import RunLink, RunOptions
@@ -272,7 +272,8 @@ class Supervisor:
         for c in (roles.monitor, roles.router):
             if not c.alive():
                 print(
-                    f"nanoswarm: {c.name} exited with status {c.proc.returncode}{c.last_words()}",
+                    f"nanoswarm: {c.name} exited with status {c.proc.returncode}"
+                    f"{killed_by(c.proc.returncode)}{c.last_words()}",
                     file=self.stream,
                 )
                 return 1
@@ -280,7 +281,8 @@ class Supervisor:
             if not c.alive() and self.clock.first_wall is None and c.proc.returncode != 0:
                 # before the first tick: the world would wait for it (a minute) in vain
                 print(
-                    f"nanoswarm: {c.name} exited with status {c.proc.returncode} at start-up"
+                    f"nanoswarm: {c.name} exited with status {c.proc.returncode}"
+                    f"{killed_by(c.proc.returncode)} at start-up"
                     f"{_onboard_error(c) or c.last_words()}",
                     file=self.stream,
                 )
@@ -289,6 +291,7 @@ class Supervisor:
                 c.reported = True
                 print(
                     f"nanoswarm: {c.name} died (exit status {c.proc.returncode}"
+                    f"{killed_by(c.proc.returncode)}"
                     f"{_onboard_error(c)}); the mission goes on",
                     file=self.stream,
                 )

@@ -89,6 +89,14 @@ def test_that_a_monitor_gone_without_the_final_tick_is_a_failure(
     assert status == 1 and "monitor exited with status 0" in printed
 
 
+def test_that_a_child_a_signal_ended_is_reported_with_the_signals_name(
+    router: tuple[Child, str],
+) -> None:
+    killed = ["sh", "-c", "kill -9 $$"]
+    status, printed = _supervise(router, ["sh", "-c", "sleep 20"], killed, done=False)
+    assert status == 1 and "monitor exited with status -9, killed by SIGKILL" in printed
+
+
 def test_that_the_run_is_timed_and_reported_before_a_viewer_is_kept_open(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
