@@ -28,7 +28,7 @@ import argparse  # noqa: E402
 import math  # noqa: E402
 from collections.abc import Sequence  # noqa: E402
 from pathlib import Path  # noqa: E402
-from typing import Any  # noqa: E402
+from typing import Any, TextIO, cast  # noqa: E402
 
 from deploy.specs import RunOptions  # noqa: E402
 from protocol.lifecycle import OneLineParser  # noqa: E402
@@ -210,9 +210,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if argv and argv[0] in roles:
             return _role(argv[0], roles[argv[0]], argv[1:])
-        return _command(build_parser().parse_args(argv))
+        try:
+            return _command(build_parser().parse_args(argv))
+        except BrokenPipeError:  # the reader went away: `nanoswarm worlds | head -1`
+            return _reader_gone()
     except KeyboardInterrupt:  # Ctrl-C before a command's own handler is in place
         return 130
+
+
+#: the exit status of a command whose output's reader went away: a shell's for a process
+#: that SIGPIPE ended (128 + 13)
+READER_GONE = 141
+
+
+def _reader_gone() -> int:
+    """Stop writing to the closed pipe quietly (the interpreter's last flush would raise
+    again); return `READER_GONE`."""
+    from deploy.terminal import QuietWhenGone
+
+    for stream in (sys.stdout, sys.stderr):
+        QuietWhenGone(stream).flush()
+    return READER_GONE
 
 
 def _role(role: str, module_name: str, argv: list[str]) -> int:
@@ -254,6 +272,7 @@ def _run(args: argparse.Namespace) -> int:
 
     from deploy import checks
     from deploy.launcher import run_mission
+    from deploy.terminal import QuietWhenGone
 
     try:
         agents = checks.agents(args.agents)
@@ -317,12 +336,14 @@ def _run(args: argparse.Namespace) -> int:
     from agent.loader import LoadError
 
     try:
-        return run_mission(opts, on_collected=lambda: _results(out, not args.no_table))
+        # a reader gone mid-run: the run goes on (the stream writes, flushes and knows a TTY)
+        stream = cast(TextIO, QuietWhenGone(sys.stderr))
+        return run_mission(opts, stream, lambda: _results(out, not args.no_table, stream))
     except LoadError as exc:
         raise BadInputError(str(exc)) from None
 
 
-def _results(out: Path, table: bool) -> None:
+def _results(out: Path, table: bool, stream: TextIO) -> None:
     """The end of a run at the terminal: the results table, the timing's warnings, the files."""
     summary = out / "summary.json"
     if summary.exists():
@@ -332,16 +353,16 @@ def _results(out: Path, table: bool) -> None:
 
         s = json.loads(summary.read_text())
         if table:
-            sys.stderr.write(summary_table(s, color=sys.stderr.isatty()) + "\n")
+            stream.write(summary_table(s, color=stream.isatty()) + "\n")
         for line in timing_warnings(s):
-            sys.stderr.write(f"nanoswarm: {line}\n")
+            stream.write(f"nanoswarm: {line}\n")
     wrote = [
         f
         for f in ("summary.json", "recording.rrd", "report.png", "report.svg")
         if (out / f).is_file()
     ]
     if wrote:
-        sys.stderr.write(f"nanoswarm: wrote {out}/{', '.join(wrote)}\n")
+        stream.write(f"nanoswarm: wrote {out}/{', '.join(wrote)}\n")
 
 
 def _view(args: argparse.Namespace) -> int:

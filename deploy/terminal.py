@@ -5,12 +5,15 @@ and the real-time factor, at most every ``min_interval_s`` of wall time, and onl
 stream is a TTY (unless ``force``), so logs and pipes stay clean. `summary_table` formats the
 monitor's ``summary.json`` (what was run, coverage, ICP, radio, safety, and a row per agent),
 contacts highlighted; missing keys and nulls print as "–" (the fields: docs/summary.md).
-`timing_warnings` says when a real-time run was not its seed's alone.
+`timing_warnings` says when a real-time run was not its seed's alone. `QuietWhenGone` is a
+stream that goes quiet once its reader has gone (``nanoswarm run 2>&1 | head -1``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -26,6 +29,49 @@ def _isatty(stream: TextIO) -> bool:
         return bool(stream.isatty())
     except (AttributeError, ValueError):
         return False
+
+
+class QuietWhenGone:
+    """A text stream that writes to ``inner`` until its reader goes away, then nowhere: the
+    first write or flush that meets a closed pipe points ``inner``'s file descriptor at
+    /dev/null (so that the interpreter's last flush does not fail either), and the caller goes
+    on. A run whose terminal pipe was closed still flies to its end and writes its files."""
+
+    def __init__(self, inner: TextIO) -> None:
+        self.inner = inner
+        self.gone = False
+
+    def write(self, text: str) -> int:
+        if not self.gone:
+            try:
+                return self.inner.write(text)
+            except BrokenPipeError:
+                self._go_quiet()
+        return len(text)
+
+    def flush(self) -> None:
+        if not self.gone:
+            try:
+                self.inner.flush()
+            except BrokenPipeError:
+                self._go_quiet()
+
+    def isatty(self) -> bool:
+        return not self.gone and _isatty(self.inner)
+
+    def _go_quiet(self) -> None:
+        self.gone = True
+        try:
+            fd = self.inner.fileno()
+        except (AttributeError, ValueError, OSError):
+            return
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(devnull, fd)
+        finally:
+            os.close(devnull)
+        with contextlib.suppress(OSError, ValueError):
+            self.inner.flush()  # what was buffered goes to /dev/null
 
 
 class Progress:

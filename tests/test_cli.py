@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 from pathlib import Path
 
@@ -168,3 +169,41 @@ def test_that_an_option_like_no_other_gets_no_suggestion(
     with pytest.raises(SystemExit):
         main(["run", "--zzz"])
     assert capsys.readouterr().err.strip() == "nanoswarm: error: unrecognized arguments: --zzz"
+
+
+def _closed_pipe() -> int:
+    """The write end of a pipe whose reader has already gone (every write: EPIPE)."""
+    r, w = os.pipe()
+    os.close(r)
+    return w
+
+
+def test_that_a_listing_whose_reader_has_gone_stops_quietly_with_status_141() -> None:
+    w = _closed_pipe()
+    try:
+        proc = subprocess.run(
+            [*nanoswarm_cmd(), "worlds"], stdout=w, stderr=subprocess.PIPE, env=child_env(),
+            timeout=60,
+        )  # fmt: skip
+    finally:
+        os.close(w)
+    assert proc.returncode == 141
+    assert proc.stderr == b""
+
+
+def test_that_a_run_whose_terminal_has_gone_flies_to_its_end_and_writes_its_files(
+    tmp_path: Path,
+) -> None:
+    out = tmp_path / "run"
+    w = _closed_pipe()
+    try:
+        proc = subprocess.run(
+            [*nanoswarm_cmd(), "run", "--duration", "5", "--out", str(out)],
+            stdout=w, stderr=w, env=child_env(), timeout=120,
+        )  # fmt: skip
+    finally:
+        os.close(w)
+    assert proc.returncode == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["sim_seconds"] == 5.0 and not s["interrupted"]
+    assert (out / "recording.rrd").is_file() and (out / "report.png").is_file()
