@@ -343,8 +343,10 @@ def _run(args: argparse.Namespace) -> int:
         raise BadInputError(str(exc)) from None
 
 
-def _results(out: Path, table: bool, stream: TextIO) -> None:
-    """The end of a run at the terminal: the results table, the timing's warnings, the files."""
+def _results(out: Path, table: bool, stream: TextIO | None = None) -> None:
+    """The end of a run at the terminal (``stream``, default stderr): the results table, the
+    timing's warnings, the files."""
+    stream = sys.stderr if stream is None else stream
     summary = out / "summary.json"
     if summary.exists():
         import json
