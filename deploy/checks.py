@@ -101,6 +101,16 @@ def locator(name: str, text: str, listen: bool = False) -> str:
     return text
 
 
+def input_file_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be read as an input file: 'no such file', 'a directory' or 'not a
+    regular file' (a device, a pipe); ``None`` when it is one."""
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "a directory"
+    return "not a regular file" if path.exists() else "no such file"
+
+
 def out_folder(name: str, path: Path) -> None:
     """An output folder: absent (to be made under a writable folder) or a writable folder."""
     import os

@@ -285,9 +285,12 @@ def _run(args: argparse.Namespace) -> int:
     flow_drift = _number("--flow-drift", args.flow_drift, 0.0, 10.0, hi_open=False)
     faults = None
     if args.faults is not None:
+        from deploy.checks import input_file_problem
+
         faults = Path(args.faults)
-        if not faults.is_file():
-            raise BadInputError(f"--faults {args.faults}: no such file")
+        bad = input_file_problem(faults)
+        if bad is not None:
+            raise BadInputError(f"--faults {args.faults}: {bad}")
         from world.faults import FaultError, load_faults
 
         try:

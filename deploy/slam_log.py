@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 
 from agent.slam_map import MapUpdate, Rays, new_map, update_map
 from agent.slam_match import MatchConfig, match_scan
+from deploy.checks import input_file_problem
 from protocol.geometry import compose_atan2, wrap_angle_atan2
 from protocol.lifecycle import OneLineParser
 
@@ -229,10 +230,9 @@ def main(argv: list[str] | None = None) -> int:
     path: Path = args.file
     out: Path = args.out
     problem = None
-    if path.is_dir():
-        problem = f"{path}: a directory, not a log"
-    elif not path.is_file():
-        problem = f"{path}: no such file"
+    bad = input_file_problem(path)
+    if bad is not None:
+        problem = f"{path}: {bad}" + (", not a log" if bad == "a directory" else "")
     elif out.exists() and not out.is_dir():
         problem = f"--out {out}: not a directory"
     if problem is None:

@@ -37,6 +37,7 @@ from pathlib import Path
 from types import TracebackType
 from urllib.parse import quote
 
+from deploy.checks import input_file_problem
 from deploy.children import stop_group
 
 HOST = "127.0.0.1"
@@ -327,8 +328,9 @@ def recording_of(target: Path) -> Path:
         ViewerError: there is no such file.
     """
     rrd = target / "recording.rrd" if target.is_dir() else target
-    if not rrd.is_file():
-        what = "has no recording.rrd" if target.is_dir() else "no such file"
+    bad = input_file_problem(rrd)
+    if bad is not None:
+        what = "has no recording.rrd" if target.is_dir() else bad
         raise ViewerError(f"view {target}: {what}")
     return rrd
 

@@ -33,6 +33,21 @@ def test_that_an_endless_device_as_world_is_refused_at_once(
     )  # fmt: skip
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "--faults", "/dev/zero"],
+        ["slam-log", "/dev/zero"],
+        ["view", "/dev/zero"],
+    ],
+)
+def test_that_an_endless_device_as_any_input_file_is_named_not_a_regular_file(
+    argv: list[str], capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    out = [] if argv[0] == "view" else ["--out", str(tmp_path / "o")]
+    _one_line_exit_2([*argv, *out], capsys, "/dev/zero", "not a regular file")
+
+
 def test_that_deeply_nested_json_is_refused_for_worlds_and_faults(
     capsys: pytest.CaptureFixture[str], tmp_path: Path
 ) -> None:
