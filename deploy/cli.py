@@ -285,12 +285,7 @@ def _run(args: argparse.Namespace) -> int:
     flow_drift = _number("--flow-drift", args.flow_drift, 0.0, 10.0, hi_open=False)
     faults = None
     if args.faults is not None:
-        from deploy.checks import input_file_problem
-
-        faults = Path(args.faults)
-        bad = input_file_problem(faults)
-        if bad is not None:
-            raise BadInputError(f"--faults {args.faults}: {bad}")
+        faults = Path(args.faults)  # `read_json` names a file missing or not regular
         from world.faults import FaultError, load_faults
 
         try:
